@@ -1,0 +1,181 @@
+# Equirectangular environment maps: read through OpenImageIO (EXR, HDR, PNG) or a procedural default
+# (sky gradient, sun, ground), with the same bilinear lookup in numpy, warp and torch.
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+# Direction -> equirect texture coordinates (row 0 = +y, up):
+#   u = 0.5 + atan2(d.x, -d.z) / (2 pi)   (u = 0.5 looks along -z, the default camera view)
+#   v = acos(d.y) / pi
+# pixel x = u W - 0.5 (wraps), y = v H - 0.5 (clamped).
+
+
+@wp.func
+def env_lookup(img: wp.array2d(dtype=wp.vec3), d: wp.vec3) -> wp.vec3:
+    """Bilinear radiance of the equirect map `img` (H,W) in unit direction `d` (world space)."""
+    h = img.shape[0]
+    w = img.shape[1]
+    dy = wp.clamp(d[1], -1.0, 1.0)
+    u = 0.5 + wp.atan2(d[0], -d[2]) / (2.0 * wp.pi)
+    v = wp.acos(dy) / wp.pi
+    x = u * float(w) - 0.5
+    y = wp.clamp(v * float(h) - 0.5, 0.0, float(h - 1))
+    x0f = wp.floor(x)
+    y0f = wp.floor(y)
+    fx = x - x0f
+    fy = y - y0f
+    x0 = int(x0f) % w
+    if x0 < 0:
+        x0 = x0 + w
+    x1 = (x0 + 1) % w
+    y0 = int(y0f)
+    y1 = wp.min(y0 + 1, h - 1)
+    top = img[y0, x0] * (1.0 - fx) + img[y0, x1] * fx
+    bot = img[y1, x0] * (1.0 - fx) + img[y1, x1] * fx
+    return top * (1.0 - fy) + bot * fy
+
+
+def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+@dataclass
+class Environment:
+    """An equirectangular radiance map. image: (H,W,3) float32 linear radiance, row 0 = straight up
+    (+y), column centre = looking along -z. Build with `default()` or `from_file(path)`."""
+
+    image: np.ndarray
+    name: str = "custom"
+
+    def __post_init__(self):
+        img = np.asarray(self.image, np.float32)
+        if img.ndim != 3 or img.shape[2] < 3 or img.shape[0] < 2 or img.shape[1] < 2:
+            raise ValueError(f"environment image must be (H,W,3) with H,W >= 2, got {img.shape}")
+        if not np.all(np.isfinite(img[..., :3])):
+            raise ValueError(f"environment {self.name!r} contains NaN or inf radiance")
+        self.image = np.ascontiguousarray(img[..., :3])
+        self._warp_cache: dict = {}
+
+    # --- construction ---------------------------------------------------------------------
+    @classmethod
+    def default(cls, width: int = 512, height: int = 256,
+                sun_direction=(0.4, 0.75, -0.5), sun_radiance: float = 60.0,
+                sun_angular_radius_deg: float = 2.5,
+                zenith=(0.18, 0.36, 0.85), horizon=(0.75, 0.85, 1.0),
+                ground=(0.22, 0.2, 0.18)) -> "Environment":
+        """Procedural sky: zenith-to-horizon gradient above, a darker ground below (with a soft
+        horizon band), and a sun disk of `sun_radiance` (HDR) around `sun_direction`."""
+        dirs = equirect_directions(width, height)  # (H,W,3)
+        y = dirs[..., 1:2]
+        t = np.clip(y, 0.0, 1.0) ** 0.5
+        sky = (1 - t) * np.asarray(horizon) + t * np.asarray(zenith)
+        g = np.clip(-y * 8.0, 0.0, 1.0)  # soft band below the horizon
+        img = np.where(y >= 0, sky, (1 - g) * np.asarray(horizon) * 0.6 + g * np.asarray(ground))
+        # ground checker (gives refraction/reflection something to distort)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            gx = np.where(y < -1e-3, dirs[..., 0:1] / -y, 0.0)
+            gz = np.where(y < -1e-3, dirs[..., 2:3] / -y, 0.0)
+        checker = ((np.floor(gx * 2.0) + np.floor(gz * 2.0)) % 2.0) * 0.5 + 0.75
+        img = np.where(y < -1e-3, img * checker, img)
+        s = np.asarray(sun_direction, np.float64)
+        s /= np.linalg.norm(s)
+        cosang = dirs @ s
+        cos_r = math.cos(math.radians(sun_angular_radius_deg))
+        sun = np.clip((cosang - cos_r) / (1.0 - cos_r) * 4.0, 0.0, 1.0)[..., None]
+        img = img + sun * sun_radiance
+        return cls(img.astype(np.float32), name="default")
+
+    @classmethod
+    def from_file(cls, path) -> "Environment":
+        """Read an equirect map (EXR/HDR: linear; PNG/JPG: sRGB, converted to linear) with
+        OpenImageIO. Raises FileNotFoundError or ValueError with the reason."""
+        import OpenImageIO as oiio
+
+        path = os.fspath(path)
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"environment map not found: {path!r}")
+        inp = oiio.ImageInput.open(path)
+        if inp is None:
+            raise ValueError(f"environment map {path!r} is not a readable image: {oiio.geterror()}")
+        try:
+            spec = inp.spec()
+            pixels = inp.read_image(0, 0, 0, min(3, spec.nchannels), oiio.FLOAT)
+        finally:
+            inp.close()
+        if pixels is None:
+            raise ValueError(f"environment map {path!r} could not be decoded: {oiio.geterror()}")
+        img = np.asarray(pixels, np.float32).reshape(spec.height, spec.width, -1)
+        if img.shape[2] == 1:
+            img = np.repeat(img, 3, axis=2)
+        if path.lower().endswith((".png", ".jpg", ".jpeg", ".tif", ".tiff")) and spec.format.basetype in (
+                oiio.UINT8, oiio.UINT16):
+            img = _srgb_to_linear(img).astype(np.float32)
+        return cls(img, name=os.path.basename(path))
+
+    # --- lookups --------------------------------------------------------------------------
+    def to_warp(self, device="cpu") -> wp.array:
+        """The map as a (H,W) wp.vec3 array on `device` (cached per device)."""
+        key = str(device)
+        if key not in self._warp_cache:
+            self._warp_cache[key] = wp.array(self.image, dtype=wp.vec3, device=device)
+        return self._warp_cache[key]
+
+    def lookup(self, dirs: np.ndarray) -> np.ndarray:
+        """Bilinear radiance (...,3) float32 for unit directions (...,3) (numpy, float64 math)."""
+        d = np.asarray(dirs, np.float64)
+        h, w, _ = self.image.shape
+        u = 0.5 + np.arctan2(d[..., 0], -d[..., 2]) / (2 * np.pi)
+        v = np.arccos(np.clip(d[..., 1], -1, 1)) / np.pi
+        x = u * w - 0.5
+        y = np.clip(v * h - 0.5, 0, h - 1)
+        x0 = np.floor(x)
+        y0 = np.floor(y)
+        fx = (x - x0)[..., None]
+        fy = (y - y0)[..., None]
+        x0 = x0.astype(np.int64) % w
+        x1 = (x0 + 1) % w
+        y0 = y0.astype(np.int64)
+        y1 = np.minimum(y0 + 1, h - 1)
+        im = self.image.astype(np.float64)
+        top = im[y0, x0] * (1 - fx) + im[y0, x1] * fx
+        bot = im[y1, x0] * (1 - fx) + im[y1, x1] * fx
+        return (top * (1 - fy) + bot * fy).astype(np.float32)
+
+    def lookup_torch(self, dirs, image=None):
+        """Differentiable bilinear radiance for torch unit directions (...,3) on their device."""
+        import torch
+
+        im = image if image is not None else torch.as_tensor(self.image, device=dirs.device,
+                                                             dtype=dirs.dtype)
+        h, w, _ = im.shape
+        u = 0.5 + torch.atan2(dirs[..., 0], -dirs[..., 2]) / (2 * math.pi)
+        v = torch.acos(dirs[..., 1].clamp(-1 + 1e-7, 1 - 1e-7)) / math.pi
+        x = u * w - 0.5
+        y = (v * h - 0.5).clamp(0, h - 1)
+        x0 = torch.floor(x)
+        y0 = torch.floor(y)
+        fx = (x - x0).unsqueeze(-1)
+        fy = (y - y0).unsqueeze(-1)
+        x0i = torch.remainder(x0.long(), w)
+        x1i = torch.remainder(x0i + 1, w)
+        y0i = y0.long()
+        y1i = (y0i + 1).clamp(max=h - 1)
+        top = im[y0i, x0i] * (1 - fx) + im[y0i, x1i] * fx
+        bot = im[y1i, x0i] * (1 - fx) + im[y1i, x1i] * fx
+        return top * (1 - fy) + bot * fy
+
+
+def equirect_directions(width: int, height: int) -> np.ndarray:
+    """(H,W,3) float64 unit directions of the pixel centres of a width x height equirect map."""
+    u = (np.arange(width) + 0.5) / width
+    v = (np.arange(height) + 0.5) / height
+    phi = (u - 0.5) * 2 * np.pi  # atan2(x, -z)
+    theta = v * np.pi  # acos(y)
+    th, ph = np.meshgrid(theta, phi, indexing="ij")
+    st = np.sin(th)
+    return np.stack([st * np.sin(ph), np.cos(th), -st * np.cos(ph)], axis=-1)
