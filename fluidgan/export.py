@@ -1,0 +1,193 @@
+# Exports a generator (any torch.nn.Module image-to-image network) to TorchScript and ONNX and checks
+# each exported file numerically against the eager model on the same input (fp32, max abs error).
+"""Generator export.
+
+    python -m fluidgan.export ckpt=runs/x/last.ckpt out=runs/export resolution=512
+
+or from Python:
+
+    from fluidgan.export import export_generator
+    report = export_generator(netG, torch.rand(1, 3, 256, 256) * 2 - 1, "runs/export")
+
+ONNX files are checked with onnxruntime when it is installed (extra ``export``), otherwise with
+``onnx.reference.ReferenceEvaluator`` (exact but slow; fine for small inputs).
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+DEFAULT_ATOL = 1e-4
+
+
+class ExportMismatchError(RuntimeError):
+    """An exported model disagrees with the eager model by more than the tolerance."""
+
+
+@dataclass
+class ExportCheck:
+    """Result of comparing one exported file with the eager model on one input."""
+
+    format: str           # "torchscript" | "onnx"
+    path: str
+    max_abs_error: float  # max |exported - eager| over all output elements
+    atol: float
+    evaluator: str        # what ran the exported file
+
+
+def _tmp_path(path: Path, suffix: str = ".tmp") -> Path:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    os.close(fd)
+    return Path(tmp)
+
+
+def _check_example(generator: torch.nn.Module, example: torch.Tensor) -> None:
+    if not isinstance(generator, torch.nn.Module):
+        raise TypeError(f"generator must be a torch.nn.Module, got {type(generator).__name__}")
+    if not isinstance(example, torch.Tensor) or example.ndim != 4:
+        got = tuple(example.shape) if isinstance(example, torch.Tensor) else type(example).__name__
+        raise ValueError(f"example must be a (B,C,H,W) tensor, got {got}")
+    if example.dtype != torch.float32:
+        raise ValueError(f"export is checked in fp32; example dtype is {example.dtype}")
+
+
+@torch.no_grad()
+def _eager(generator: torch.nn.Module, example: torch.Tensor) -> np.ndarray:
+    return generator(example).detach().cpu().numpy()
+
+
+def export_torchscript(generator: torch.nn.Module, example: torch.Tensor, path: str | os.PathLike,
+                       method: str = "trace") -> Path:
+    """Write `generator` (put in eval mode) as TorchScript to `path` (atomic).
+
+    example: (B,C,H,W) float32 on the generator's device, the input used for tracing.
+    method: "trace" (torch.jit.trace, works for every feed-forward generator) or "script".
+    """
+    _check_example(generator, example)
+    if method not in ("trace", "script"):
+        raise ValueError(f"method must be 'trace' or 'script', got {method!r}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    generator = generator.eval()
+    with torch.no_grad():
+        module = torch.jit.trace(generator, example) if method == "trace" else torch.jit.script(generator)
+    tmp = _tmp_path(path)
+    try:
+        torch.jit.save(module, str(tmp))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def export_onnx(generator: torch.nn.Module, example: torch.Tensor, path: str | os.PathLike,
+                opset: int | None = None) -> Path:
+    """Write `generator` (eval mode) as ONNX to `path` (atomic), input "input", output "output".
+
+    The graph has the static shape of `example` (B,C,H,W) float32: export once per resolution.
+    opset: ONNX opset version; None lets torch.onnx choose its default.
+    """
+    _check_example(generator, example)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    generator = generator.eval()
+    tmp = _tmp_path(path, suffix=".onnx")
+    try:
+        kwargs = dict(input_names=["input"], output_names=["output"], dynamo=True, verbose=False,
+                      external_data=False)
+        if opset is not None:
+            kwargs["opset_version"] = int(opset)
+        with torch.no_grad():
+            torch.onnx.export(generator, (example,), str(tmp), **kwargs)
+        import onnx
+
+        onnx.checker.check_model(onnx.load(str(tmp)), full_check=True)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def run_onnx(path: str | os.PathLike, example: torch.Tensor) -> tuple[np.ndarray, str]:
+    """Evaluate the ONNX file at `path` on `example` (CPU, fp32). Returns (output, evaluator name):
+    onnxruntime's CPU provider when installed, else onnx.reference.ReferenceEvaluator."""
+    x = example.detach().cpu().numpy().astype(np.float32)
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        ort = None
+    if ort is not None:
+        sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        name = sess.get_inputs()[0].name
+        return sess.run(None, {name: x})[0], f"onnxruntime {ort.__version__}"
+    import onnx
+    from onnx.reference import ReferenceEvaluator
+
+    model = onnx.load(str(path))
+    ev = ReferenceEvaluator(model)
+    return ev.run(None, {model.graph.input[0].name: x})[0], f"onnx.reference {onnx.__version__}"
+
+
+def check_torchscript(path: str | os.PathLike, generator: torch.nn.Module, example: torch.Tensor,
+                      atol: float = DEFAULT_ATOL) -> ExportCheck:
+    """Load the TorchScript file and compare with the eager `generator` on `example`.
+    Raises ExportMismatchError when max |diff| > atol."""
+    _check_example(generator, example)
+    ref = _eager(generator.eval(), example)
+    loaded = torch.jit.load(str(path), map_location=example.device)
+    with torch.no_grad():
+        got = loaded(example).detach().cpu().numpy()
+    return _verdict("torchscript", path, got, ref, atol, f"torch.jit {torch.__version__}")
+
+
+def check_onnx(path: str | os.PathLike, generator: torch.nn.Module, example: torch.Tensor,
+               atol: float = DEFAULT_ATOL) -> ExportCheck:
+    """Run the ONNX file (see `run_onnx`) and compare with the eager `generator` on `example`.
+    Raises ExportMismatchError when max |diff| > atol."""
+    _check_example(generator, example)
+    ref = _eager(generator.eval(), example)
+    got, evaluator = run_onnx(path, example)
+    return _verdict("onnx", path, got, ref, atol, evaluator)
+
+
+def _verdict(fmt, path, got, ref, atol, evaluator) -> ExportCheck:
+    if got.shape != ref.shape:
+        raise ExportMismatchError(f"{fmt} output shape {got.shape} != eager output shape {ref.shape}")
+    if not np.all(np.isfinite(got)):
+        raise ExportMismatchError(f"{fmt} output has non-finite values ({path})")
+    err = float(np.max(np.abs(got.astype(np.float64) - ref.astype(np.float64))))
+    if err > atol:
+        raise ExportMismatchError(f"{fmt} export {path} differs from the eager model by {err:.3g} "
+                                  f"> atol {atol:.3g}")
+    return ExportCheck(fmt, str(path), err, atol, evaluator)
+
+
+def export_generator(generator: torch.nn.Module, example: torch.Tensor, out_dir: str | os.PathLike,
+                     formats=("torchscript", "onnx"), atol: float = DEFAULT_ATOL,
+                     name: str = "generator") -> list[ExportCheck]:
+    """Export `generator` to each of `formats` under `out_dir` (<name>.pt, <name>.onnx), check each
+    against the eager model on `example` (fp32, raises ExportMismatchError beyond `atol`), and write
+    <name>.export.json with the checks. Returns the checks."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    checks = []
+    for fmt in formats:
+        if fmt == "torchscript":
+            p = export_torchscript(generator, example, out / f"{name}.pt")
+            checks.append(check_torchscript(p, generator, example, atol))
+        elif fmt == "onnx":
+            p = export_onnx(generator, example, out / f"{name}.onnx")
+            checks.append(check_onnx(p, generator, example, atol))
+        else:
+            raise ValueError(f"unknown export format {fmt!r}; expected 'torchscript' or 'onnx'")
+    meta = {"input_shape": list(example.shape), "checks": [asdict(c) for c in checks]}
+    tmp = _tmp_path(out / f"{name}.export.json")
+    tmp.write_text(json.dumps(meta, indent=2))
+    os.replace(tmp, out / f"{name}.export.json")
+    return checks
