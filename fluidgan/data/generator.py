@@ -2,12 +2,15 @@
 # A generator turns a seed into a deterministic sequence of Frames; datagen/ holds the built-ins.
 from __future__ import annotations
 
+from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Iterator, Protocol, runtime_checkable
+from typing import Any, Iterator, Mapping, Protocol, runtime_checkable
 
 from fluidgan.sim.frame import Frame
 
 ENTRY_POINT_GROUP = "fluidgan.generators"
+
+Domain = tuple[tuple[float, float, float], tuple[float, float, float]]
 
 
 @runtime_checkable
@@ -15,28 +18,59 @@ class SceneGenerator(Protocol):
     """What a scene plugin implements.
 
     name: registry name. num_frames: frames per sequence. domain: ((x0,y0,z0),(x1,y1,z1)) metres.
-    frames(seed, device): yields `num_frames` Frames; the same seed gives identical frames.
+    frames(seed, device): yields `num_frames` Frames; the same seed gives identical frames, a
+    different seed a different sequence (where the scene has anything to vary). Frames hold numpy
+    arrays on the host whatever `device` ("cpu" or "cuda:N") the simulation ran on.
     """
 
     name: str
     num_frames: int
 
     @property
-    def domain(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]: ...
+    def domain(self) -> Domain: ...
 
     def frames(self, seed: int = 0, device: str = "cpu") -> Iterator[Frame]: ...
 
 
 class UnknownGenerator(KeyError):
-    pass
+    """No installed scene generator has the requested name."""
+
+    def __str__(self) -> str:  # KeyError quotes its message; keep it readable
+        return str(self.args[0]) if self.args else ""
+
+
+@dataclass(frozen=True)
+class GeneratorEntry:
+    """One registered generator: registry `name`, entry-point `value` ("module:attr") and the
+    distribution that declares it ("" when unknown)."""
+
+    name: str
+    value: str
+    distribution: str
+
+
+def registered_generators() -> list[GeneratorEntry]:
+    """Every entry point in the group, sorted by name. Two distributions declaring the same name
+    raise ValueError naming both, instead of one silently shadowing the other."""
+    out: dict[str, GeneratorEntry] = {}
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        dist = ep.dist.name if getattr(ep, "dist", None) is not None else ""
+        entry = GeneratorEntry(ep.name, ep.value, dist)
+        if ep.name in out and out[ep.name].value != ep.value:
+            raise ValueError(
+                f"scene generator name {ep.name!r} is declared twice: {out[ep.name].value} "
+                f"({out[ep.name].distribution}) and {ep.value} ({dist})")
+        out[ep.name] = entry
+    return [out[k] for k in sorted(out)]
 
 
 def available_generators() -> dict[str, str]:
     """name -> "module:attr" of every installed scene generator."""
-    return {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    return {e.name: e.value for e in registered_generators()}
 
 
 def load_generator_class(name: str):
+    """Import and return the class registered under `name`; UnknownGenerator lists what exists."""
     eps = {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
     if name not in eps:
         raise UnknownGenerator(
@@ -45,6 +79,43 @@ def load_generator_class(name: str):
     return eps[name].load()
 
 
+def check_generator(obj: Any, origin: str) -> SceneGenerator:
+    """Return `obj` if it implements SceneGenerator, else TypeError naming `origin` and the gap."""
+    missing = [a for a in ("name", "num_frames", "domain", "frames") if not hasattr(obj, a)]
+    if missing or not callable(getattr(obj, "frames", None)):
+        raise TypeError(
+            f"{origin} built a {type(obj).__qualname__}, which is not a SceneGenerator "
+            f"(missing: {missing or ['callable frames']})")
+    return obj
+
+
 def create_generator(name: str, **params) -> SceneGenerator:
     """Instantiate the generator registered as `name` with keyword parameters."""
-    return load_generator_class(name)(**params)
+    cls = load_generator_class(name)
+    return check_generator(cls(**params), f"entry point {name!r}")
+
+
+def generator_from_config(cfg: Mapping[str, Any], **overrides) -> SceneGenerator:
+    """Build a generator from a config mapping (dict or OmegaConf DictConfig).
+
+    Either Hydra style, `{"_target_": "datagen.dam_break.DamBreak", **params}`, or registry style,
+    `{"name": "dam_break", **params}`. `overrides` are extra keyword parameters that win over the
+    config (e.g. `num_frames=`). A mapping with neither key raises ValueError.
+    """
+    try:
+        from omegaconf import DictConfig, OmegaConf
+
+        if isinstance(cfg, DictConfig):
+            cfg = OmegaConf.to_container(cfg, resolve=True)
+    except ImportError:  # omegaconf is a hard dependency; plain dicts work without it
+        pass
+    cfg = dict(cfg)
+    if "_target_" in cfg:
+        from hydra.utils import instantiate
+
+        target = cfg["_target_"]
+        return check_generator(instantiate({**cfg, **overrides}), f"_target_ {target!r}")
+    if "name" in cfg:
+        name = cfg.pop("name")
+        return create_generator(name, **{**cfg, **overrides})
+    raise ValueError(f"a scene config needs '_target_' or 'name'; got keys {sorted(cfg)}")
