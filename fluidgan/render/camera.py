@@ -139,6 +139,11 @@ def _spherical(target, distance, azimuth, elevation):
     return np.asarray(target, np.float64) + distance * off
 
 
+def _check_frames(num_frames):
+    if int(num_frames) != num_frames or num_frames < 1:
+        raise ValueError(f"num_frames must be a positive integer, got {num_frames!r}")
+
+
 def _scene_frame(bounds):
     lo, hi = (np.asarray(b, np.float64) for b in bounds)
     centre = 0.5 * (lo + hi)
@@ -152,6 +157,10 @@ def random_camera(bounds, seed: int, width=512, height=512, fov_y=45.0,
     """Camera drawn from `seed` around the box `bounds` ((lo),(hi)): distance in multiples of the
     bounding-sphere radius, azimuth uniform in [0, 360), elevation in degrees, target jittered by
     `target_jitter` x radius. far defaults to reach past the whole box."""
+    if not (0.0 < distance[0] <= distance[1]):
+        raise ValueError(f"distance range must satisfy 0 < lo <= hi (bounding radii), got {distance}")
+    if not (-90.0 < elevation_deg[0] <= elevation_deg[1] < 90.0):
+        raise ValueError(f"elevation_deg range must lie in (-90, 90) with lo <= hi, got {elevation_deg}")
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xCA3E7A]))
     centre, radius = _scene_frame(bounds)
     dist = radius * rng.uniform(*distance)
@@ -166,6 +175,7 @@ def random_camera(bounds, seed: int, width=512, height=512, fov_y=45.0,
 def orbit_path(bounds, num_frames: int, width=512, height=512, distance=1.8, elevation_deg=30.0,
                turns=1.0, fov_y=45.0) -> list[Camera]:
     """Cameras orbiting the scene centre over `num_frames` consecutive frames."""
+    _check_frames(num_frames)
     centre, radius = _scene_frame(bounds)
     cams = []
     for k in range(num_frames):
@@ -179,6 +189,7 @@ def orbit_path(bounds, num_frames: int, width=512, height=512, distance=1.8, ele
 def zoom_path(bounds, num_frames: int, width=512, height=512, near_distance=0.9, far_distance=3.0,
               azimuth_deg=35.0, elevation_deg=25.0, fov_y=45.0) -> list[Camera]:
     """Cameras zooming in from `far_distance` to `near_distance` (bounding radii) and back out."""
+    _check_frames(num_frames)
     centre, radius = _scene_frame(bounds)
     cams = []
     for k in range(num_frames):
