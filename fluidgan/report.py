@@ -1,0 +1,173 @@
+# Report writers for checkpoint comparisons: atomic Markdown/CSV/JSON files, labelled image grids and
+# per-frame metric plots as PNG (matplotlib, Agg), and the git revision of a source tree.
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Iterable, Mapping, Sequence
+
+import numpy as np
+
+
+def write_atomic(path: str | os.PathLike, data: bytes | str) -> Path:
+    """Write `data` to `path` through a temporary file in the same folder and os.replace."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode() if isinstance(data, str) else data)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def _jsonable(x):
+    if isinstance(x, Mapping):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        x = float(x)
+        return x if math.isfinite(x) else ("inf" if x > 0 else "-inf" if x < 0 else "nan")
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    return x
+
+
+def write_json(path, obj) -> Path:
+    """JSON with non-finite floats written as the strings "inf", "-inf", "nan" (strict JSON)."""
+    return write_atomic(path, json.dumps(_jsonable(obj), indent=2, allow_nan=False) + "\n")
+
+
+def write_csv(path, rows: Sequence[Mapping], columns: Sequence[str] | None = None) -> Path:
+    """CSV with a header; `columns` defaults to the keys of the rows in first-seen order."""
+    columns = list(columns) if columns is not None else list(dict.fromkeys(k for r in rows for k in r))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: _fmt_cell(r.get(k, "")) for k in columns})
+    return write_atomic(path, buf.getvalue())
+
+
+def _fmt_cell(v, digits: int = 5):
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return f"{v:.{digits}g}"
+    return v
+
+
+def markdown_table(rows: Sequence[Mapping], columns: Sequence[str], digits: int = 4) -> str:
+    """A GitHub Markdown table of `rows` (dicts) restricted to `columns`."""
+    head = "| " + " | ".join(columns) + " |\n|" + "|".join("---" for _ in columns) + "|\n"
+    body = "".join("| " + " | ".join(str(_fmt_cell(r.get(c, ""), digits)) for c in columns) + " |\n"
+                   for r in rows)
+    return head + body
+
+
+def _mpl():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save_fig(fig, path) -> Path:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=fig.dpi)
+    _mpl().close(fig)
+    return write_atomic(path, buf.getvalue())
+
+
+def image_grid(images: Sequence[Sequence[np.ndarray]], path, col_labels: Sequence[str] = (),
+               row_labels: Sequence[str] = (), cell_inches: float = 1.8) -> Path:
+    """Save a labelled grid PNG. images[r][c]: (H,W,3) or (H,W) float display values in [0,1]
+    (values outside raise: nothing is clamped silently)."""
+    if not images or not images[0]:
+        raise ValueError("image_grid needs at least one row and one column")
+    n_rows, n_cols = len(images), len(images[0])
+    if any(len(r) != n_cols for r in images):
+        raise ValueError(f"every row needs {n_cols} images, got {[len(r) for r in images]}")
+    plt = _mpl()
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(cell_inches * n_cols, cell_inches * n_rows),
+                             squeeze=False, dpi=100)
+    for r, row in enumerate(images):
+        for c, im in enumerate(row):
+            a = np.asarray(im, np.float32)
+            if a.size and (np.nanmin(a) < -1e-6 or np.nanmax(a) > 1 + 1e-6 or not np.isfinite(a).all()):
+                raise ValueError(f"grid image [{r}][{c}] must be finite in [0,1], got range "
+                                 f"[{np.nanmin(a):.3g}, {np.nanmax(a):.3g}]")
+            ax = axes[r][c]
+            ax.imshow(np.clip(a, 0, 1), cmap="gray" if a.ndim == 2 else None, vmin=0, vmax=1,
+                      interpolation="nearest")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if r == 0 and c < len(col_labels):
+                ax.set_title(col_labels[c], fontsize=7)
+            if c == 0 and r < len(row_labels):
+                ax.set_ylabel(row_labels[r], fontsize=7)
+    fig.tight_layout()
+    return _save_fig(fig, path)
+
+
+def metric_plot(series: Mapping[str, Mapping[str, Sequence[float]]], path, title: str = "") -> Path:
+    """Per-frame metric curves PNG: one panel per metric, one line per method.
+    series[method][metric] = values per frame (inf values are drawn at the panel's finite maximum)."""
+    metrics = list(dict.fromkeys(m for s in series.values() for m in s))
+    if not metrics:
+        raise ValueError("metric_plot needs at least one metric")
+    plt = _mpl()
+    fig, axes = plt.subplots(1, len(metrics), figsize=(3.6 * len(metrics), 2.8), squeeze=False, dpi=100)
+    for ax, metric in zip(axes[0], metrics):
+        finite = [v for s in series.values() for v in s.get(metric, []) if math.isfinite(v)]
+        top = max(finite) if finite else 1.0
+        for method, s in series.items():
+            if metric in s:
+                v = np.asarray(s[metric], np.float64)
+                ax.plot(np.arange(len(v)), np.where(np.isfinite(v), v, top), label=method, lw=1)
+        ax.set_title(metric, fontsize=8)
+        ax.set_xlabel("frame", fontsize=7)
+        ax.tick_params(labelsize=6)
+    axes[0][-1].legend(fontsize=5, loc="best")
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    return _save_fig(fig, path)
+
+
+def git_revision(cwd: str | os.PathLike | None = None) -> str:
+    """`git rev-parse HEAD` of the tree at `cwd` (default: this package's folder), with "+dirty"
+    when tracked files differ from HEAD; "unknown" when git or the repository is unavailable."""
+    cwd = str(cwd or Path(__file__).resolve().parent)
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True,
+                             timeout=10)
+        if rev.returncode != 0:
+            return "unknown"
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--"], cwd=cwd, capture_output=True,
+                               timeout=10)
+        return rev.stdout.strip() + ("+dirty" if dirty.returncode == 1 else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def format_markdown_report(title: str, sections: Iterable[tuple[str, str]]) -> str:
+    """'# title' followed by '## heading' + body for each (heading, body)."""
+    return f"# {title}\n\n" + "".join(f"## {h}\n\n{b.rstrip()}\n\n" for h, b in sections)
