@@ -215,7 +215,9 @@ def render_impostors(positions, camera: Camera, support_radius: float, iso_level
     bit-identical) or "gold" (Cerisano's float gold noise, the paper's choice; tan() may round
     differently per device). The nearest kept fragment wins; exact depth ties go to the lowest
     particle id, so the image is deterministic. Particles before near, past far or off screen are
-    culled before any pixel work, and so are spheres that contain the eye. seed: integer in [0, 2^32). device: warp device ("cpu", "cuda:0").
+    culled before any pixel work, and so are spheres that contain the eye.
+    seed: integer in [0, 2^32). device: warp device ("cpu", "cuda:0"); the work runs there and the
+    result is copied to the host.
     Returns an ImpostorImage (numpy fields on the host; depth +inf where empty).
     """
     if hash not in HASH_IDS:
