@@ -1,0 +1,225 @@
+# Real-time rendering pass (paper sec. 3.5): particles + camera -> stochastic impostor (warp) ->
+# A-to-B generator (fp16/bf16, channels_last, CUDA graphs on CUDA) -> shading pass for normals nets.
+"""Real-time fluid rendering with a trained generator.
+
+    from fluidgan.realtime import RealtimeRenderer
+    rr = RealtimeRenderer.from_checkpoint("runs/x/last.ckpt", device="cuda:0", precision="bf16")
+    image = rr.render(positions, camera, support_radius=0.04)   # (H,W,3) float32 sRGB on device
+
+Only the A-to-B generator is loaded from a checkpoint (no discriminators, no B-to-A generator).
+On CUDA the generator runs from a captured CUDA graph per input shape; on CPU it runs eagerly.
+The network sees the impostor encoding mapped from [0,1] to [-1,1] and its tanh output is mapped
+back to [0,1], exactly as in training (`to_network` / `from_network`).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from fluidgan.render.camera import Camera
+
+PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}
+TARGETS = ("normals", "raytrace")
+
+
+def to_network(encoded01: torch.Tensor) -> torch.Tensor:
+    """[0,1] image -> [-1,1] network input (the training-time mapping)."""
+    return encoded01 * 2.0 - 1.0
+
+
+def from_network(out: torch.Tensor) -> torch.Tensor:
+    """[-1,1] network output -> [0,1] image (the training-time mapping)."""
+    return (out + 1.0) * 0.5
+
+
+def encode_on_device(depth: torch.Tensor, normal: torch.Tensor, mask: torch.Tensor, near: float,
+                     far: float) -> torch.Tensor:
+    """Normals/depth encoding on the tensors' device, operation for operation the same as
+    `fluidgan.render.encoding.encode_normals_depth` (R, G in float32, B in float64), so CPU and
+    device images are bit-identical. depth (H,W) float32 m, normal (H,W,3) float32, mask (H,W) bool
+    -> (1,3,H,W) float32 in [0,1]."""
+    n = normal.to(torch.float32)
+    r = torch.where(mask, (n[..., 0] + 1.0) * 0.5, 0.0)
+    g = torch.where(mask, (n[..., 1] + 1.0) * 0.5, 0.0)
+    z = torch.where(mask, depth.to(torch.float64), float(far))
+    b = torch.where(mask, 1.0 - (z - near) / (far - near), 0.0).to(torch.float32)
+    return torch.stack([r, g, b], 0)[None]
+
+
+class _GraphedNetwork:
+    """Runs `net` on fixed-shape inputs from CUDA graphs captured on first use of each shape."""
+
+    def __init__(self, net: nn.Module, dtype: torch.dtype, channels_last: bool, warmup: int = 3):
+        self.net, self.dtype, self.channels_last, self.warmup = net, dtype, channels_last, warmup
+        self.graphs: dict[tuple, tuple[torch.cuda.CUDAGraph, torch.Tensor, torch.Tensor]] = {}
+
+    def _capture(self, x: torch.Tensor):
+        fmt = torch.channels_last if self.channels_last else torch.contiguous_format
+        static_in = torch.empty(x.shape, dtype=self.dtype, device=x.device).contiguous(memory_format=fmt)
+        static_in.copy_(x)
+        side = torch.cuda.Stream(device=x.device)
+        side.wait_stream(torch.cuda.current_stream(x.device))
+        with torch.cuda.stream(side), torch.no_grad():
+            for _ in range(self.warmup):
+                self.net(static_in)
+        torch.cuda.current_stream(x.device).wait_stream(side)
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph), torch.no_grad():
+            static_out = self.net(static_in)
+        return graph, static_in, static_out
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        key = (tuple(x.shape), x.device)
+        if key not in self.graphs:
+            self.graphs[key] = self._capture(x)
+        graph, static_in, static_out = self.graphs[key]
+        static_in.copy_(x)
+        graph.replay()
+        return static_out
+
+
+@dataclass
+class RendererInfo:
+    """What the renderer knows about its generator: target kind and where it came from."""
+
+    target: str
+    model: str = "unknown"       # "pix2pix" | "cyclegan" | ...
+    checkpoint: str = ""
+    parameters: int = 0
+
+
+class RealtimeRenderer:
+    """Impostor -> generator -> (shading) pipeline on one device.
+
+    generator: an nn.Module mapping (B,3,H,W) [-1,1] to (B,3,H,W) [-1,1] (the A-to-B generator).
+    target: "normals" (output is a normals/depth encoding; shaded with `fluidgan.render.shading`)
+    or "raytrace" (output is display sRGB). device: torch device string ("cpu", "cuda:0").
+    precision: "fp32" | "bf16" | "fp16" (weights and activations in that dtype; output back in fp32).
+    channels_last: NHWC memory format for the convolutions. cuda_graphs: capture one CUDA graph per
+    input shape (CUDA only; ignored on CPU). support_radius, iso_level, discard_probability, seed:
+    impostor settings (metres; see `fluidgan.render.render_impostors`). environment, shading:
+    passed to `fluidgan.render.shading.shade` for normals networks.
+    """
+
+    def __init__(self, generator: nn.Module, target: str, device: str = "cpu",
+                 precision: str = "fp32", channels_last: bool = True, cuda_graphs: bool = True,
+                 support_radius: float | None = None, iso_level: float = 0.5,
+                 discard_probability: float = 0.5, seed: int = 0, environment=None, shading=None,
+                 info: RendererInfo | None = None):
+        if target not in TARGETS:
+            raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
+        self.device = torch.device(device)
+        if precision == "fp16" and self.device.type == "cpu":
+            raise ValueError("precision 'fp16' needs a CUDA device; use 'fp32' or 'bf16' on CPU")
+        self.target, self.precision, self.dtype = target, precision, PRECISIONS[precision]
+        self.channels_last = bool(channels_last)
+        self.use_graphs = bool(cuda_graphs) and self.device.type == "cuda"
+        self.support_radius, self.iso_level = support_radius, iso_level
+        self.discard_probability, self.seed = discard_probability, seed
+        self.environment, self.shading = environment, shading
+        net = generator.eval().requires_grad_(False).to(self.device, self.dtype)
+        if self.channels_last:
+            net = net.to(memory_format=torch.channels_last)
+        self.net = net
+        self.info = info or RendererInfo(target=target)
+        self.info.parameters = sum(p.numel() for p in net.parameters())
+        self._graphed = _GraphedNetwork(net, self.dtype, self.channels_last) if self.use_graphs else None
+
+    @classmethod
+    def from_checkpoint(cls, path, device: str = "cpu", precision: str = "bf16",
+                        channels_last: bool = True, cuda_graphs: bool = True, **kwargs) -> "RealtimeRenderer":
+        """Load only the A-to-B generator of a Pix2Pix or CycleGAN checkpoint (see
+        `fluidgan.checkpoints.load_generator`); the target kind comes from the checkpoint's config.
+        kwargs go to the constructor (support_radius, discard_probability, environment, ...)."""
+        from fluidgan.checkpoints import load_generator
+
+        loaded = load_generator(path, map_location="cpu")
+        info = RendererInfo(target=loaded.target, model=loaded.model, checkpoint=str(path))
+        kwargs.setdefault("discard_probability", loaded.discard_probability)
+        return cls(loaded.generator, loaded.target, device, precision, channels_last, cuda_graphs,
+                   info=info, **kwargs)
+
+    # --- stages -------------------------------------------------------------------------------
+    def impostor(self, positions, camera: Camera, support_radius: float | None = None):
+        """Stochastic impostor of `positions` (N,3) float32 metres seen by `camera`:
+        ((1,3,H,W) float32 encoding in [0,1] on the renderer's device, (1,1,H,W) bool mask)."""
+        from fluidgan.render import render_impostors
+
+        r = support_radius if support_radius is not None else self.support_radius
+        if r is None:
+            raise ValueError("support_radius is needed (pass it to render() or the constructor)")
+        wp_device = "cpu" if self.device.type == "cpu" else f"cuda:{self.device.index or 0}"
+        img = render_impostors(positions, camera, support_radius=r, iso_level=self.iso_level,
+                               discard_probability=self.discard_probability, seed=self.seed,
+                               device=wp_device)
+        dev = self.device
+        depth = torch.from_numpy(np.ascontiguousarray(img.depth)).to(dev, non_blocking=True)
+        normal = torch.from_numpy(np.ascontiguousarray(img.normal)).to(dev, non_blocking=True)
+        mask = torch.from_numpy(np.ascontiguousarray(img.mask)).to(dev, non_blocking=True)
+        return encode_on_device(depth, normal, mask, camera.near, camera.far), mask[None, None]
+
+    @torch.no_grad()
+    def network_only(self, x: torch.Tensor) -> torch.Tensor:
+        """Generator pass: (B,3,H,W) network-range input [-1,1] (any float dtype, any device) ->
+        (B,3,H,W) float32 [-1,1] on the renderer's device. With CUDA graphs the result is a fresh
+        tensor (the graph's output buffer is copied)."""
+        if x.ndim != 4 or x.shape[1] != 3:
+            raise ValueError(f"network input must be (B,3,H,W), got {tuple(x.shape)}")
+        x = x.to(self.device, self.dtype, non_blocking=True)
+        if self._graphed is not None:
+            return self._graphed(x).to(torch.float32, copy=True)
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        return self.net(x).to(torch.float32)
+
+    def postprocess(self, out01: torch.Tensor, camera: Camera) -> torch.Tensor:
+        """[0,1] network image (B,3,H,W) -> display sRGB (B,3,H,W): shading for normals networks
+        (coverage from the output itself, as `shade` derives it), identity for raytrace networks."""
+        if self.target == "raytrace":
+            return out01
+        from fluidgan.render.shading import shade
+
+        return shade(out01, None, camera, environment=self.environment, settings=self.shading)
+
+    @torch.no_grad()
+    def render(self, positions, camera: Camera, support_radius: float | None = None) -> torch.Tensor:
+        """Particles (N,3) float32 world metres + camera -> (H,W,3) float32 display sRGB in [0,1]
+        on the renderer's device."""
+        enc, _ = self.impostor(positions, camera, support_radius)
+        out = from_network(self.network_only(to_network(enc)))
+        return self.postprocess(out, camera)[0].permute(1, 2, 0)
+
+    # --- timing ---------------------------------------------------------------------------------
+    def time_network(self, height: int, width: int, repeats: int = 20, warmup: int = 3) -> float:
+        """Median seconds of one generator pass on a (1,3,height,width) input (device-synchronised)."""
+        x = torch.rand(1, 3, height, width, device=self.device) * 2 - 1
+        return _median_time(lambda: self.network_only(x), self.device, repeats, warmup)
+
+    def time_render(self, positions, camera: Camera, support_radius: float | None = None,
+                    repeats: int = 10, warmup: int = 2) -> float:
+        """Median seconds of one end-to-end `render` (impostor + network + shading)."""
+        return _median_time(lambda: self.render(positions, camera, support_radius), self.device,
+                            repeats, warmup)
+
+
+def _median_time(fn, device: torch.device, repeats: int, warmup: int) -> float:
+    def sync():
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+
+    for _ in range(warmup):
+        fn()
+    sync()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        sync()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))

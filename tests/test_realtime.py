@@ -1,0 +1,75 @@
+# The real-time pipeline reproduces the training-time path (impostor encoding -> [-1,1] -> generator
+# -> [0,1] -> shading for normals nets) on the same input, in fp32 on CPU.
+import numpy as np
+import pytest
+import torch
+
+from fluidgan.models.networks import ResnetGenerator, UnetGenerator
+from fluidgan.realtime import RealtimeRenderer
+from fluidgan.render import Camera, render_impostors
+from fluidgan.render.shading import shade
+
+R = 0.08
+
+
+def _scene():
+    rng = np.random.default_rng(0)
+    pos = rng.uniform((0.2, 0.0, 0.2), (0.8, 0.5, 0.8), (400, 3)).astype(np.float32)
+    cam = Camera.look_at((1.8, 1.0, 1.8), (0.5, 0.25, 0.5), width=32, height=32, near=0.05, far=5.0)
+    return pos, cam
+
+
+def _reference(gen, pos, cam, target, seed=0):
+    """Training-time path, written out independently: numpy encoding of the impostor as the dataset
+    stores it, HWC -> CHW, [0,1] -> [-1,1], eager generator, [-1,1] -> [0,1], shading."""
+    img = render_impostors(pos, cam, support_radius=R, discard_probability=0.5, seed=seed)
+    x = torch.from_numpy(img.encoded).permute(2, 0, 1)[None] * 2 - 1
+    with torch.no_grad():
+        y = (gen.eval()(x) + 1) / 2
+    if target == "normals":
+        y = shade(y, None, cam)
+    return y[0].permute(1, 2, 0)
+
+
+@pytest.mark.parametrize("channels_last,tol", [(False, 1e-6), (True, 1e-5)])
+@pytest.mark.parametrize("target", ["raytrace", "normals"])
+@pytest.mark.parametrize("kind", ["resnet", "unet"])
+def test_matches_training_path_fp32(target, kind, channels_last, tol):
+    # NCHW runs the very same kernels as training (1e-6 is float32 round-off headroom); NHWC picks
+    # other convolution kernels whose float32 sums round differently, and the specular lobe
+    # (exponent 200) of the shading amplifies that round-off a few times
+    torch.manual_seed(0)
+    gen = (ResnetGenerator(ngf=4, n_blocks=1) if kind == "resnet" else
+           UnetGenerator(num_downs=5, ngf=4))
+    pos, cam = _scene()
+    ref = _reference(gen, pos, cam, target)
+    rr = RealtimeRenderer(gen, target, device="cpu", precision="fp32", channels_last=channels_last,
+                          support_radius=R, discard_probability=0.5, seed=0)
+    got = rr.render(pos, cam)
+    assert got.shape == (32, 32, 3) and got.dtype == torch.float32
+    assert (got - ref).abs().max().item() <= tol
+    assert ref.std() > 1e-3  # the comparison is not between two constant images
+
+
+def test_bf16_runs_in_bf16_and_stays_close():
+    torch.manual_seed(0)
+    gen = ResnetGenerator(ngf=4, n_blocks=1)
+    pos, cam = _scene()
+    ref = _reference(gen, pos, cam, "raytrace")
+    rr = RealtimeRenderer(gen, "raytrace", precision="bf16", support_radius=R)
+    assert next(rr.net.parameters()).dtype == torch.bfloat16
+    err = (rr.render(pos, cam) - ref).abs().max().item()
+    assert 0 < err < 0.05, err  # bf16 has an 8-bit mantissa: differs, but not by much
+
+
+def test_bad_settings():
+    gen = ResnetGenerator(ngf=4, n_blocks=1)
+    with pytest.raises(ValueError, match="target must be"):
+        RealtimeRenderer(gen, "depth")
+    with pytest.raises(ValueError, match="precision must be"):
+        RealtimeRenderer(gen, "raytrace", precision="int8")
+    with pytest.raises(ValueError, match="fp16' needs a CUDA"):
+        RealtimeRenderer(gen, "raytrace", precision="fp16")
+    pos, cam = _scene()
+    with pytest.raises(ValueError, match="support_radius"):
+        RealtimeRenderer(gen, "raytrace").render(pos, cam)
