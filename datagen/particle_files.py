@@ -52,15 +52,16 @@ def _read_ply(path: str) -> dict[str, np.ndarray]:
     geom = trimesh.load(path, process=False)
     out = {"positions": np.asarray(geom.vertices)}
     raw = getattr(geom, "metadata", {}).get("_ply_raw", {}).get("vertex", {}).get("data")
-    if raw is not None and raw.dtype.names:
-        names = set(raw.dtype.names)
+    # binary PLY: a structured array; ASCII PLY: a dict of per-property arrays
+    names = set(raw.dtype.names or ()) if hasattr(raw, "dtype") else set(raw or ())
+    if names:
         for keys in (("vx", "vy", "vz"), ("velocity_x", "velocity_y", "velocity_z"), ("u", "v", "w")):
             if names.issuperset(keys):
-                out["velocities"] = np.stack([raw[k] for k in keys], axis=1)
+                out["velocities"] = np.stack([np.ravel(raw[k]) for k in keys], axis=1)
                 break
         for key in ("density", "rho"):
             if key in names:
-                out["densities"] = np.asarray(raw[key])
+                out["densities"] = np.ravel(raw[key])
                 break
     return out
 

@@ -1,0 +1,116 @@
+# Shared base of the simulated scene plugins: parameter checks, seed -> Scene, warm-up, frame relabelling.
+# A subclass only says how a numpy Generator (from the seed) lays out fluids and meshes in a Scene.
+from __future__ import annotations
+
+import math
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+
+from fluidgan.sim.frame import Frame
+
+
+def as_domain(domain) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """((x0,y0,z0),(x1,y1,z1)) as float tuples; ValueError unless both corners are 3-vectors, lo < hi."""
+    try:
+        lo, hi = (tuple(float(x) for x in b) for b in domain)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"domain must be ((x0,y0,z0),(x1,y1,z1)), got {domain!r}") from err
+    if len(lo) != 3 or len(hi) != 3 or not all(a < b for a, b in zip(lo, hi)):
+        raise ValueError(f"domain must be ((x0,y0,z0),(x1,y1,z1)) with lo < hi, got {domain!r}")
+    return lo, hi
+
+
+def as_range(value, name: str, lo: float = -math.inf, hi: float = math.inf) -> tuple[float, float]:
+    """A (min, max) pair with lo <= min <= max <= hi; ValueError naming `name` otherwise."""
+    try:
+        a, b = (float(v) for v in value)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be a (min, max) pair, got {value!r}") from err
+    if not lo <= a <= b <= hi:
+        raise ValueError(f"{name} must satisfy {lo} <= min <= max <= {hi}, got {value!r}")
+    return a, b
+
+
+def positive(value, name: str) -> float:
+    value = float(value)
+    if not (value > 0 and math.isfinite(value)):
+        raise ValueError(f"{name} must be a finite number > 0, got {value}")
+    return value
+
+
+class SimulatedScene:
+    """Base class: a seed-parametrised fluid Scene simulated with fluidgan.sim.simulate.
+
+    Subclasses set `name` and implement `build_scene(rng) -> fluidgan.sim.Scene`; everything the
+    seed varies must be drawn from `rng` (a numpy Generator seeded with the sequence seed).
+    """
+
+    name = "simulated"
+
+    def __init__(self, domain, spacing: float, fps: float, num_frames: int, warmup: float = 0.0,
+                 support_radius: float | None = None, settings: Mapping[str, Any] | None = None):
+        self._domain = as_domain(domain)
+        self.spacing = positive(spacing, "spacing (m)")
+        self.fps = positive(fps, "fps")
+        if isinstance(num_frames, bool) or int(num_frames) != num_frames or num_frames < 1:
+            raise ValueError(f"num_frames must be an integer >= 1, got {num_frames!r}")
+        self.num_frames = int(num_frames)
+        warmup = float(warmup)
+        if not (warmup >= 0 and math.isfinite(warmup)):
+            raise ValueError(f"warmup must be >= 0 s, got {warmup}")
+        self.warmup_frames = int(round(warmup * self.fps))   # warm-up in whole output frames
+        self.warmup = self.warmup_frames / self.fps
+        self.support_radius = None if support_radius is None else positive(support_radius, "support_radius (m)")
+        self.settings = dict(settings or {})
+        extent = np.subtract(self._domain[1], self._domain[0])
+        if extent.min() < 4 * self.spacing:
+            raise ValueError(f"domain extent {tuple(extent)} m is under 4 particle spacings ({self.spacing} m)")
+
+    @property
+    def domain(self):
+        """((x0,y0,z0),(x1,y1,z1)) in metres: the simulation box (its walls are the boundary)."""
+        return self._domain
+
+    @property
+    def duration(self) -> float:
+        """Simulated seconds per sequence: warm-up plus the emitted frames."""
+        return (self.warmup_frames + self.num_frames) / self.fps
+
+    def build_scene(self, rng: np.random.Generator):
+        raise NotImplementedError
+
+    def solver_settings(self):
+        from fluidgan.sim import SolverSettings
+
+        return SolverSettings(**self.settings)
+
+    def scene(self, seed: int = 0):
+        """The fluidgan.sim.Scene of sequence `seed` (deterministic in the seed)."""
+        return self.build_scene(np.random.default_rng(int(seed)))
+
+    def frames(self, seed: int = 0, device: str = "cpu") -> Iterator[Frame]:
+        """Simulate sequence `seed` on `device` and yield `num_frames` host-side Frames.
+
+        The first `warmup` seconds are simulated but not emitted; emitted frames are re-indexed
+        0..num_frames-1 and keep their simulation time. Solver errors (SimulationDiverged,
+        SceneError) propagate unchanged."""
+        from fluidgan.sim import simulate
+
+        scene = self.scene(seed)
+        emitted = 0
+        skip_before = self.warmup - 0.5 / self.fps
+        for frame in simulate(scene, duration=self.duration, fps=self.fps, device=device, seed=int(seed)):
+            if frame.time < skip_before:
+                continue
+            frame.index = emitted
+            frame.scene = self.name
+            frame.seed = int(seed)
+            if self.support_radius is not None:
+                frame.support_radius = self.support_radius
+            yield frame
+            emitted += 1
+            if emitted == self.num_frames:
+                return
+        raise RuntimeError(f"{self.name}: the simulator stopped after {emitted} of {self.num_frames} "
+                           f"frames (duration {self.duration} s at {self.fps} fps)")
