@@ -60,8 +60,7 @@ class DamBreak(SimulatedScene):
         return block_lo, block_lo + size
 
     def build_scene(self, rng: np.random.Generator):
-        from fluidgan.sim import FluidBox, Scene
+        from fluidgan.sim import FluidBox
 
         block_lo, block_hi = self.block(rng)
-        return Scene(domain=self.domain, fluids=[FluidBox(tuple(block_lo), tuple(block_hi))],
-                     spacing=self.spacing, meshes=[], settings=self.solver_settings())
+        return self.make_scene([FluidBox(tuple(map(float, block_lo)), tuple(map(float, block_hi)))])

@@ -80,10 +80,13 @@ class SimulatedScene:
     def build_scene(self, rng: np.random.Generator):
         raise NotImplementedError
 
-    def solver_settings(self):
-        from fluidgan.sim import SolverSettings
+    def make_scene(self, fluids: list, meshes: list | None = None):
+        """A fluidgan.sim.Scene in this generator's domain, spacing, settings and metaball radius."""
+        from fluidgan.sim import Scene, SolverSettings
 
-        return SolverSettings(**self.settings)
+        return Scene(domain=self.domain, fluids=fluids, spacing=self.spacing, meshes=list(meshes or []),
+                     settings=SolverSettings(**self.settings), metaball_radius=self.support_radius,
+                     name=self.name)
 
     def scene(self, seed: int = 0):
         """The fluidgan.sim.Scene of sequence `seed` (deterministic in the seed)."""
@@ -106,8 +109,6 @@ class SimulatedScene:
             frame.index = emitted
             frame.scene = self.name
             frame.seed = int(seed)
-            if self.support_radius is not None:
-                frame.support_radius = self.support_radius
             yield frame
             emitted += 1
             if emitted == self.num_frames:

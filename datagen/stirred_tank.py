@@ -107,12 +107,11 @@ class StirredTank(SimulatedScene):
         return times, translations, rotations, fill
 
     def build_scene(self, rng: np.random.Generator):
-        from fluidgan.sim import FluidBox, MeshBody, RigidAnimation, Scene
+        from fluidgan.sim import FluidBox, MeshBody, RigidAnimation
 
         times, translations, rotations, fill = self.paddle_path(rng)
         lo, hi = self.domain
-        pool = FluidBox(tuple(lo), (hi[0], lo[1] + fill, hi[2]))
+        pool = FluidBox(tuple(lo), (hi[0], float(lo[1] + fill), hi[2]))
         paddle = MeshBody(self.paddle, animation=RigidAnimation(times, translations, rotations),
                           closed=True, name="paddle")
-        return Scene(domain=self.domain, fluids=[pool], spacing=self.spacing, meshes=[paddle],
-                     settings=self.solver_settings())
+        return self.make_scene([pool], [paddle])

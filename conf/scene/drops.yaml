@@ -9,6 +9,7 @@ num_drops: 2
 radius_range: [0.07, 0.1]
 height_range: [0.55, 0.85]
 fill_range: [0.15, 0.25]
+speed_range: [0.0, 0.5]
 max_tries: 1000
 support_radius: null
 settings: null
