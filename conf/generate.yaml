@@ -1,0 +1,32 @@
+# python -m fluidgan.generate scene=<name> target=<normals|raytrace> num_sequences=... [shard=i num_shards=n]
+# Fills the content-addressed pair cache that conf/data/fluid*.yaml (mode: cached) reads.
+defaults:
+  - scene: dam_break
+  - target: normals
+  - _self_
+
+seed: 0                   # base seed: sequence s has seed  seed + first_sequence + s
+first_sequence: 0
+num_sequences: 4
+frames_per_sequence: 10
+cameras_per_frame: 2
+resolution: 512           # int or [width, height]
+input:
+  discard_probability: 0.5
+camera: {}                # keyword arguments of fluidgan.render.random_camera (distance, elevation_deg, ...)
+shard: 0
+num_shards: 1
+device: cpu               # simulation and rendering device: cpu | cuda:0
+cache_dir: cache          # cache root (relative to the working directory); one sub-folder per config hash
+verify: true              # re-check checksums of present samples, repair corrupt ones
+progress: true
+renderers: null           # _target_ of an alternative renderer object (tests); null = fluidgan.render
+
+hydra:
+  run:
+    dir: outputs/generate/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/generate/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: shard${shard}
+  job:
+    chdir: false

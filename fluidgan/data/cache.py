@@ -1,0 +1,271 @@
+# Durable, content-addressed pair cache: <root>/<hash of scene+pair config>/ holds config.json, one
+# deterministic .npz per sample written atomically, and append-only manifest logs with sha256 checksums.
+"""Layout of one cache directory::
+
+    <root>/<hash>/config.json              canonical config the hash was taken of (refused if different)
+    <root>/<hash>/samples/<key>.npz        one sample: input, target, masks, [radiance], meta (JSON)
+    <root>/<hash>/manifest/<writer>.jsonl  one line per written sample: key, file, sha256, bytes
+
+Sample format: an .npz (zip of .npy, DEFLATE) written by `encode_sample` with fixed zip timestamps,
+so equal arrays give equal bytes (the manifest checksum is a content hash) and float32 survives
+exactly (the cached sample equals the one rendered on the fly, bit for bit). One file per sample
+means one atomic rename per sample (a multi-file EXR sample could be half-written), and readers need
+numpy only, not OpenImageIO, inside DataLoader workers. Use `export_exr` to look at samples.
+
+Manifest: append-only logs, one per writer (generate shard), replayed on open. A sample is renamed
+into place before its line is appended with one write(); a kill -9 leaves at most a truncated last
+line, which replay drops (that sample is then regenerated and gets identical bytes). Rewriting one
+manifest.json per sample would cost O(n) per sample and race between concurrent shards.
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from fluidgan.data.pairs import Pair, canonical_json, config_hash
+
+_ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+
+
+class CacheError(RuntimeError):
+    pass
+
+
+class CacheConfigMismatch(CacheError):
+    pass
+
+
+class CorruptSample(CacheError):
+    def __init__(self, key: str, path: Path, reason: str):
+        super().__init__(f"cached sample {key} at {path} is corrupt: {reason}")
+        self.key, self.path, self.reason = key, path, reason
+
+
+class MissingSample(CacheError, KeyError):
+    def __str__(self):
+        return str(self.args[0])
+
+
+def config_diff(cached: Any, requested: Any, prefix: str = "") -> list[str]:
+    """Human-readable differences `path: cache=... requested=...` between two JSON-like configs."""
+    if isinstance(cached, dict) and isinstance(requested, dict):
+        out = []
+        for k in sorted(set(cached) | set(requested)):
+            p = f"{prefix}.{k}" if prefix else str(k)
+            if k not in cached:
+                out.append(f"{p}: cache=<absent> requested={requested[k]!r}")
+            elif k not in requested:
+                out.append(f"{p}: cache={cached[k]!r} requested=<absent>")
+            else:
+                out.extend(config_diff(cached[k], requested[k], p))
+        return out
+    return [] if cached == requested else [f"{prefix or '<root>'}: cache={cached!r} requested={requested!r}"]
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write `data` to a temporary file next to `path`, fsync, then os.replace onto `path`."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def encode_sample(pair: Pair, compresslevel: int = 1) -> bytes:
+    """Serialize a Pair to deterministic .npz bytes (same arrays and meta -> same bytes)."""
+    buf = io.BytesIO()
+    arrays = dict(pair.arrays())
+    arrays["meta"] = np.frombuffer(canonical_json(pair.meta).encode(), dtype=np.uint8)
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as z:
+        for name in sorted(arrays):
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_DATE)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            with z.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.ascontiguousarray(arrays[name]), allow_pickle=False)
+    return buf.getvalue()
+
+
+def decode_sample(data: bytes) -> Pair:
+    """Inverse of `encode_sample`."""
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        a = {k: z[k] for k in z.files}
+    meta = json.loads(bytes(a.pop("meta")).decode())
+    return Pair(a["input"], a["target"], a["mask"], a["input_mask"], meta, a.get("radiance"))
+
+
+def _replay(log: Path) -> tuple[list[dict], int]:
+    """Entries of one manifest log and the number of unreadable (truncated) lines dropped."""
+    entries, dropped = [], 0
+    raw = log.read_bytes()
+    for line in raw.split(b"\n"):
+        if not line.strip():
+            continue
+        try:
+            e = json.loads(line)
+            if not {"key", "file", "sha256", "bytes"} <= set(e):
+                raise ValueError
+        except ValueError:
+            dropped += 1
+            continue
+        entries.append(e)
+    return entries, dropped
+
+
+class PairCache:
+    """A content-addressed store of rendered pairs for one config.
+
+    root: cache root (a directory of hash-named caches) or an existing cache directory (one that
+    holds config.json), which is then checked against `config`. config: JSON-able dict of everything
+    that fixes sample contents (scene, pair settings). Raises CacheConfigMismatch, with the differing
+    keys, when the directory was built for another config. Safe for concurrent writers that write
+    disjoint keys under distinct `writer` names.
+    """
+
+    def __init__(self, root, config: dict, create: bool = True):
+        self.config = json.loads(canonical_json(config))
+        self.hash = config_hash(self.config)
+        root = Path(root)
+        self.path = root if (root / "config.json").is_file() else root / self.hash
+        cfg_file = self.path / "config.json"
+        if cfg_file.is_file():
+            stored = json.loads(cfg_file.read_text())
+            if stored != self.config:
+                diff = "\n  ".join(config_diff(stored, self.config))
+                raise CacheConfigMismatch(
+                    f"cache {self.path} was built for another config (hash "
+                    f"{config_hash(stored)}, requested {self.hash}); differences:\n  {diff}")
+        elif create:
+            (self.path / "samples").mkdir(parents=True, exist_ok=True)
+            (self.path / "manifest").mkdir(exist_ok=True)
+            atomic_write_bytes(cfg_file, (json.dumps(self.config, indent=2, sort_keys=True) + "\n").encode())
+        else:
+            raise CacheError(f"no cache for config {self.hash} under {root}")
+        self._manifest: dict[str, dict] | None = None
+        self.dropped_lines = 0
+        self.duplicate_entries = 0
+        self._opened_logs: set[str] = set()
+
+    # --- manifest ---------------------------------------------------------------------------
+    def manifest(self, refresh: bool = False) -> dict[str, dict]:
+        """key -> {key, file, sha256, bytes}: the replayed union of all manifest logs."""
+        if self._manifest is None or refresh:
+            m, dropped, dup = {}, 0, 0
+            for log in sorted((self.path / "manifest").glob("*.jsonl")):
+                entries, d = _replay(log)
+                dropped += d
+                for e in entries:
+                    if e["key"] in m:
+                        dup += 1
+                        if m[e["key"]]["sha256"] != e["sha256"]:
+                            raise CacheError(f"manifest logs disagree on {e['key']}: sha256 "
+                                             f"{m[e['key']]['sha256']} vs {e['sha256']} ({log.name})")
+                    m[e["key"]] = e
+            self._manifest, self.dropped_lines, self.duplicate_entries = m, dropped, dup
+        return self._manifest
+
+    def __contains__(self, key: str) -> bool:
+        return key in self.manifest()
+
+    def __len__(self) -> int:
+        return len(self.manifest())
+
+    def sample_path(self, key: str) -> Path:
+        return self.path / "samples" / f"{key}.npz"
+
+    # --- write / read -----------------------------------------------------------------------
+    def write(self, key: str, pair: Pair, writer: str = "main") -> dict:
+        """Store `pair` under `key` atomically and append its manifest line (log `writer`.jsonl).
+        A key already in the manifest must come out with the same checksum (determinism check)."""
+        data = encode_sample(pair)
+        entry = {"key": key, "file": f"samples/{key}.npz", "sha256": hashlib.sha256(data).hexdigest(),
+                 "bytes": len(data)}
+        known = self.manifest().get(key)
+        if known is not None and known["sha256"] != entry["sha256"]:
+            raise CacheError(f"re-rendered sample {key} differs from its manifest entry "
+                             f"(sha256 {entry['sha256']} vs {known['sha256']}): rendering is not "
+                             "deterministic or the config hash misses a setting")
+        atomic_write_bytes(self.sample_path(key), data)
+        if known is None:
+            line = (json.dumps(entry, sort_keys=True) + "\n").encode()
+            log = self.path / "manifest" / f"{writer}.jsonl"
+            if writer not in self._opened_logs:
+                # a writer killed mid-line left no newline: start a fresh line, replay drops the stub
+                if log.is_file() and log.stat().st_size and not log.read_bytes().endswith(b"\n"):
+                    line = b"\n" + line
+                self._opened_logs.add(writer)
+            fd = os.open(log, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+            try:
+                os.write(fd, line)
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            self.manifest()[key] = entry
+        return entry
+
+    def read_bytes(self, key: str, verify: bool = True) -> bytes:
+        """Raw bytes of a sample, checked against its manifest sha256 (CorruptSample if not)."""
+        entry = self.manifest().get(key)
+        if entry is None:
+            raise MissingSample(f"sample {key} is not in cache {self.path} "
+                                f"({len(self.manifest())} samples; run python -m fluidgan.generate)")
+        path = self.path / entry["file"]
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            raise CorruptSample(key, path, "file is missing") from None
+        if verify:
+            if len(data) != entry["bytes"]:
+                raise CorruptSample(key, path, f"{len(data)} bytes, manifest says {entry['bytes']}")
+            digest = hashlib.sha256(data).hexdigest()
+            if digest != entry["sha256"]:
+                raise CorruptSample(key, path, f"sha256 {digest}, manifest says {entry['sha256']}")
+        return data
+
+    def read(self, key: str, verify: bool = True) -> Pair:
+        """The stored Pair of `key`; never returns a sample whose checksum does not match."""
+        return decode_sample(self.read_bytes(key, verify))
+
+    def verify(self, keys: Iterable[str] | None = None) -> dict[str, str]:
+        """Check files against the manifest: {key: reason} for every missing or corrupt sample."""
+        bad = {}
+        for key in (self.manifest() if keys is None else keys):
+            try:
+                self.read_bytes(key, verify=True)
+            except (CorruptSample, MissingSample) as e:
+                bad[key] = getattr(e, "reason", "not in manifest")
+        return bad
+
+    def remove_stale_temporaries(self, keys: Iterable[str]) -> int:
+        """Delete temporary files a killed writer left for `keys` (only that writer owns them)."""
+        n = 0
+        for key in keys:
+            for tmp in (self.path / "samples").glob(f".{key}.npz.*.tmp"):
+                tmp.unlink(missing_ok=True)
+                n += 1
+        return n
+
+    def export_exr(self, key: str, out_dir) -> list[Path]:
+        """Write one sample's images as EXR files (for viewing) through fluidgan.render.image_io."""
+        from fluidgan.render.image_io import write_image
+
+        pair, out = self.read(key), []
+        for name, arr in pair.arrays().items():
+            p = Path(out_dir) / f"{key}_{name}.exr"
+            write_image(p, arr.astype(np.float32))
+            out.append(p)
+        return out

@@ -1,0 +1,148 @@
+# LightningDataModule of fluid image pairs: train/val split by simulation sequence (seed), samples
+# rendered on the fly or read from the checksummed cache, plus the named held-out test sequences.
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Sequence
+
+import lightning as L
+from torch.utils.data import DataLoader, Dataset
+
+from fluidgan.data.cache import CacheError, PairCache
+from fluidgan.data.datasets import CachedPairs, EpochLoader, OnTheFlyPairs, collate_pairs, to_tensors
+from fluidgan.data.pairs import PairSettings, Renderers, sample_key
+from fluidgan.data.testsets import TESTSET_SEED_BASE, make_testset
+from fluidgan.generate import PairFactory, SceneSource, cache_config, fill_cache, sample_keys
+
+MODES = ("on_the_fly", "cached")
+
+
+class _PairList(Dataset):
+    def __init__(self, pairs):
+        self.pairs = pairs
+
+    def __len__(self):
+        return len(self.pairs)
+
+    def __getitem__(self, i):
+        return to_tensors(self.pairs[i])
+
+
+class FluidPairDataModule(L.LightningDataModule):
+    """Batches {"A": (B,3,H,W) impostor in [-1,1], "B": (B,3,H,W) target in [-1,1], "mask": (B,1,H,W)
+    target coverage, "mask_A": (B,1,H,W) impostor coverage, "meta": list of {"A": ..., "B": ...}}.
+
+    | parameter           | meaning                                                                 |
+    |---------------------|-------------------------------------------------------------------------|
+    | scene               | scene name, conf/scene mapping (`_target_`) or generator instance       |
+    | target              | "normals" / "raytrace" or a conf/target mapping                          |
+    | resolution          | int (square) or [width, height] in pixels                                |
+    | mode                | "on_the_fly" (render while training) or "cached" (read the cache)       |
+    | paired              | True: Pix2Pix pairs; False: CycleGAN, B from another frame and camera   |
+    | num_sequences       | training sequences, seeds seed .. seed+num_sequences-1                  |
+    | val_sequences       | validation sequences, the next seeds (split by sequence, never by frame)|
+    | frames_per_sequence | frames taken from each sequence (None: the generator's num_frames)      |
+    | cameras_per_frame   | random cameras per frame                                                |
+    | device              | simulation/render device; "cuda:N" renders in the main process          |
+    | cache_dir           | cache root (samples and frame .npz); used by both modes for frames      |
+    | testsets            | names from fluidgan.data.testsets.TESTSETS for test_dataloader          |
+    """
+
+    def __init__(self, scene: Any, target: Any = "normals", resolution: Any = 64, mode: str = "cached",
+                 paired: bool = True, num_sequences: int = 4, val_sequences: int = 1,
+                 frames_per_sequence: int | None = None, cameras_per_frame: int = 1, seed: int = 0,
+                 batch_size: int = 1, num_workers: int = 0, device: str = "cpu",
+                 cache_dir: str | Path | None = "cache", input: dict | None = None,
+                 camera: dict | None = None, testsets: Sequence[str] = (), testset_frames: int = 16,
+                 shuffle: bool = True, verify: bool = True, generate_missing: bool = True,
+                 pin_memory: bool = False, renderers: Renderers | None = None, progress: bool = False):
+        super().__init__()
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if mode == "cached" and cache_dir is None:
+            raise ValueError("mode='cached' needs a cache_dir")
+        if str(device).startswith("cuda") and mode == "on_the_fly" and num_workers > 0:
+            raise ValueError(f"on-the-fly generation on {device} runs in the main process (no CUDA "
+                             f"context in forked workers): set num_workers=0, got {num_workers}")
+        if num_sequences < 1 or val_sequences < 0:
+            raise ValueError(f"need num_sequences >= 1 and val_sequences >= 0, got {num_sequences}, {val_sequences}")
+        if seed < 0 or seed + num_sequences + val_sequences > TESTSET_SEED_BASE:
+            raise ValueError(f"train/val sequence seeds must stay in [0, {TESTSET_SEED_BASE}) (test sets "
+                             f"own the rest), got seed={seed} with {num_sequences + val_sequences} sequences")
+        self.save_hyperparameters(ignore=["renderers"], logger=False)
+        self.scene, self.mode, self.paired, self.device = scene, mode, paired, device
+        self.settings = PairSettings.from_config(target, resolution, input, camera)
+        self.batch_size, self.num_workers, self.pin_memory = batch_size, num_workers, pin_memory
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else None
+        self.renderers, self.shuffle, self.verify, self.seed = renderers, shuffle, verify, seed
+        self.generate_missing, self.progress = generate_missing, progress
+        self.testsets, self.testset_frames, self.target_cfg = list(testsets), testset_frames, target
+        self.source = SceneSource(scene, frames_per_sequence,
+                                  frame_cache_dir=self.cache_dir / "frames" if self.cache_dir else None,
+                                  device=device)
+        fps = frames_per_sequence or self.source.num_frames
+        self.train_keys = sample_keys(range(seed, seed + num_sequences), fps, cameras_per_frame)
+        self.val_keys = sample_keys(range(seed + num_sequences, seed + num_sequences + val_sequences),
+                                    fps, cameras_per_frame) if val_sequences else []
+        self._cache: PairCache | None = None
+        self.train_set = self.val_set = None
+
+    @property
+    def cache(self) -> PairCache:
+        if self._cache is None:
+            self._cache = PairCache(self.cache_dir, cache_config(self.scene, self.settings))
+        return self._cache
+
+    def factory(self) -> PairFactory:
+        chash = self.cache.hash if self.cache_dir is not None else ""
+        return PairFactory(self.source, self.settings, chash, self.renderers, self.device)
+
+    def prepare_data(self) -> None:
+        """Cached mode: render what the cache lacks (main process, on `device`) and repair corrupt
+        samples; on-the-fly mode: nothing."""
+        if self.mode == "cached" and self.generate_missing:
+            fill_cache(self.cache, self.factory(), self.train_keys + self.val_keys, writer="datamodule",
+                       progress=self.progress, verify=self.verify)
+
+    def setup(self, stage: str | None = None) -> None:
+        f = self.factory()
+        if self.mode == "on_the_fly":
+            self.train_set = OnTheFlyPairs(self.train_keys, f, self.paired, self.shuffle, self.seed)
+            self.val_set = OnTheFlyPairs(self.val_keys, f, self.paired, False, self.seed + 1)
+            return
+        m = self.cache.manifest(refresh=True)
+        missing = [sample_key(*k) for k in self.train_keys + self.val_keys if sample_key(*k) not in m]
+        if missing:
+            raise CacheError(f"cache {self.cache.path} lacks {len(missing)} of "
+                             f"{len(self.train_keys) + len(self.val_keys)} samples (first: {missing[0]}); "
+                             "run python -m fluidgan.generate with the same settings or set "
+                             "generate_missing=true")
+        self.train_set = CachedPairs(self.train_keys, self.cache, self.paired, f, self.seed, self.verify)
+        self.val_set = CachedPairs(self.val_keys, self.cache, self.paired, f, self.seed + 1, self.verify)
+
+    def _loader(self, ds, shuffle: bool) -> DataLoader:
+        kw = dict(batch_size=self.batch_size, num_workers=self.num_workers, collate_fn=collate_pairs,
+                  pin_memory=self.pin_memory)
+        if isinstance(ds, OnTheFlyPairs):
+            return EpochLoader(ds, **kw)
+        return DataLoader(ds, shuffle=shuffle, **kw)
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader(self.train_set, self.shuffle)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader(self.val_set, False)
+
+    def test_dataloader(self) -> list[DataLoader]:
+        """One loader per named held-out test set (generated on demand, cached under cache_dir)."""
+        if not self.testsets:
+            raise ValueError("no test sets configured: set testsets=[consecutive, zoom]")
+        loaders = []
+        for name in self.testsets:
+            pairs = make_testset(name, self.scene, self.testset_frames,
+                                 [self.settings.width, self.settings.height], self.target_cfg,
+                                 input={"discard_probability": self.settings.discard_probability},
+                                 renderers=self.renderers, device=self.device, cache_dir=self.cache_dir)
+            loaders.append(DataLoader(_PairList(pairs), batch_size=self.batch_size, shuffle=False,
+                                      collate_fn=collate_pairs))
+        return loaders

@@ -1,0 +1,160 @@
+# Torch datasets of pairs: rendered on the fly (iterable, each worker owns a contiguous slice of the
+# samples) or read from the checksummed cache (map-style); paired for Pix2Pix, unpaired for CycleGAN.
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, IterableDataset, get_worker_info
+
+from fluidgan.data.cache import CorruptSample, PairCache
+from fluidgan.data.pairs import Pair, sample_key
+from fluidgan.generate import Key, PairFactory, shard_range
+
+
+def unpaired_partners(keys: list[Key], seed: int = 0) -> dict[Key, Key]:
+    """A bijection key -> partner key within each sequence whose partner has another frame (when the
+    sequence has more than one) and another camera draw: CycleGAN's B of sample i is the target of
+    partner(i). Frames are shuffled with `seed` and sent one step along the shuffled cycle (a
+    derangement); cameras are permuted per frame. Each target is used exactly once per epoch."""
+    by_seq: dict[int, dict[int, list[int]]] = defaultdict(lambda: defaultdict(list))
+    for s, f, c in keys:
+        by_seq[s][f].append(c)
+    out = {}
+    for s, frames in by_seq.items():
+        rng = np.random.default_rng([int(seed), int(s), 0xC7C1E])
+        fs = sorted(frames)
+        cams = sorted(frames[fs[0]])
+        if any(sorted(frames[f]) != cams for f in fs):
+            raise ValueError(f"unpaired pairing needs the same cameras on every frame of sequence {s}")
+        order = [fs[i] for i in rng.permutation(len(fs))]
+        for i, f in enumerate(order):
+            g = order[(i + 1) % len(order)]
+            perm = rng.permutation(len(cams))
+            for j, c in enumerate(cams):
+                out[(s, f, c)] = (s, g, cams[perm[j]])
+    return out
+
+
+def to_tensors(a: Pair, b: Pair | None = None) -> dict[str, Any]:
+    """One dataset item: A = input of `a`, B = target of `b` (or of `a` when paired), both (3,H,W)
+    float32 in [-1,1]; mask (1,H,W) float target coverage of B's pair; mask_A (1,H,W) input coverage;
+    meta {"A": meta of a, "B": meta of b}."""
+    b = a if b is None else b
+    img = lambda x: torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1))) * 2.0 - 1.0  # (3,H,W)
+    msk = lambda m: torch.from_numpy(np.asarray(m, np.float32))[None]  # (1,H,W)
+    return {"A": img(a.input), "B": img(b.target), "mask": msk(b.mask), "mask_A": msk(a.input_mask),
+            "meta": {"A": a.meta, "B": b.meta}}
+
+
+def collate_pairs(items: list[dict]) -> dict[str, Any]:
+    """Stack A/B/mask/mask_A to (B,C,H,W); meta stays a list of dicts."""
+    out = {k: torch.stack([it[k] for it in items]) for k in ("A", "B", "mask", "mask_A")}
+    out["meta"] = [it["meta"] for it in items]
+    return out
+
+
+def worker_shard() -> tuple[int, int]:
+    """(shard, num_shards) of this process: DDP rank x DataLoader worker."""
+    info = get_worker_info()
+    wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
+    rank, world = 0, 1
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        rank, world = torch.distributed.get_rank(), torch.distributed.get_world_size()
+    return rank * nw + wid, world * nw
+
+
+class OnTheFlyPairs(IterableDataset):
+    """Simulates and renders samples while iterating. With W workers (x R ranks) shard k takes the
+    contiguous slice `shard_range(len(keys), k, W*R)` of `keys`, so each sample is yielded exactly
+    once per epoch; a worker simulates only the sequences its slice touches, once each.
+
+    keys: (sequence seed, frame, camera) in sequence order. factory: PairFactory. paired: A and B of
+    one sample, else B is the target of `unpaired_partners` (another frame and camera). shuffle:
+    reorder sequences and samples within them by (seed, epoch); the sample contents never change.
+    """
+
+    def __init__(self, keys: list[Key], factory: PairFactory, paired: bool = True, shuffle: bool = False,
+                 seed: int = 0):
+        self.keys, self.factory, self.paired, self.shuffle, self.seed = list(keys), factory, paired, shuffle, seed
+        self.partners = None if paired else unpaired_partners(self.keys, seed)
+        self.epoch = 0
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def shard_keys(self, shard: int, num_shards: int) -> list[Key]:
+        mine = [self.keys[i] for i in shard_range(len(self.keys), shard, num_shards)]
+        if not self.shuffle:
+            return mine
+        rng = np.random.default_rng([self.seed, self.epoch, shard, 0x5F1])
+        groups: dict[int, list[Key]] = defaultdict(list)
+        for k in mine:
+            groups[k[0]].append(k)
+        seqs = list(groups)
+        out = []
+        for i in rng.permutation(len(seqs)):
+            g = groups[seqs[i]]
+            out.extend(g[j] for j in rng.permutation(len(g)))
+        return out
+
+    def __iter__(self):
+        shard, n = worker_shard()
+        f = self.factory
+        for k in self.shard_keys(shard, n):
+            a = f.render(k)
+            if self.paired:
+                yield to_tensors(a)
+            else:
+                yield to_tensors(a, f.render(self.partners[k]))
+
+
+class CachedPairs(Dataset):
+    """Map-style dataset over cached samples. Every read is checked against the manifest checksum; a
+    corrupt sample is re-rendered with `factory` (when given; the result must match the manifest)
+    or raised as CorruptSample, never served."""
+
+    def __init__(self, keys: list[Key], cache: PairCache, paired: bool = True,
+                 factory: PairFactory | None = None, seed: int = 0, verify: bool = True):
+        self.keys, self.cache, self.paired, self.factory, self.verify = list(keys), cache, paired, factory, verify
+        self.partners = None if paired else unpaired_partners(self.keys, seed)
+        self.repaired: list[str] = []
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def _read(self, key: Key) -> Pair:
+        name = sample_key(*key)
+        try:
+            return self.cache.read(name, verify=self.verify)
+        except CorruptSample:
+            if self.factory is None:
+                raise
+            pair = self.factory.render(key)
+            self.cache.write(name, pair)  # raises if the re-render disagrees with the manifest
+            self.repaired.append(name)
+            return pair
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        key = self.keys[i]
+        a = self._read(key)
+        return to_tensors(a) if self.paired else to_tensors(a, self._read(self.partners[key]))
+
+
+class EpochLoader(DataLoader):
+    """DataLoader that tells an iterable dataset its epoch before each pass (shuffle order)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._epochs_started = 0
+
+    def __iter__(self):
+        if hasattr(self.dataset, "set_epoch"):
+            self.dataset.set_epoch(self._epochs_started)
+        self._epochs_started += 1
+        return super().__iter__()

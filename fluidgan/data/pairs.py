@@ -1,0 +1,267 @@
+# Training pairs from a simulated Frame and a Camera: stochastic impostor input, ray-cast normals or
+# ray-traced target, coverage masks and the metadata (scene, frame, camera, seeds, hash) that rebuild it.
+from __future__ import annotations
+
+import hashlib
+import inspect
+import json
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from fluidgan.render.camera import Camera, random_camera
+from fluidgan.sim.frame import Frame
+
+TARGETS = ("normals", "raytrace")
+PAIR_FORMAT_VERSION = 1  # bump when pair contents change meaning; it is part of every cache hash
+
+
+def canonical_json(obj: Any) -> str:
+    """Sorted-key, whitespace-free JSON (tuples become lists): the text every config hash is taken of."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def config_hash(obj: Any, length: int = 16) -> str:
+    """Short sha256 hex digest of `canonical_json(obj)`."""
+    return hashlib.sha256(canonical_json(obj).encode()).hexdigest()[:length]
+
+
+def plain(cfg: Any) -> Any:
+    """OmegaConf containers -> plain dicts/lists (resolved); anything else unchanged."""
+    try:
+        from omegaconf import DictConfig, ListConfig, OmegaConf
+    except ImportError:  # pragma: no cover
+        return cfg
+    if isinstance(cfg, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(cfg, resolve=True)
+    return cfg
+
+
+def sample_key(sequence_seed: int, frame: int, camera: int) -> str:
+    """Stable name of one sample: sequence seed, frame index, camera index within the frame."""
+    for name, v in (("sequence_seed", sequence_seed), ("frame", frame), ("camera", camera)):
+        if int(v) != v or v < 0:
+            raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+    return f"s{int(sequence_seed):09d}_f{int(frame):05d}_c{int(camera):03d}"
+
+
+def sample_seeds(sequence_seed: int, frame: int, camera: int) -> tuple[int, int]:
+    """(camera_seed, impostor_seed), uint32 each, derived from the sample's identity only (never from a
+    shard or worker), so every process that renders a sample draws the same camera and noise."""
+    ss = np.random.SeedSequence([int(sequence_seed), int(frame), int(camera), 0xF1D9A])
+    cam_seed, imp_seed = ss.generate_state(2, dtype=np.uint32)
+    return int(cam_seed), int(imp_seed)
+
+
+@dataclass(frozen=True)
+class PairSettings:
+    """Everything that fixes how a pair is rendered (it is hashed into the cache address).
+
+    target: "normals" (exact ray-cast normals/depth encoding) or "raytrace" (tone-mapped sRGB).
+    width, height: pixels. discard_probability: impostor fragment discard probability in [0,1).
+    iso_level: metaball iso level T. method: ray-cast root finder ("exact" | "march").
+    max_depth: ray-tracing recursion depth. environment: environment map name ("default").
+    keep_radiance: also keep the linear HDR radiance of a raytrace target.
+    camera: keyword arguments of `fluidgan.render.random_camera` (distance, elevation_deg, fov_y, ...).
+    """
+
+    target: str = "normals"
+    width: int = 64
+    height: int = 64
+    discard_probability: float = 0.5
+    iso_level: float = 0.5
+    method: str = "exact"
+    max_depth: int = 4
+    environment: str = "default"
+    keep_radiance: bool = True
+    camera: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.target not in TARGETS:
+            raise ValueError(f"target must be one of {TARGETS}, got {self.target!r}")
+        if int(self.width) <= 0 or int(self.height) <= 0:
+            raise ValueError(f"resolution must be positive, got {self.width}x{self.height}")
+        if not (0.0 <= self.discard_probability < 1.0):
+            raise ValueError(f"discard_probability must be in [0, 1), got {self.discard_probability}")
+        if not (self.iso_level > 0.0):
+            raise ValueError(f"iso_level must be > 0, got {self.iso_level}")
+        if int(self.max_depth) < 1:
+            raise ValueError(f"max_depth must be >= 1, got {self.max_depth}")
+
+    @classmethod
+    def from_config(cls, target: Any = "normals", resolution: Any = 64, input: dict | None = None,
+                    camera: dict | None = None) -> "PairSettings":
+        """Build from the Hydra groups: `target` is a name or a conf/target/*.yaml mapping (key `kind`),
+        `resolution` an int (square) or [width, height], `input` holds impostor settings."""
+        target, resolution, input, camera = (plain(x) for x in (target, resolution, input, camera))
+        t = {"kind": target} if isinstance(target, str) else dict(target)
+        if "kind" not in t:
+            raise ValueError(f"target config needs a 'kind' ({TARGETS}), got keys {sorted(t)}")
+        kind = t.pop("kind")
+        if isinstance(resolution, (int, np.integer)):
+            w = h = int(resolution)
+        else:
+            res = list(resolution)
+            if len(res) != 2:
+                raise ValueError(f"resolution must be an int or [width, height], got {resolution!r}")
+            w, h = int(res[0]), int(res[1])
+        allowed = {"iso_level", "method", "max_depth", "environment", "keep_radiance"}
+        unknown = set(t) - allowed
+        if unknown:
+            raise ValueError(f"unknown target settings {sorted(unknown)}; expected some of {sorted(allowed)}")
+        inp = dict(input or {})
+        unknown = set(inp) - {"discard_probability"}
+        if unknown:
+            raise ValueError(f"unknown input settings {sorted(unknown)}; expected 'discard_probability'")
+        cam = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in dict(camera or {}).items()}
+        return cls(target=kind, width=w, height=h, camera=cam, **inp, **t)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["format"] = PAIR_FORMAT_VERSION
+        return json.loads(canonical_json(d))
+
+    def camera_for(self, domain, camera_seed: int) -> Camera:
+        """The random camera of a sample around the scene `domain`."""
+        return random_camera(domain, seed=camera_seed, width=self.width, height=self.height,
+                             **self.camera)
+
+
+@dataclass
+class Pair:
+    """One training pair. input/target: (H,W,3) float32 in [0,1] (impostor encoding / target image).
+    mask: (H,W) bool target coverage. input_mask: (H,W) bool impostor coverage. radiance: (H,W,3)
+    float32 linear HDR of a raytrace target, or None. meta: JSON-able dict that rebuilds the pair."""
+
+    input: np.ndarray
+    target: np.ndarray
+    mask: np.ndarray
+    input_mask: np.ndarray
+    meta: dict
+    radiance: np.ndarray | None = None
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = {"input": self.input, "target": self.target, "mask": self.mask,
+               "input_mask": self.input_mask}
+        if self.radiance is not None:
+            out["radiance"] = self.radiance
+        return out
+
+    def equal(self, other: "Pair") -> bool:
+        """Bitwise equality of every array and of the metadata."""
+        a, b = self.arrays(), other.arrays()
+        return (a.keys() == b.keys() and self.meta == other.meta
+                and all(a[k].dtype == b[k].dtype and a[k].shape == b[k].shape
+                        and a[k].tobytes() == b[k].tobytes() for k in a))
+
+
+class RenderError(RuntimeError):
+    pass
+
+
+def _checked_image(name: str, img, shape, where: str, lo=0.0, hi=1.0) -> np.ndarray:
+    a = np.asarray(img)
+    if a.shape != shape:
+        raise RenderError(f"{name} of {where} has shape {a.shape}, expected {shape}")
+    a = np.ascontiguousarray(a, dtype=np.float32)
+    if not np.all(np.isfinite(a)):
+        raise RenderError(f"{name} of {where} has {int((~np.isfinite(a)).sum())} non-finite values")
+    if hi is not None and (a.min() < lo or a.max() > hi):
+        raise RenderError(f"{name} of {where} leaves [{lo}, {hi}]: range [{a.min()}, {a.max()}]")
+    return a
+
+
+class Renderers:
+    """The three renderers a pair needs; the default calls fluidgan.render. Tests and other backends
+    pass an object with the same three methods (returning objects with the same fields)."""
+
+    def impostors(self, positions, camera, support_radius, discard_probability, seed, device):
+        from fluidgan.render import render_impostors
+
+        return render_impostors(positions, camera, support_radius=support_radius,
+                                discard_probability=discard_probability, seed=seed, device=device)
+
+    def raycast(self, positions, camera, support_radius, iso_level, method, device):
+        from fluidgan.render import raycast
+
+        return raycast(positions, camera, support_radius=support_radius, iso_level=iso_level,
+                       method=method, device=device)
+
+    def raytrace(self, positions, camera, support_radius, iso_level, environment, max_depth, meshes,
+                 device):
+        from fluidgan.render import Environment, raytrace
+
+        if environment != "default":
+            raise ValueError(f"environment {environment!r} is not known; expected 'default'")
+        kw = {}
+        if "iso_level" in inspect.signature(raytrace).parameters:
+            kw["iso_level"] = iso_level
+        elif iso_level != 0.5:
+            raise ValueError(f"this raytrace has no iso_level parameter; got iso_level={iso_level}")
+        return raytrace(positions, camera, support_radius=support_radius,
+                        environment=Environment.default(), max_depth=max_depth, meshes=meshes,
+                        device=device, **kw)
+
+
+def render_input(frame: Frame, camera: Camera, settings: PairSettings, impostor_seed: int,
+                 renderers: Renderers | None = None, device: str = "cpu"):
+    """Stochastic impostor of `frame` seen by `camera`: ((H,W,3) float32 [0,1], (H,W) bool mask)."""
+    r = renderers or Renderers()
+    img = r.impostors(frame.positions, camera, frame.support_radius, settings.discard_probability,
+                      impostor_seed, device)
+    shape = (camera.height, camera.width)
+    where = f"impostor of {frame.scene!r} seed {frame.seed} frame {frame.index}"
+    return _checked_image("encoded", img.encoded, shape + (3,), where), np.asarray(img.mask, bool)
+
+
+def render_target(frame: Frame, camera: Camera, settings: PairSettings,
+                  renderers: Renderers | None = None, device: str = "cpu"):
+    """Target of `frame` seen by `camera`: ((H,W,3) float32 [0,1], (H,W) bool mask, radiance or None).
+    normals: encoded exact ray cast. raytrace: tone-mapped display sRGB (+ linear HDR radiance)."""
+    r = renderers or Renderers()
+    shape = (camera.height, camera.width)
+    where = f"{settings.target} target of {frame.scene!r} seed {frame.seed} frame {frame.index}"
+    if settings.target == "normals":
+        img = r.raycast(frame.positions, camera, frame.support_radius, settings.iso_level,
+                        settings.method, device)
+        return _checked_image("encoded", img.encoded, shape + (3,), where), \
+            np.asarray(img.mask, bool), None
+    img = r.raytrace(frame.positions, camera, frame.support_radius, settings.iso_level,
+                     settings.environment, settings.max_depth, frame.meshes, device)
+    display = _checked_image("display", img.display, shape + (3,), where)
+    radiance = (_checked_image("radiance", img.radiance, shape + (3,), where, hi=None)
+                if settings.keep_radiance else None)
+    return display, np.asarray(img.mask, bool), radiance
+
+
+def sample_meta(frame: Frame, sequence_seed: int, frame_number: int, camera_index: int,
+                camera: Camera, impostor_seed: int, settings: PairSettings, cache_hash: str) -> dict:
+    """JSON-normalized metadata that rebuilds a sample (floats survive the JSON round trip exactly)."""
+    meta = dict(scene=frame.scene, sequence_seed=int(sequence_seed), frame=int(frame_number),
+                frame_index=int(frame.index), time=float(frame.time), camera_index=int(camera_index),
+                camera=camera.to_dict(), impostor_seed=int(impostor_seed), target=settings.target,
+                config_hash=cache_hash, key=sample_key(sequence_seed, frame_number, camera_index))
+    return json.loads(canonical_json(meta))
+
+
+def sample_camera(frame: Frame, sequence_seed: int, frame_number: int, camera_index: int,
+                  settings: PairSettings) -> tuple[Camera, int]:
+    """(camera, impostor_seed) of sample (sequence_seed, frame_number, camera_index)."""
+    cam_seed, imp_seed = sample_seeds(sequence_seed, frame_number, camera_index)
+    return settings.camera_for(frame.domain, cam_seed), imp_seed
+
+
+def make_pair(frame: Frame, sequence_seed: int, frame_number: int, camera_index: int,
+              settings: PairSettings, cache_hash: str = "", renderers: Renderers | None = None,
+              device: str = "cpu", camera: Camera | None = None) -> Pair:
+    """Render sample (sequence_seed, frame_number, camera_index); frame_number is the frame's position
+    in its sequence. The camera is drawn from the sample seeds around frame.domain unless `camera` is
+    given (test-set paths). Deterministic in its inputs."""
+    cam, imp_seed = sample_camera(frame, sequence_seed, frame_number, camera_index, settings)
+    cam = camera if camera is not None else cam
+    inp, inp_mask = render_input(frame, cam, settings, imp_seed, renderers, device)
+    tgt, mask, radiance = render_target(frame, cam, settings, renderers, device)
+    meta = sample_meta(frame, sequence_seed, frame_number, camera_index, cam, imp_seed, settings,
+                       cache_hash)
+    return Pair(inp, tgt, mask, inp_mask, meta, radiance)

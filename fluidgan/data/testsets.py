@@ -1,0 +1,56 @@
+# Named held-out test sequences as in the paper (Sec. 3.4): consecutive simulation steps seen by an
+# orbiting camera, and a zoom-in/zoom-out path; reproducible, from a reserved seed range, on demand.
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from fluidgan.data.cache import PairCache
+from fluidgan.data.pairs import Pair, PairSettings, Renderers, make_pair, sample_key
+from fluidgan.generate import SceneSource, cache_config
+from fluidgan.render.camera import orbit_path, zoom_path
+
+# Sequence seeds at or above this value belong to test sets; training/validation seeds stay below.
+TESTSET_SEED_BASE = 900_000_000
+TESTSETS = {"consecutive": (0, orbit_path), "zoom": (1, zoom_path)}
+
+
+def testset_sequence_seed(name: str, seed: int = 0) -> int:
+    """The reserved sequence seed of test set `name` with index `seed`."""
+    if name not in TESTSETS:
+        raise ValueError(f"unknown test set {name!r}; expected one of {sorted(TESTSETS)}")
+    if not (0 <= seed < 1_000_000):
+        raise ValueError(f"test set seed must be in [0, 1e6), got {seed}")
+    return TESTSET_SEED_BASE + len(TESTSETS) * int(seed) + TESTSETS[name][0]
+
+
+def make_testset(name: str, scene: Any, num_frames: int = 16, resolution: Any = 64,
+                 target: Any = "normals", seed: int = 0, input: dict | None = None,
+                 renderers: Renderers | None = None, device: str = "cpu",
+                 cache_dir: str | Path | None = None) -> list[Pair]:
+    """`num_frames` consecutive frames of one held-out sequence, frame k seen by camera k of the named
+    path: "consecutive" orbits once around the domain, "zoom" moves in and back out. Returns Pairs
+    (input/target (H,W,3) float32 [0,1]). With `cache_dir`, samples are kept in a PairCache addressed
+    by the scene, pair settings and test-set name/length/seed, and read back (checksummed) next time.
+    """
+    settings = PairSettings.from_config(target, resolution, input)
+    seq = testset_sequence_seed(name, seed)
+    extra = {"testset": {"name": name, "num_frames": int(num_frames), "seed": int(seed)}}
+    cache = PairCache(cache_dir, cache_config(scene, settings, **extra)) if cache_dir is not None else None
+    chash = cache.hash if cache is not None else ""
+    keys = [sample_key(seq, k, 0) for k in range(num_frames)]
+    if cache is not None and all(k in cache for k in keys):
+        return [cache.read(k) for k in keys]
+    source = SceneSource(scene, num_frames,
+                         frame_cache_dir=Path(cache_dir) / "frames" if cache_dir is not None else None,
+                         device=device)
+    frames = source.sequence(seq)
+    path = TESTSETS[name][1](frames[0].domain, num_frames, width=settings.width, height=settings.height)
+    pairs = []
+    for k, (frame, cam) in enumerate(zip(frames, path)):
+        pair = make_pair(frame, seq, k, 0, settings, chash, renderers, device, camera=cam)
+        pair.meta["testset"] = name
+        if cache is not None and keys[k] not in cache:
+            cache.write(keys[k], pair)
+        pairs.append(pair)
+    return pairs

@@ -1,0 +1,146 @@
+# Cache store: exact round trip, deterministic bytes, checksum catches flipped/truncated files,
+# a cache built for another config is refused with the difference, manifest logs survive truncation.
+import hashlib
+import json
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+from test_data_fakes import FakeRenderers, FakeScene  # noqa: E402
+
+from fluidgan.data.cache import (CacheConfigMismatch, CacheError, CorruptSample, MissingSample,  # noqa: E402
+                                 PairCache, config_diff, decode_sample, encode_sample)
+from fluidgan.data.pairs import Pair, PairSettings, sample_key  # noqa: E402
+from fluidgan.generate import PairFactory, SceneSource, cache_config  # noqa: E402
+
+SETTINGS = PairSettings(width=32, height=32)
+
+
+def _factory(scene=None, settings=SETTINGS, chash="h"):
+    return PairFactory(SceneSource(scene or FakeScene(120, 2)), settings, chash, FakeRenderers())
+
+
+def _cache(tmp_path, scene=None, settings=SETTINGS):
+    return PairCache(tmp_path, cache_config(scene or FakeScene(120, 2), settings))
+
+
+def test_encode_decode_is_exact_and_bytes_are_deterministic():
+    rng = np.random.default_rng(0)
+    p = Pair(rng.random((8, 8, 3), dtype=np.float32), rng.random((8, 8, 3), dtype=np.float32),
+             rng.random((8, 8)) > 0.5, rng.random((8, 8)) > 0.5, {"x": 0.1 + 0.2, "k": [1, 2]},
+             rng.random((8, 8, 3), dtype=np.float32) * 7)
+    data = encode_sample(p)
+    q = decode_sample(data)
+    assert p.equal(q)
+    assert q.meta["x"] == 0.1 + 0.2  # JSON keeps the double exactly
+    # independent reference: bytes of the decoded arrays equal the originals, and re-encoding is stable
+    assert q.radiance.tobytes() == p.radiance.tobytes()
+    assert encode_sample(q) == data
+
+
+def test_write_read_roundtrip_and_checksum_in_manifest(tmp_path):
+    c, f = _cache(tmp_path), _factory()
+    pair = f.render((5, 1, 0))
+    e = c.write(sample_key(5, 1, 0), pair)
+    raw = (c.path / e["file"]).read_bytes()
+    assert e["sha256"] == hashlib.sha256(raw).hexdigest() and e["bytes"] == len(raw)
+    c2 = PairCache(tmp_path, c.config)  # fresh process view: replays the log
+    assert c2.read(sample_key(5, 1, 0)).equal(pair)
+    with pytest.raises(MissingSample, match="not in cache"):
+        c2.read(sample_key(5, 1, 1))
+
+
+@pytest.mark.parametrize("damage", ["flip", "truncate", "delete"])
+def test_damaged_sample_is_caught(tmp_path, damage):
+    c, f = _cache(tmp_path), _factory()
+    key = sample_key(1, 0, 0)
+    e = c.write(key, f.render((1, 0, 0)))
+    path = c.path / e["file"]
+    raw = bytearray(path.read_bytes())
+    if damage == "flip":
+        raw[len(raw) // 2] ^= 0x01  # one bit of one byte
+        path.write_bytes(bytes(raw))
+    elif damage == "truncate":
+        path.write_bytes(bytes(raw[:-7]))
+    else:
+        path.unlink()
+    with pytest.raises(CorruptSample, match=key):
+        c.read(key)
+    assert set(c.verify()) == {key}
+
+
+def test_flip_in_any_byte_is_caught(tmp_path):
+    # every single-byte change of the stored file is detected (sha256), sampled over 64 offsets
+    c, f = _cache(tmp_path), _factory()
+    key = sample_key(2, 0, 0)
+    e = c.write(key, f.render((2, 0, 0)))
+    path = c.path / e["file"]
+    raw = path.read_bytes()
+    for off in np.linspace(0, len(raw) - 1, 64).astype(int):
+        bad = bytearray(raw)
+        bad[off] ^= 0xFF
+        path.write_bytes(bytes(bad))
+        with pytest.raises(CorruptSample):
+            c.read(key)
+    path.write_bytes(raw)
+    assert c.verify() == {}
+
+
+def test_wrong_config_cache_is_refused_with_the_difference(tmp_path):
+    c = _cache(tmp_path)
+    other = PairSettings(width=32, height=32, discard_probability=0.25)
+    with pytest.raises(CacheConfigMismatch) as e:
+        PairCache(c.path, cache_config(FakeScene(120, 2), other))  # pointing at the built directory
+    msg = str(e.value)
+    assert "pairs.discard_probability: cache=0.5 requested=0.25" in msg
+    with pytest.raises(CacheConfigMismatch, match=r"scene.num_particles: cache=120 requested=121"):
+        PairCache(c.path, cache_config(FakeScene(121, 2), SETTINGS))
+    # the same root with the other config addresses another directory: no clash
+    assert PairCache(tmp_path, cache_config(FakeScene(120, 2), other)).path != c.path
+
+
+def test_config_diff_lists_added_removed_changed():
+    d = config_diff({"a": 1, "b": {"c": 2}, "x": 0}, {"a": 1, "b": {"c": 3}, "y": 0})
+    assert d == ["b.c: cache=2 requested=3", "x: cache=0 requested=<absent>",
+                 "y: cache=<absent> requested=0"]
+
+
+def test_truncated_manifest_line_is_dropped_and_log_recovers(tmp_path):
+    c, f = _cache(tmp_path), _factory()
+    c.write(sample_key(1, 0, 0), f.render((1, 0, 0)), writer="w")
+    c.write(sample_key(1, 1, 0), f.render((1, 1, 0)), writer="w")
+    log = c.path / "manifest" / "w.jsonl"
+    raw = log.read_bytes()
+    log.write_bytes(raw[:-15])  # kill -9 in the middle of the second line
+    c2 = PairCache(tmp_path, c.config)
+    assert set(c2.manifest()) == {sample_key(1, 0, 0)} and c2.dropped_lines == 1
+    c2.write(sample_key(1, 1, 0), f.render((1, 1, 0)), writer="w")
+    c3 = PairCache(tmp_path, c.config)
+    assert set(c3.manifest()) == {sample_key(1, 0, 0), sample_key(1, 1, 0)}
+    assert c3.dropped_lines == 1 and c3.verify() == {}
+
+
+def test_rewriting_a_key_with_different_content_is_an_error(tmp_path):
+    c, f = _cache(tmp_path), _factory()
+    key = sample_key(1, 0, 0)
+    c.write(key, f.render((1, 0, 0)))
+    with pytest.raises(CacheError, match="not deterministic"):
+        c.write(key, f.render((1, 1, 0)))
+    # the same content again is accepted and adds no manifest line
+    c.write(key, f.render((1, 0, 0)))
+    lines = (c.path / "manifest" / "main.jsonl").read_text().splitlines()
+    assert [json.loads(x)["key"] for x in lines] == [key]
+
+
+def test_instance_without_config_cannot_address_a_cache():
+    class Bare:
+        name, num_frames, domain = "bare", 1, ((0, 0, 0), (1, 1, 1))
+
+        def frames(self, seed=0, device="cpu"):
+            return iter(())
+
+    with pytest.raises(ValueError, match="cannot address a cache"):
+        cache_config(Bare(), SETTINGS)
