@@ -1,0 +1,182 @@
+# Scene description: domain box, fluid blocks/spheres on one lattice, animated triangle meshes,
+# solver settings; input checks that raise SceneError before the first step.
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from .animation import RigidAnimation, VertexAnimation
+from .errors import SceneError
+from .settings import SolverSettings
+
+
+@dataclass
+class FluidBox:
+    """Axis-aligned block of fluid [lo, hi] (m) with an initial velocity (m/s)."""
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(self.lo, np.float64), np.asarray(self.hi, np.float64)
+
+    def contains(self, p: np.ndarray) -> np.ndarray:
+        lo, hi = self.bounds()
+        return np.all((p >= lo) & (p <= hi), axis=1)
+
+
+@dataclass
+class FluidSphere:
+    """Ball of fluid, centre (m), radius (m), initial velocity (m/s)."""
+
+    centre: tuple[float, float, float]
+    radius: float
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        c = np.asarray(self.centre, np.float64)
+        return c - self.radius, c + self.radius
+
+    def contains(self, p: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(p - np.asarray(self.centre, np.float64), axis=1) <= self.radius
+
+
+class MeshBody:
+    """A solid triangle mesh in the scene.
+
+    mesh: trimesh.Trimesh or a path trimesh can load (OBJ/PLY/STL/GLB). animation: None (static),
+    RigidAnimation or VertexAnimation. closed: the mesh must be watertight; fluid is then kept outside
+    it by winding number as well as by its boundary particles. name, color: for rendering."""
+
+    def __init__(self, mesh, animation: RigidAnimation | VertexAnimation | None = None, closed: bool = True,
+                 name: str = "mesh", color: tuple[float, float, float] = (0.6, 0.6, 0.6)):
+        import trimesh
+
+        if isinstance(mesh, (str, bytes)) or hasattr(mesh, "__fspath__"):
+            mesh = trimesh.load(mesh, force="mesh")
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise SceneError(f"MeshBody {name!r}: expected a trimesh.Trimesh or a mesh file path, got {type(mesh).__name__}")
+        if len(mesh.faces) == 0:
+            raise SceneError(f"MeshBody {name!r}: mesh has no faces")
+        if closed and not mesh.is_watertight:
+            raise SceneError(f"MeshBody {name!r}: closed=True but the mesh is not watertight "
+                             f"({len(mesh.vertices)} vertices, {len(mesh.faces)} faces); repair it or pass closed=False")
+        if animation is not None and not isinstance(animation, (RigidAnimation, VertexAnimation)):
+            raise SceneError(f"MeshBody {name!r}: animation must be None, RigidAnimation or VertexAnimation, "
+                             f"got {type(animation).__name__}")
+        if isinstance(animation, VertexAnimation) and animation.frames.shape[1] != len(mesh.vertices):
+            raise SceneError(f"MeshBody {name!r}: VertexAnimation has {animation.frames.shape[1]} vertices, "
+                             f"mesh has {len(mesh.vertices)}")
+        self.mesh, self.animation, self.closed, self.name, self.color = mesh, animation, closed, name, tuple(color)
+        self.rest_vertices = np.asarray(mesh.vertices, np.float64)
+        self.faces = np.asarray(mesh.faces, np.int32)
+
+    def vertices_at(self, t: float) -> np.ndarray:
+        """(V,3) float64 world vertices at time t (s)."""
+        return self.rest_vertices.copy() if self.animation is None else self.animation.vertices(self.rest_vertices, t)
+
+    def transform_at(self, t: float) -> np.ndarray:
+        return np.eye(4) if self.animation is None else self.animation.transform(t)
+
+    @property
+    def moving(self) -> bool:
+        return self.animation is not None
+
+    def max_speed(self, duration: float, samples: int = 256) -> float:
+        """Largest vertex speed (m/s) over [0, duration], from finite differences."""
+        if self.animation is None:
+            return 0.0
+        ts = np.linspace(0.0, duration, samples + 1)
+        pos = np.stack([self.vertices_at(t) for t in ts])
+        return float(np.max(np.linalg.norm(np.diff(pos, axis=0), axis=2)) / (ts[1] - ts[0]))
+
+
+@dataclass
+class Scene:
+    """What to simulate: domain ((x0,y0,z0),(x1,y1,z1)) m, fluids, particle spacing (m), meshes,
+    solver settings. metaball_radius: render support radius R (default 2 * spacing).
+    overlap_tolerance: fraction of the fluid particles that meshes may displace; fluid particles
+    inside a closed mesh or within spacing/2 of a mesh surface are removed, more than this raises."""
+
+    domain: tuple[Sequence[float], Sequence[float]]
+    fluids: list = field(default_factory=list)
+    spacing: float = 0.02
+    meshes: list = field(default_factory=list)
+    settings: SolverSettings = field(default_factory=SolverSettings)
+    metaball_radius: float | None = None
+    overlap_tolerance: float = 0.05
+    name: str = ""
+
+    def __post_init__(self):
+        if not (np.isfinite(self.spacing) and self.spacing > 0):
+            raise SceneError(f"Scene.spacing must be a positive length in metres, got {self.spacing!r}")
+        lo, hi = (np.asarray(b, np.float64) for b in self.domain)
+        if lo.shape != (3,) or hi.shape != (3,) or not np.all(hi > lo):
+            raise SceneError(f"Scene.domain must be ((x0,y0,z0),(x1,y1,z1)) with x1>x0 etc., got {self.domain!r}")
+        self.domain = (tuple(map(float, lo)), tuple(map(float, hi)))
+        if self.metaball_radius is None:
+            self.metaball_radius = 2.0 * self.spacing
+        if not isinstance(self.settings, SolverSettings):
+            raise SceneError(f"Scene.settings must be a SolverSettings, got {type(self.settings).__name__}")
+        for m in self.meshes:
+            if not isinstance(m, MeshBody):
+                raise SceneError(f"Scene.meshes must hold MeshBody objects, got {type(m).__name__}")
+
+    def validate(self) -> None:
+        """Cheap checks (before any lattice is built): empty scene, fluid outside the domain."""
+        if not self.fluids:
+            raise SceneError("the scene is empty: Scene.fluids holds no FluidBox/FluidSphere")
+        lo, hi = (np.asarray(b) for b in self.domain)
+        tol = 1e-6 * float(np.max(hi - lo)) + 1e-3 * self.spacing
+        for k, f in enumerate(self.fluids):
+            if not isinstance(f, (FluidBox, FluidSphere)):
+                raise SceneError(f"Scene.fluids[{k}] must be FluidBox or FluidSphere, got {type(f).__name__}")
+            flo, fhi = f.bounds()
+            if np.any(fhi <= flo):
+                raise SceneError(f"Scene.fluids[{k}] is empty: bounds {flo.tolist()}..{fhi.tolist()}")
+            if np.any(flo < lo - tol) or np.any(fhi > hi + tol):
+                raise SceneError(f"Scene.fluids[{k}] ({type(f).__name__} {flo.tolist()}..{fhi.tolist()}) lies outside "
+                                 f"the domain {self.domain}; move it inside or enlarge the domain")
+
+    def fluid_particles(self, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Initial fluid particles on the domain-aligned lattice x = lo + spacing*(k + 1/2), so the
+        first layer sits spacing/2 from each wall. Returns positions, velocities (N,3) float64."""
+        self.validate()
+        dx = self.spacing
+        lo, hi = (np.asarray(b) for b in self.domain)
+        n_cells = np.floor((hi - lo) / dx + 1e-6).astype(np.int64)
+        keys, vels = [], []
+        for f in self.fluids:
+            flo, fhi = f.bounds()
+            i0 = np.clip(np.floor((flo - lo) / dx - 1e-6).astype(np.int64), 0, n_cells)
+            i1 = np.clip(np.ceil((fhi - lo) / dx + 1e-6).astype(np.int64), 0, n_cells)
+            if np.any(i1 <= i0):
+                continue
+            idx = np.stack(np.meshgrid(*[np.arange(a, b) for a, b in zip(i0, i1)], indexing="ij"), -1).reshape(-1, 3)
+            p = lo + dx * (idx + 0.5)
+            sel = f.contains(p)
+            keys.append(idx[sel])
+            vels.append(np.broadcast_to(np.asarray(f.velocity, np.float64), (int(sel.sum()), 3)))
+        if not keys or sum(len(k) for k in keys) == 0:
+            raise SceneError(f"the scene is empty: no lattice point of spacing {dx} m lies inside any fluid; "
+                             f"decrease Scene.spacing or enlarge the fluids")
+        keys, vels = np.concatenate(keys), np.concatenate(vels)
+        lin = (keys[:, 0] * (n_cells[1] + 1) + keys[:, 1]) * (n_cells[2] + 1) + keys[:, 2]
+        _, first = np.unique(lin, return_index=True)  # sorted by lattice index; first fluid wins
+        pos, vel = lo + dx * (keys[first] + 0.5), vels[first].copy()
+        if self.settings.jitter > 0:
+            rng = np.random.default_rng(seed)
+            pos = pos + rng.uniform(-1, 1, pos.shape) * self.settings.jitter * dx
+        return pos, vel
+
+    def fall_height(self, positions: np.ndarray) -> float:
+        """Height (m) of the highest fluid particle above the domain floor along gravity."""
+        g = np.asarray(self.settings.gravity, np.float64)
+        gn = np.linalg.norm(g)
+        down = g / gn if gn > 0 else np.array([0.0, -1.0, 0.0])
+        lo, hi = (np.asarray(b) for b in self.domain)
+        floor = np.where(down < 0, lo, hi)
+        return float(np.max((positions - floor) @ -down))

@@ -1,0 +1,66 @@
+# SolverSettings: the WCSPH knobs (Tait EOS stiffness, CFL number, viscosity, kernel, guards).
+# One frozen dataclass; every field documents its unit and how it trades accuracy against time.
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+KERNELS = ("cubic", "wendland")
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Weakly compressible SPH settings (Becker & Teschner 2007; Monaghan 1992/2005).
+
+    rest_density: rho0 in kg/m^3. gamma: Tait exponent (7 for water).
+    speed_of_sound: c in m/s; None -> stiffness * v_ref with v_ref = max(sqrt(2 |g| H_fall), initial
+        fluid speeds, mesh speeds), H_fall = height of the highest fluid particle above the domain floor.
+    stiffness: speed-of-sound factor used when speed_of_sound is None (default 10). The density error
+        scales like (v/c)^2 ~ 1/stiffness^2 while the step scales like dt ~ h/c ~ 1/stiffness:
+        halving stiffness halves the substeps and roughly quadruples the density error.
+    cfl: Courant number lambda in dt <= cfl * h / (c + v_max) (h = spacing = support / 2).
+    viscosity: Monaghan artificial-viscosity alpha (dimensionless, fluid-fluid and fluid-boundary).
+    xsph: XSPH velocity-smoothing epsilon (dimensionless, 0 disables).
+    gravity: (gx, gy, gz) m/s^2.
+    kernel: "cubic" (cubic B-spline) or "wendland" (Wendland C2); support radius = 2 * spacing.
+    max_speed: m/s; a fluid particle faster than this raises SimulationDiverged (None -> c).
+    min_dt: s; an adaptive step below this raises SimulationDiverged (None -> 1e-3 * cfl * h / c).
+    boundary_sampling: boundary-particle spacing on walls and meshes as a fraction of spacing.
+    mesh_margin: closed meshes and domain walls keep fluid particles at least this fraction of
+        spacing away (geometric non-penetration backstop behind the pressure response).
+    jitter: initial random displacement as a fraction of spacing (uses the seed; 0 = lattice).
+    """
+
+    rest_density: float = 1000.0
+    gamma: float = 7.0
+    speed_of_sound: float | None = None
+    stiffness: float = 10.0
+    cfl: float = 0.4
+    viscosity: float = 0.05
+    xsph: float = 0.0
+    gravity: tuple[float, float, float] = (0.0, -9.81, 0.0)
+    kernel: str = "cubic"
+    max_speed: float | None = None
+    min_dt: float | None = None
+    boundary_sampling: float = 0.5
+    mesh_margin: float = 0.25
+    jitter: float = 0.0
+
+    def __post_init__(self):
+        positive = dict(rest_density=self.rest_density, gamma=self.gamma, stiffness=self.stiffness,
+                        cfl=self.cfl, boundary_sampling=self.boundary_sampling)
+        for name, val in positive.items():
+            if not (val > 0):
+                raise ValueError(f"SolverSettings.{name} must be > 0, got {val!r}")
+        for name in ("speed_of_sound", "max_speed", "min_dt"):
+            val = getattr(self, name)
+            if val is not None and not (val > 0):
+                raise ValueError(f"SolverSettings.{name} must be > 0 or None, got {val!r}")
+        for name in ("viscosity", "xsph", "mesh_margin", "jitter"):
+            if not (getattr(self, name) >= 0):
+                raise ValueError(f"SolverSettings.{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.kernel not in KERNELS:
+            raise ValueError(f"SolverSettings.kernel must be one of {KERNELS}, got {self.kernel!r}")
+        if len(tuple(self.gravity)) != 3:
+            raise ValueError(f"SolverSettings.gravity must be 3 floats, got {self.gravity!r}")
+        if self.cfl > 1.0:
+            raise ValueError(f"SolverSettings.cfl must be <= 1 for a stable explicit step, got {self.cfl}")

@@ -1,0 +1,220 @@
+# WCSPH solver state on one warp device: setup (lattice, boundary particles, calibration, scene
+# checks), the adaptive substep (CFL, viscosity, force conditions) and divergence guards.
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from . import sph
+from .animation import vertex_velocities
+from .boundary import fluid_lattice_mass, sample_box_walls, sample_mesh_surface, wall_calibration
+from .errors import SceneError, SimulationDiverged
+from .kernels import KERNEL_IDS
+from .scene import Scene
+
+GRID_CAP = 256  # hash-grid cells per axis; beyond this cells alias (still correct, only slower)
+
+
+def _grid(extent: np.ndarray, cell: float, device) -> wp.HashGrid:
+    dims = [int(min(GRID_CAP, max(1, math.ceil(e / cell) + 2))) for e in extent]
+    return wp.HashGrid(*dims, device=device)
+
+
+class Solver:
+    """One scene on one device. `step_to(t_end)` advances with adaptive substeps to exactly t_end.
+
+    Arrays (warp, on `device`): x, v (N,) vec3 m, m/s; rho, p (N,) kg/m^3, Pa; boundary xb, vb, vol.
+    Host state: time (float64 s), substep counter, per-frame dt statistics."""
+
+    def __init__(self, scene: Scene, device: str = "cpu", seed: int = 0, duration: float = 1.0):
+        wp.init()
+        self.scene, self.device, self.settings = scene, device, scene.settings
+        s = self.settings
+        dx = scene.spacing
+        self.spacing, self.support, self.h = dx, 2.0 * dx, dx
+        self.kind = KERNEL_IDS[s.kernel]
+        lo, hi = (np.asarray(b, np.float64) for b in scene.domain)
+        self.lo, self.hi = lo, hi
+        pos, vel = scene.fluid_particles(seed)
+        self.mass = fluid_lattice_mass(dx, s.rest_density, s.kernel)
+        kd, kf = wall_calibration(dx, s.boundary_sampling, s.kernel)
+        self.psi_density, self.psi_force = kd * s.rest_density, kf * s.rest_density
+
+        # boundary particles: static walls first, then one block per mesh
+        step = s.boundary_sampling * dx
+        walls = sample_box_walls(lo, hi, step)
+        self.meshes = list(scene.meshes)
+        self.mesh_samples, blocks, offset = [], [walls], len(walls)
+        self.wp_meshes = []
+        for m in self.meshes:
+            ids, w = sample_mesh_surface(m.rest_vertices, m.faces, step)
+            verts = m.vertices_at(0.0)
+            self.mesh_samples.append((offset, wp.array(ids, dtype=wp.vec3i, device=device),
+                                      wp.array(w, dtype=wp.vec3, device=device), len(ids)))
+            blocks.append(np.einsum("sk,skd->sd", w.astype(np.float64), verts[ids]))
+            offset += len(ids)
+            self.wp_meshes.append(wp.Mesh(points=wp.array(verts, dtype=wp.vec3, device=device),
+                                          indices=wp.array(m.faces.ravel(), dtype=wp.int32, device=device),
+                                          velocities=wp.zeros(len(verts), dtype=wp.vec3, device=device),
+                                          support_winding_number=True))
+        xb = np.concatenate(blocks)
+        self.nb = len(xb)
+        self.moving = any(m.moving for m in self.meshes)
+
+        pos, vel = self._remove_overlaps(pos, vel)
+        self.n = len(pos)
+        g = np.asarray(s.gravity, np.float64)
+        g_mag = float(np.linalg.norm(g)) if np.any(g) else 9.81  # zero gravity: nominal g sets the scale
+        v_ref = max(math.sqrt(2.0 * g_mag * max(scene.fall_height(pos), dx)),
+                    float(np.max(np.linalg.norm(vel, axis=1))) if len(vel) else 0.0,
+                    max([m.max_speed(duration) for m in self.meshes], default=0.0))
+        self.v_ref = v_ref
+        self.sound = float(s.speed_of_sound) if s.speed_of_sound is not None else s.stiffness * v_ref
+        self.tait_b = s.rest_density * self.sound ** 2 / s.gamma
+        self.max_speed = float(s.max_speed) if s.max_speed is not None else self.sound
+        self.dt_nominal = s.cfl * self.h / self.sound
+        self.min_dt = float(s.min_dt) if s.min_dt is not None else 1e-3 * self.dt_nominal
+
+        f32 = dict(device=device)
+        self.x = wp.array(pos.astype(np.float32), dtype=wp.vec3, **f32)
+        self.v = wp.array(vel.astype(np.float32), dtype=wp.vec3, **f32)
+        self.acc = wp.zeros(self.n, dtype=wp.vec3, **f32)
+        self.dv = wp.zeros(self.n, dtype=wp.vec3, **f32)
+        self.rho = wp.zeros(self.n, dtype=float, **f32)
+        self.p = wp.zeros(self.n, dtype=float, **f32)
+        self.xb = wp.array(xb.astype(np.float32), dtype=wp.vec3, **f32)
+        self.vb = wp.zeros(self.nb, dtype=wp.vec3, **f32)
+        self.vol = wp.zeros(self.nb, dtype=float, **f32)
+        self.reduce = wp.zeros(4, dtype=float, **f32)
+        extent = hi - lo + 4 * self.support
+        self.fgrid = _grid(extent, self.support, device)
+        bext = np.maximum(extent, xb.max(0) - xb.min(0) + 4 * self.support)
+        self.bgrid = _grid(bext, self.support, device)
+        self._update_boundary_volumes()
+        if self.moving:
+            self._pose_meshes(0.0, self.dt_nominal)
+
+        self.time, self.substep = 0.0, 0
+        self.v_max = float(np.max(np.linalg.norm(vel, axis=1))) if len(vel) else 0.0
+        self.frame_dts: list[float] = []
+        self._compute_density()
+
+    # ---- setup helpers -------------------------------------------------------------------------
+    def _remove_overlaps(self, pos, vel):
+        """Drop fluid particles inside closed meshes or within spacing/2 of any mesh at t=0; raise
+        SceneError when a mesh displaces more than scene.overlap_tolerance of the fluid."""
+        keep = np.ones(len(pos), bool)
+        xw = wp.array(pos.astype(np.float32), dtype=wp.vec3, device=self.device)
+        for m, wm in zip(self.meshes, self.wp_meshes):
+            hit = wp.zeros(len(pos), dtype=wp.int32, device=self.device)
+            wp.launch(sph.mark_overlap, dim=len(pos), inputs=[wm.id, xw, int(m.closed), 0.5 * self.spacing, hit],
+                      device=self.device)
+            h = hit.numpy().astype(bool)
+            frac = h.sum() / len(pos)
+            if frac > self.scene.overlap_tolerance:
+                raise SceneError(f"mesh {m.name!r} overlaps {h.sum()} of {len(pos)} fluid particles ({100 * frac:.1f} %), "
+                                 f"more than Scene.overlap_tolerance = {100 * self.scene.overlap_tolerance:.1f} %; "
+                                 f"move the fluid or the mesh apart")
+            keep &= ~h
+        if not keep.any():
+            raise SceneError("the scene is empty: every fluid particle lies inside a mesh")
+        return pos[keep], vel[keep]
+
+    def _update_boundary_volumes(self):
+        self.bgrid.build(self.xb, self.support)
+        wp.launch(sph.boundary_volume, dim=self.nb, inputs=[self.bgrid.id, self.xb, self.support, self.kind, self.vol],
+                  device=self.device)
+
+    def _pose_meshes(self, t: float, dt: float):
+        """Move mesh vertices, boundary samples and warp meshes to time t (velocities over [t, t+dt])."""
+        for m, wm, (offset, ids, w, count) in zip(self.meshes, self.wp_meshes, self.mesh_samples):
+            if not m.moving:
+                continue
+            verts = m.vertices_at(t)
+            vel = vertex_velocities(m.animation, m.rest_vertices, t, dt)
+            wm.points.assign(verts.astype(np.float32))
+            wm.velocities.assign(vel.astype(np.float32))
+            wm.refit()
+            wp.launch(sph.place_samples, dim=count, inputs=[wm.points, wm.velocities, ids, w, offset, self.xb, self.vb],
+                      device=self.device)
+        self._update_boundary_volumes()
+
+    def _compute_density(self):
+        self.fgrid.build(self.x, self.support)
+        s = self.settings
+        wp.launch(sph.density_pressure, dim=self.n,
+                  inputs=[self.fgrid.id, self.x, self.bgrid.id, self.xb, self.vol, self.nb, self.mass, self.psi_density,
+                          self.support, self.kind, s.rest_density, self.tait_b, s.gamma, self.rho, self.p],
+                  device=self.device)
+
+    # ---- time stepping -------------------------------------------------------------------------
+    def _diverged(self, reason, particle, setting, hint=""):
+        raise SimulationDiverged(reason, step=self.substep, time=self.time, particle=int(particle), setting=setting, hint=hint)
+
+    def substep_to(self, t_end: float) -> None:
+        """One adaptive substep, never past t_end."""
+        s, dev = self.settings, self.device
+        self._compute_density()
+        wp.launch(sph.reset_reduce, dim=1, inputs=[self.reduce, 1], device=dev)
+        wp.launch(sph.accelerations, dim=self.n,
+                  inputs=[self.fgrid.id, self.x, self.v, self.rho, self.p, self.bgrid.id, self.xb, self.vb, self.vol,
+                          self.nb, self.mass, self.psi_force, self.support, self.kind, s.viscosity, self.sound, s.xsph,
+                          wp.vec3(*map(float, s.gravity)), self.acc, self.dv, self.reduce], device=dev)
+        red = self.reduce.numpy()  # the one host sync per substep
+        if self.substep > 0:
+            if red[2] < sph.BIG:
+                self._diverged("non-finite position or velocity", red[2], "cfl",
+                               "lower cfl or raise stiffness/viscosity")
+            if red[3] < sph.BIG:
+                self._diverged(f"speed above max_speed = {self.max_speed:.4g} m/s", red[3], "max_speed",
+                               "or lower cfl / raise viscosity")
+            self.v_max = float(red[0])
+        a_max = float(red[1])
+        if not math.isfinite(a_max):
+            self._diverged("non-finite acceleration", -1, "cfl")
+        dt = s.cfl * self.h / (self.sound + self.v_max)
+        if s.viscosity > 0:  # Monaghan viscosity nu ~ alpha h c / 8 -> dt <= 0.125 h^2 / nu
+            dt = min(dt, 0.125 * self.h ** 2 / (s.viscosity * self.h * self.sound / 8.0))
+        if a_max > 0:
+            dt = min(dt, 0.25 * math.sqrt(self.h / a_max))
+        if dt < self.min_dt:
+            self._diverged(f"adaptive step {dt:.3g} s below min_dt = {self.min_dt:.3g} s (a_max = {a_max:.3g} m/s^2, "
+                           f"v_max = {self.v_max:.3g} m/s)", -1, "min_dt", "or raise viscosity / lower stiffness")
+        remaining = t_end - self.time
+        if dt >= remaining * (1 - 1e-9):
+            dt = remaining
+        elif dt > 0.5 * remaining:
+            dt = 0.5 * remaining
+        margin = s.mesh_margin * self.spacing
+        wp.launch(sph.reset_reduce, dim=1, inputs=[self.reduce, 0], device=dev)
+        wp.launch(sph.integrate, dim=self.n,
+                  inputs=[self.x, self.v, self.acc, self.dv, float(dt), wp.vec3(*self.lo), wp.vec3(*self.hi), margin,
+                          self.max_speed, self.reduce], device=dev)
+        self.time = t_end if dt == remaining else self.time + dt
+        self.substep += 1
+        self.frame_dts.append(dt)
+        if self.moving:
+            self._pose_meshes(self.time, dt)
+        for m, wm in zip(self.meshes, self.wp_meshes):
+            if m.closed:
+                wp.launch(sph.keep_outside_mesh, dim=self.n, inputs=[wm.id, self.x, self.v, self.spacing, margin],
+                          device=dev)
+
+    def step_to(self, t_end: float) -> None:
+        while self.time < t_end:
+            self.substep_to(t_end)
+
+    def check_final(self) -> None:
+        """Raise for a divergence detected in the last integrate (normally checked at the next substep)."""
+        red = self.reduce.numpy()
+        if self.substep > 0 and red[2] < sph.BIG:
+            self._diverged("non-finite position or velocity", red[2], "cfl", "lower cfl or raise stiffness/viscosity")
+        if self.substep > 0 and red[3] < sph.BIG:
+            self._diverged(f"speed above max_speed = {self.max_speed:.4g} m/s", red[3], "max_speed")
+
+    def pressure(self, rho: np.ndarray) -> np.ndarray:
+        """Tait pressure (Pa, clamped at 0) for densities rho (kg/m^3), float64."""
+        s = self.settings
+        return np.maximum(self.tait_b * ((np.asarray(rho, np.float64) / s.rest_density) ** s.gamma - 1.0), 0.0)

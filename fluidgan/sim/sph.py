@@ -1,0 +1,197 @@
+# Warp kernels of one WCSPH substep: boundary volumes, density + Tait pressure, pressure/viscosity/
+# gravity accelerations, symplectic Euler with wall and closed-mesh non-penetration, guards.
+from __future__ import annotations
+
+import warp as wp
+
+from .kernels import kernel_grad, kernel_w
+
+BIG = 1.0e30
+
+
+@wp.kernel
+def boundary_volume(grid: wp.uint64, xb: wp.array(dtype=wp.vec3), support: float, kind: int,
+                    vol: wp.array(dtype=float)):
+    """V_b = 1 / sum_k W(x_b - x_k) over boundary neighbours k (Akinci et al. 2012, eq. 4)."""
+    b = wp.tid()
+    x = xb[b]
+    s = float(0.0)
+    j = int(0)
+    q = wp.hash_grid_query(grid, x, support)
+    while wp.hash_grid_query_next(q, j):
+        s += kernel_w(wp.length(x - xb[j]), support, kind)
+    vol[b] = 1.0 / s
+
+
+@wp.kernel
+def density_pressure(fgrid: wp.uint64, x: wp.array(dtype=wp.vec3), bgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
+                     vol: wp.array(dtype=float), nb: int, mass: float, psi_density: float, support: float, kind: int,
+                     rest_density: float, tait_b: float, gamma: float,
+                     rho: wp.array(dtype=float), p: wp.array(dtype=float)):
+    """rho_i = sum_j m W_ij + sum_b psi_b W_ib; p_i = max(B((rho_i/rho0)^gamma - 1), 0) (Tait, clamped)."""
+    i = wp.tid()
+    xi = x[i]
+    s = float(0.0)
+    j = int(0)
+    q = wp.hash_grid_query(fgrid, xi, support)
+    while wp.hash_grid_query_next(q, j):
+        s += mass * kernel_w(wp.length(xi - x[j]), support, kind)
+    if nb > 0:
+        qb = wp.hash_grid_query(bgrid, xi, support)
+        while wp.hash_grid_query_next(qb, j):
+            s += psi_density * vol[j] * kernel_w(wp.length(xi - xb[j]), support, kind)
+    rho[i] = s
+    p[i] = wp.max(tait_b * (wp.pow(s / rest_density, gamma) - 1.0), 0.0)
+
+
+@wp.kernel
+def accelerations(fgrid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                  rho: wp.array(dtype=float), p: wp.array(dtype=float),
+                  bgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), vb: wp.array(dtype=wp.vec3),
+                  vol: wp.array(dtype=float), nb: int, mass: float, psi_force: float, support: float, kind: int,
+                  alpha: float, sound: float, xsph: float, gravity: wp.vec3,
+                  acc: wp.array(dtype=wp.vec3), dv_xsph: wp.array(dtype=wp.vec3), reduce: wp.array(dtype=float)):
+    """a_i = g - sum_j m (p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij) grad W_ij - sum_b psi_b (p_i/rho_i^2 + Pi_ib) grad W_ib
+    with Monaghan's artificial viscosity Pi (approaching pairs only; boundaries use their own velocity).
+    XSPH: dv_i = eps sum_j m/rho_ij (v_j - v_i) W_ij. reduce[1] <- max |a_i|."""
+    i = wp.tid()
+    xi = x[i]
+    vi = v[i]
+    rhoi = rho[i]
+    pri = p[i] / (rhoi * rhoi)
+    h = 0.5 * support
+    eps_h2 = 0.01 * h * h
+    a = gravity
+    dv = wp.vec3(0.0, 0.0, 0.0)
+    j = int(0)
+    q = wp.hash_grid_query(fgrid, xi, support)
+    while wp.hash_grid_query_next(q, j):
+        if j != i:
+            d = xi - x[j]
+            r = wp.length(d)
+            if r < support:
+                rhoj = rho[j]
+                vij = vi - v[j]
+                vd = wp.dot(vij, d)
+                visc = float(0.0)
+                if vd < 0.0:
+                    visc = -(2.0 * alpha * h * sound / (rhoi + rhoj)) * vd / (r * r + eps_h2)
+                a -= mass * (pri + p[j] / (rhoj * rhoj) + visc) * kernel_grad(d, r, support, kind)
+                if xsph > 0.0:
+                    dv -= (mass * 2.0 / (rhoi + rhoj) * kernel_w(r, support, kind)) * vij
+    if nb > 0:
+        qb = wp.hash_grid_query(bgrid, xi, support)
+        while wp.hash_grid_query_next(qb, j):
+            d = xi - xb[j]
+            r = wp.length(d)
+            if r < support:
+                vd = wp.dot(vi - vb[j], d)
+                visc = float(0.0)
+                if vd < 0.0:
+                    visc = -(alpha * h * sound / rhoi) * vd / (r * r + eps_h2)
+                a -= psi_force * vol[j] * (pri + visc) * kernel_grad(d, r, support, kind)
+    acc[i] = a
+    dv_xsph[i] = xsph * dv
+    wp.atomic_max(reduce, 1, wp.length(a))
+
+
+@wp.kernel
+def reset_reduce(reduce: wp.array(dtype=float), which: int):
+    """which 0: reset the motion slots (max speed, NaN index, fast index); 1: the max acceleration."""
+    if which == 0:
+        reduce[0] = 0.0
+        reduce[2] = BIG
+        reduce[3] = BIG
+    else:
+        reduce[1] = 0.0
+
+
+@wp.func
+def finite3(a: wp.vec3) -> bool:
+    return wp.isfinite(a[0]) and wp.isfinite(a[1]) and wp.isfinite(a[2])
+
+
+@wp.kernel
+def integrate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3),
+              dv_xsph: wp.array(dtype=wp.vec3), dt: float, lo: wp.vec3, hi: wp.vec3, margin: float,
+              max_speed: float, reduce: wp.array(dtype=float)):
+    """Symplectic Euler: v += dt a; x += dt (v + dv_xsph). Domain walls: stay >= margin inside and lose
+    the wall-ward velocity. reduce[0] <- max |v|; reduce[2]/[3] <- lowest non-finite / too-fast index."""
+    i = wp.tid()
+    vn = v[i] + dt * acc[i]
+    xn = x[i] + dt * (vn + dv_xsph[i])
+    for k in range(3):
+        if xn[k] < lo[k] + margin:
+            xn[k] = lo[k] + margin
+            if vn[k] < 0.0:
+                vn[k] = 0.0
+        if xn[k] > hi[k] - margin:
+            xn[k] = hi[k] - margin
+            if vn[k] > 0.0:
+                vn[k] = 0.0
+    x[i] = xn
+    v[i] = vn
+    speed = wp.length(vn)
+    if not (finite3(xn) and finite3(vn)):
+        wp.atomic_min(reduce, 2, float(i))
+    elif speed > max_speed:
+        wp.atomic_min(reduce, 3, float(i))
+    wp.atomic_max(reduce, 0, speed)
+
+
+@wp.kernel
+def keep_outside_mesh(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                      search: float, margin: float):
+    """Non-penetration of a closed mesh: a particle inside (winding number) or nearer than `margin` to
+    the surface moves to closest point + margin * outward normal and loses its inward velocity
+    relative to the surface (the surface velocity is the mesh's own, so it pushes the fluid)."""
+    i = wp.tid()
+    xi = x[i]
+    near = wp.mesh_query_point_no_sign(mesh, xi, search)
+    if near.result:
+        res = wp.mesh_query_point_sign_winding_number(mesh, xi, search)
+        if res.result:
+            cp = wp.mesh_eval_position(mesh, res.face, res.u, res.v)
+            d = xi - cp
+            dist = wp.length(d)
+            inside = res.sign < 0.0
+            if inside or dist < margin:
+                n = wp.mesh_eval_face_normal(mesh, res.face)
+                if dist > 1.0e-6 * margin:
+                    n = d / dist
+                    if inside:
+                        n = -n
+                x[i] = cp + margin * n
+                vrel = v[i] - wp.mesh_eval_velocity(mesh, res.face, res.u, res.v)
+                vn = wp.dot(vrel, n)
+                if vn < 0.0:
+                    v[i] = v[i] - vn * n
+
+
+@wp.kernel
+def mark_overlap(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), closed: int, clearance: float,
+                 hit: wp.array(dtype=wp.int32)):
+    """hit[i] = 1 if particle i is inside the closed mesh (winding number) or nearer than clearance."""
+    i = wp.tid()
+    xi = x[i]
+    if closed != 0:
+        res = wp.mesh_query_point_sign_winding_number(mesh, xi, 1.0e10)
+        if res.result:
+            cp = wp.mesh_eval_position(mesh, res.face, res.u, res.v)
+            if res.sign < 0.0 or wp.length(xi - cp) < clearance:
+                hit[i] = 1
+    else:
+        res2 = wp.mesh_query_point_no_sign(mesh, xi, clearance)
+        if res2.result:
+            hit[i] = 1
+
+
+@wp.kernel
+def place_samples(verts: wp.array(dtype=wp.vec3), vverts: wp.array(dtype=wp.vec3), ids: wp.array(dtype=wp.vec3i),
+                  weights: wp.array(dtype=wp.vec3), offset: int, xb: wp.array(dtype=wp.vec3), vb: wp.array(dtype=wp.vec3)):
+    """Boundary samples of an animated mesh: barycentric blend of the current vertices / velocities."""
+    s = wp.tid()
+    f = ids[s]
+    w = weights[s]
+    xb[offset + s] = w[0] * verts[f[0]] + w[1] * verts[f[1]] + w[2] * verts[f[2]]
+    vb[offset + s] = w[0] * vverts[f[0]] + w[1] * vverts[f[1]] + w[2] * vverts[f[2]]
