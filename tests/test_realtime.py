@@ -73,3 +73,23 @@ def test_bad_settings():
     pos, cam = _scene()
     with pytest.raises(ValueError, match="support_radius"):
         RealtimeRenderer(gen, "raytrace").render(pos, cam)
+
+
+@pytest.mark.parametrize("kind,target", [("pix2pix", "normals"), ("cyclegan", "raytrace")])
+def test_from_checkpoint_equals_module_forward(tmp_path, kind, target):
+    from test_compare_fixtures import make_tiny_checkpoint
+
+    module = make_tiny_checkpoint(tmp_path / "m.ckpt", kind, target)
+    pos, cam = _scene()
+    rr = RealtimeRenderer.from_checkpoint(tmp_path / "m.ckpt", device="cpu", precision="fp32",
+                                          channels_last=False, support_radius=R, seed=5)
+    assert rr.info.model == kind and rr.target == target
+    assert rr.discard_probability == 0.4  # read from the run config in the checkpoint
+    img = render_impostors(pos, cam, support_radius=R, discard_probability=0.4, seed=5)
+    x = torch.from_numpy(img.encoded).permute(2, 0, 1)[None] * 2 - 1
+    with torch.no_grad():
+        ref = (module.translate(x) + 1) / 2  # the LightningModule's own A -> B path
+    if target == "normals":
+        ref = shade(ref, None, cam)
+    got = rr.render(pos, cam)
+    assert (got - ref[0].permute(1, 2, 0)).abs().max().item() <= 1e-6
