@@ -29,13 +29,15 @@ class StirredTank(SimulatedScene):
     orbit_range          (float, float)   (0.35, 0.5)             orbit radius of the paddle centre, fraction
                                                                   of the tank's smaller half-width
     revolutions_range    (float, float)   (0.3, 0.6)              revolutions per second
+    spin_up              float            0.3                     seconds of linear speed-up from rest
     keyframes_per_turn   int              24                      rigid keyframes per revolution
     support_radius       float | None     None                    metaball R (m); None = simulator default
     settings             dict | None      None                    fluidgan.sim.SolverSettings kwargs
     ===================  ===============  ======================  ===========================================
 
     Seed s draws fill, orbit radius and speed uniformly from their ranges, the direction (+-) and
-    the starting angle in [0, 2 pi). The paddle's thin axis stays tangent to its circular path.
+    the starting angle in [0, 2 pi). The paddle starts at rest, reaches full speed after
+    ``spin_up`` seconds and keeps its thin axis tangent to its circular path.
     """
 
     name = "stirred_tank"
@@ -44,12 +46,15 @@ class StirredTank(SimulatedScene):
                  fps: float = 30.0, num_frames: int = 30, warmup: float = 0.0,
                  fill_range=(0.25, 0.35), paddle_size=(0.06, 0.3, 0.2), mesh: str | None = None,
                  clearance: float = 0.04, orbit_range=(0.35, 0.5), revolutions_range=(0.3, 0.6),
-                 keyframes_per_turn: int = 24, support_radius: float | None = None, settings=None):
+                 spin_up: float = 0.3, keyframes_per_turn: int = 24, support_radius: float | None = None, settings=None):
         super().__init__(domain, spacing, fps, num_frames, warmup, support_radius, settings)
         self.fill_range = as_range(fill_range, "fill_range", 0.0, 1.0)
         self.orbit_range = as_range(orbit_range, "orbit_range", 0.0, 1.0)
         self.revolutions_range = as_range(revolutions_range, "revolutions_range", 0.0)
         self.clearance = float(clearance)
+        self.spin_up = float(spin_up)
+        if not self.spin_up >= 0:
+            raise ValueError(f"spin_up must be >= 0 s, got {spin_up}")
         if self.clearance < 0:
             raise ValueError(f"clearance must be >= 0 m, got {clearance}")
         if int(keyframes_per_turn) != keyframes_per_turn or keyframes_per_turn < 4:
@@ -95,7 +100,10 @@ class StirredTank(SimulatedScene):
         turns = revolutions * self.duration
         count = max(2, int(math.ceil(turns * self.keyframes_per_turn)) + 1)
         times = np.linspace(0.0, self.duration, count)
-        angle = phase + direction * 2.0 * math.pi * revolutions * times        # (K,) orbit angle
+        # orbit angle (K,): angular speed ramps linearly from 0 over spin_up seconds, then holds
+        ramp = self.spin_up
+        travelled = np.where(times < ramp, times ** 2 / (2 * ramp) if ramp > 0 else times, times - 0.5 * ramp)
+        angle = phase + direction * 2.0 * math.pi * revolutions * travelled
         centre = 0.5 * (lo + hi)
         y = lo[1] + self.clearance + 0.5 * self.paddle.extents[1]
         translations = np.stack([centre[0] + radius * np.cos(angle), np.full_like(angle, y),

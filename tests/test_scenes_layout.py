@@ -44,19 +44,25 @@ def test_paddle_orbit_and_orientation():
     assert np.ptp(radius) < 1e-12 and 0.35 * 0.4 <= radius[0] <= 0.5 * 0.4
     np.testing.assert_allclose(trans[:, 1], 0.04 + 0.15)   # clearance + half the paddle height
     np.testing.assert_allclose(np.linalg.norm(rots, axis=1), 1.0)
-    # independent check: the paddle's local x axis (its thin side) is tangent to the path.
-    # rotate e_x with the quaternion sandwich q v q*, then compare with the finite-difference velocity
-    for q, k in zip(rots[1:-1], range(1, len(times) - 1)):
+    # independent check: the paddle's local x axis (its thin side) is tangent to the circle.
+    # rotate e_x with the quaternion sandwich q v q*; the tangent at polar angle phi is (-sin, 0, cos)
+    for q, (dx, dz) in zip(rots, offset):
         w, v = q[0], q[1:]
         ex = np.array([1.0, 0, 0])
         axis = ex + 2 * w * np.cross(v, ex) + 2 * np.cross(v, np.cross(v, ex))
-        tangent = trans[k + 1] - trans[k - 1]
-        tangent /= np.linalg.norm(tangent)
-        assert abs(np.dot(axis, tangent)) == pytest.approx(1.0, abs=1e-6)
-    # constant angular speed within the seed's revolutions range
+        phi = math.atan2(dz, dx)
+        assert abs(np.dot(axis, [-math.sin(phi), 0.0, math.cos(phi)])) == pytest.approx(1.0, abs=1e-12)
+    # angular speed (rev/s): constant within the seed's range after spin_up; during spin-up the
+    # chord rate of a quadratic angle equals its derivative at the interval midpoint: f * t_mid / spin_up
     angle = np.unwrap(np.arctan2(offset[:, 1], offset[:, 0]))
-    rate = np.diff(angle) / np.diff(times) / (2 * math.pi)
-    assert np.ptp(rate) < 1e-9 and 0.3 <= abs(rate[0]) <= 0.6
+    rate = np.abs(np.diff(angle) / np.diff(times) / (2 * math.pi))
+    after = times[:-1] >= gen.spin_up
+    full = rate[after][0]
+    assert np.ptp(rate[after]) < 1e-9 and 0.3 <= full <= 0.6
+    before = times[1:] <= gen.spin_up
+    assert before.sum() >= 3
+    mid = 0.5 * (times[1:] + times[:-1])[before]
+    np.testing.assert_allclose(rate[before], full * mid / gen.spin_up, rtol=1e-9)
     other = gen.paddle_path(rng(4))
     assert not np.allclose(trans[0], other[1][0])
 

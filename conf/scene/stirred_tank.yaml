@@ -11,6 +11,7 @@ mesh: null
 clearance: 0.04
 orbit_range: [0.35, 0.5]
 revolutions_range: [0.3, 0.6]
+spin_up: 0.3
 keyframes_per_turn: 24
 support_radius: null
 settings: null
