@@ -254,3 +254,18 @@ def test_cpu_and_cuda_images_are_bit_identical():
     for f in ("depth", "normal", "mask"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
     assert (a.num_culled, a.num_fragments, a.num_kept) == (b.num_culled, b.num_fragments, b.num_kept)
+
+
+def test_one_particle_matches_the_exact_metaball_raycast():
+    raycast = pytest.importorskip("fluidgan.render.raycast").raycast
+    cam = _cam()
+    c = np.array([[0.1, -0.05, 0.2]], np.float32)
+    imp = render_impostors(c, cam, support_radius=R, discard_probability=0.0)
+    hit = raycast(c, cam, support_radius=R, iso_level=0.5, method="exact")
+    _, _, margin = _analytic(cam, c, 0.2)
+    sure = np.abs(margin[0]) > 1e-4
+    np.testing.assert_array_equal(imp.mask[sure], hit.mask[sure])
+    m = imp.mask & hit.mask
+    assert np.abs(imp.depth[m] - hit.depth[m]).max() < 5e-6
+    inner = m & (margin[0] > 0.05)
+    assert np.abs(imp.normal[inner] - hit.normal[inner]).max() < 1e-4
