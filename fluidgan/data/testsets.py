@@ -15,7 +15,7 @@ TESTSET_SEED_BASE = 900_000_000
 TESTSETS = {"consecutive": (0, orbit_path), "zoom": (1, zoom_path)}
 
 
-def testset_sequence_seed(name: str, seed: int = 0) -> int:
+def heldout_sequence_seed(name: str, seed: int = 0) -> int:
     """The reserved sequence seed of test set `name` with index `seed`."""
     if name not in TESTSETS:
         raise ValueError(f"unknown test set {name!r}; expected one of {sorted(TESTSETS)}")
@@ -34,7 +34,7 @@ def make_testset(name: str, scene: Any, num_frames: int = 16, resolution: Any = 
     by the scene, pair settings and test-set name/length/seed, and read back (checksummed) next time.
     """
     settings = PairSettings.from_config(target, resolution, input)
-    seq = testset_sequence_seed(name, seed)
+    seq = heldout_sequence_seed(name, seed)
     extra = {"testset": {"name": name, "num_frames": int(num_frames), "seed": int(seed)}}
     cache = PairCache(cache_dir, cache_config(scene, settings, **extra)) if cache_dir is not None else None
     chash = cache.hash if cache is not None else ""

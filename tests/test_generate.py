@@ -1,0 +1,137 @@
+# The generate app: shards split the samples with no overlap and agree with an unsharded run; kill -9
+# mid-run and a rerun leave no corrupt, missing or duplicate sample (real subprocess of the Hydra app).
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+from fluidgan.data.cache import PairCache  # noqa: E402
+from fluidgan.data.pairs import sample_key  # noqa: E402
+from fluidgan.generate import run, sample_keys  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+FAKE = ["~scene", "+scene._target_=test_data_fakes.FakeScene", "+scene.num_particles=80",
+        "+scene.num_frames=3", "+renderers._target_=test_data_fakes.FakeRenderers"]
+
+
+def _cfg(tmp_path, *overrides):
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        return compose("generate", overrides=[*FAKE, "resolution=32", "num_sequences=3",
+                                              "frames_per_sequence=3", "cameras_per_frame=2",
+                                              "progress=false", f"cache_dir={tmp_path}", *overrides])
+
+
+def _logged_keys(cache: PairCache) -> Counter:
+    c = Counter()
+    for log in (cache.path / "manifest").glob("*.jsonl"):
+        for line in log.read_text().splitlines():
+            if line.strip():
+                try:
+                    c[json.loads(line)["key"]] += 1
+                except ValueError:
+                    pass
+    return c
+
+
+def _open(cfg):
+    from fluidgan.data.pairs import PairSettings
+    from fluidgan.generate import cache_config
+
+    s = PairSettings.from_config(cfg.target, cfg.resolution, cfg.input, cfg.camera)
+    return PairCache(cfg.cache_dir, cache_config(cfg.scene, s))
+
+
+def test_shards_are_disjoint_and_match_an_unsharded_run(tmp_path):
+    expected = {sample_key(*k) for k in sample_keys(range(3), 3, 2)}
+    per_shard = []
+    for i in range(3):
+        cfg = _cfg(tmp_path / "sharded", f"shard={i}", "num_shards=3")
+        before = set(_open(cfg).manifest(refresh=True))
+        stats = run(cfg)
+        after = set(_open(cfg).manifest(refresh=True))
+        per_shard.append(after - before)
+        assert stats["written"] == len(after - before) == 6
+    assert set().union(*per_shard) == expected
+    assert sum(map(len, per_shard)) == len(expected)  # no overlap
+    single = _cfg(tmp_path / "single")
+    run(single)
+    a, b = _open(_cfg(tmp_path / "sharded")), _open(single)
+    assert a.hash == b.hash
+    assert {k: e["sha256"] for k, e in a.manifest().items()} == {k: e["sha256"] for k, e in b.manifest().items()}
+    # a rerun writes nothing and checks everything
+    assert run(single) == {"written": 0, "skipped": 18, "repaired": 0}
+
+
+def test_rerun_repairs_a_flipped_byte(tmp_path):
+    cfg = _cfg(tmp_path)
+    run(cfg)
+    c = _open(cfg)
+    e = c.manifest()[sample_key(1, 2, 1)]
+    p = c.path / e["file"]
+    raw = bytearray(p.read_bytes())
+    raw[100] ^= 0x10
+    p.write_bytes(bytes(raw))
+    assert run(cfg) == {"written": 0, "skipped": 17, "repaired": 1}
+    assert _open(cfg).verify() == {}
+
+
+def test_kill_9_then_rerun_completes_without_corrupt_missing_or_duplicate(tmp_path):
+    env = dict(os.environ, PYTHONPATH=f"{ROOT / 'tests'}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    args = [sys.executable, "-m", "fluidgan.generate", *FAKE, "+renderers.delay=0.15", "resolution=32",
+            "num_sequences=2", "frames_per_sequence=3", "cameras_per_frame=2", "progress=false",
+            f"cache_dir={tmp_path}", f"hydra.run.dir={tmp_path}/hydra"]
+    cfg = _cfg(tmp_path, "+renderers.delay=0.15", "num_sequences=2")
+    cache_dir = _open(cfg).path
+    proc = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    deadline = time.time() + 60
+    try:
+        while time.time() < deadline and len(_logged_keys(_open(cfg))) < 3:
+            assert proc.poll() is None, proc.stdout.read().decode()
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    n_before = len(_logged_keys(_open(cfg)))
+    assert 3 <= n_before < 12  # killed mid-run
+    out = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    c = _open(cfg)
+    assert c.path == cache_dir
+    expected = {sample_key(*k) for k in sample_keys(range(2), 3, 2)}
+    logged = _logged_keys(c)
+    assert set(logged) == expected and set(logged.values()) == {1}  # none missing, none twice
+    assert c.verify() == {}  # every file matches its checksum
+    assert sorted(p.name for p in (c.path / "samples").iterdir()) == sorted(f"{k}.npz" for k in expected)
+    assert f"written {12 - n_before}" in out.stdout or f"written {12 - n_before + 1}" in out.stdout
+
+
+def test_bad_shard_is_rejected(tmp_path):
+    with pytest.raises(ValueError, match="need 0 <= shard < num_shards"):
+        run(_cfg(tmp_path, "shard=2", "num_shards=2"))
+
+
+def test_kill_between_rename_and_log_line_and_stale_temporaries_are_handled(tmp_path):
+    # the two states a kill -9 can leave besides a truncated log line: a renamed sample with no manifest
+    # line, and a temporary file of a sample that was being written
+    cfg = _cfg(tmp_path)
+    run(cfg)
+    c = _open(cfg)
+    log = next((c.path / "manifest").glob("*.jsonl"))
+    lines = log.read_text().splitlines()
+    log.write_text("\n".join(lines[:-1]) + "\n")  # last sample's line never made it
+    orphan = json.loads(lines[-1])["key"]
+    (c.path / "samples" / f".{orphan}.npz.abc123.tmp").write_bytes(b"partial")
+    assert run(cfg)["written"] == 1
+    c = _open(cfg)
+    assert c.verify() == {} and set(_logged_keys(c).values()) == {1}
+    assert not list((c.path / "samples").glob("*.tmp"))
