@@ -1,0 +1,19 @@
+# Checkpoints (last.ckpt + best on ${monitor}), validation image grids, per-epoch metrics files.
+model_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  filename: "best_epoch{epoch:04d}"
+  monitor: ${monitor}
+  mode: ${monitor_mode}
+  save_last: true
+  save_top_k: 1
+  auto_insert_metric_name: false
+image_grid:
+  _target_: fluidgan.callbacks.ImageGrid
+  dirpath: ${paths.output_dir}/images
+  shade_normals: true
+metrics_file:
+  _target_: fluidgan.callbacks.MetricsFile
+  dirpath: ${paths.output_dir}
+  monitor: ${monitor}
+  mode: ${monitor_mode}

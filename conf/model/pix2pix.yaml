@@ -1,0 +1,24 @@
+# Pix2Pix (fluidgan/models/pix2pix.py): U-Net generator, conditional PatchGAN on cat(A, B), L1 weight 100.
+# Loss mode, lr, betas, n_critic and gp_lambda come from the loss group (conf/loss/).
+defaults:
+  - generator: unet_256
+  - discriminator: basic
+
+_target_: fluidgan.models.pix2pix.Pix2PixModule
+in_channels: 3
+out_channels: 3
+gan_mode: ${loss.mode}
+lr: ${loss.lr}
+betas: ${loss.betas}
+n_critic: ${loss.n_critic}
+gp_lambda: ${loss.gp_lambda}
+lambda_l1: 100.0
+n_epochs: 100             # constant learning rate ...
+n_epochs_decay: 100       # ... then linear decay; trainer.max_epochs = n_epochs + n_epochs_decay
+gradient_clip_val: null   # max gradient norm per optimizer (unscaled under 16-mixed)
+channels_last: false
+compile_generator: false
+compile_discriminator: false   # refused with a gradient penalty (double backward)
+val_flip: true
+val_examples: 4
+target: normals           # normals | raytrace: what B holds (normals grids get a shaded column)

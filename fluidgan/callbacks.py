@@ -1,0 +1,150 @@
+# Lightning callbacks of the train app: validation image grid (PNG + TensorBoard, shaded output for
+# normals targets), per-epoch metrics file (JSON + CSV) and the run config stored in checkpoints.
+"""Callbacks used by ``python -m fluidgan.train`` (configured in conf/callbacks/)."""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write `text` to `path` through a temporary file in the same folder and os.replace."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def image_grid(columns: list[torch.Tensor], pad: int = 2) -> torch.Tensor:
+    """Tile images into a grid: each entry of `columns` is a (N, 3, H, W) batch in [0, 1] (one column,
+    rows are samples). Returns float32 (3, N*(H+pad)+pad, K*(W+pad)+pad) with white padding."""
+    n, _, h, w = columns[0].shape
+    k = len(columns)
+    grid = torch.ones(3, n * (h + pad) + pad, k * (w + pad) + pad)
+    for j, col in enumerate(columns):
+        if col.shape != columns[0].shape:
+            raise ValueError(f"grid column {j} has shape {tuple(col.shape)}, expected {tuple(columns[0].shape)}")
+        for i in range(n):
+            y, x = pad + i * (h + pad), pad + j * (w + pad)
+            grid[:, y:y + h, x:x + w] = col[i].float()
+    return grid
+
+
+def _shade(encoded01: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor | None:
+    """Shaded version of a normals/depth image batch, or None where the shading pass is missing."""
+    try:
+        from fluidgan.render.shading import shade
+    except ImportError:
+        return None
+    return shade(encoded01, mask).clamp(0, 1)
+
+
+class ImageGrid(L.Callback):
+    """After each validation epoch, on rank 0: a grid of the first validation images kept by the
+    module (``pl_module.val_examples``), columns input | output | target (| shaded output, and shaded
+    target, for a normals target), written to ``<dirpath>/epoch_XXXX.png`` and ``latest.png`` and,
+    with a TensorBoard logger, logged as image "val/grid"."""
+
+    def __init__(self, dirpath: str, shade_normals: bool = True):
+        self.dirpath = Path(dirpath)
+        self.shade_normals = shade_normals
+
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        ex = getattr(pl_module, "val_examples", None)
+        if ex is None or trainer.sanity_checking or not trainer.is_global_zero:
+            return
+        to01 = lambda x: ((x.float().clamp(-1, 1) + 1) / 2)[:, :3]  # noqa: E731
+        cols = [to01(ex["input"]), to01(ex["output"]), to01(ex["target"])]
+        if self.shade_normals and pl_module.hparams.get("target") == "normals":
+            mask = ex.get("mask")
+            shaded = [_shade(cols[1], None), _shade(cols[2], mask)]
+            cols += [s for s in shaded if s is not None]
+        grid = image_grid(cols)
+        from fluidgan.render.image_io import write_image
+        self.dirpath.mkdir(parents=True, exist_ok=True)
+        hwc = grid.permute(1, 2, 0).numpy()
+        write_image(self.dirpath / f"epoch_{trainer.current_epoch:04d}.png", hwc)
+        write_image(self.dirpath / "latest.png", hwc)
+        for logger in trainer.loggers:
+            experiment = getattr(logger, "experiment", None)
+            if hasattr(experiment, "add_image"):
+                experiment.add_image("val/grid", grid, global_step=trainer.global_step)
+
+
+def _number(v: Any) -> float | None:
+    if isinstance(v, torch.Tensor) and v.numel() == 1:
+        v = v.item()
+    return float(v) if isinstance(v, (int, float)) else None
+
+
+class MetricsFile(L.Callback):
+    """Writes, on rank 0 after every validation epoch, ``<dirpath>/metrics.json`` ({"monitor",
+    "mode", "best", "last", "epochs": [{epoch, step, iteration, metric: value, ...}, ...]}) and
+    ``metrics.csv`` (one row per epoch), atomically. The sweep summary reads metrics.json."""
+
+    def __init__(self, dirpath: str, monitor: str = "val/psnr", mode: str = "max"):
+        if mode not in ("min", "max"):
+            raise ValueError(f"mode must be 'min' or 'max', got {mode!r}")
+        self.dirpath, self.monitor, self.mode = Path(dirpath), monitor, mode
+        self.epochs: list[dict[str, Any]] = []
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"epochs": self.epochs}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.epochs = list(state_dict.get("epochs", []))
+
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.sanity_checking or not trainer.is_global_zero:
+            return
+        row = {"epoch": trainer.current_epoch, "step": trainer.global_step,
+               "iteration": getattr(pl_module, "iteration", None)}
+        for k, v in sorted(trainer.callback_metrics.items()):
+            if (x := _number(v)) is not None and not k.endswith("_step"):
+                row[k] = x
+        self.epochs = [r for r in self.epochs if r["epoch"] != row["epoch"]] + [row]
+        self.write()
+
+    def summary(self) -> dict[str, Any]:
+        values = [r[self.monitor] for r in self.epochs if isinstance(r.get(self.monitor), float)
+                  and math.isfinite(r[self.monitor])]
+        best = (max if self.mode == "max" else min)(values) if values else None
+        last = self.epochs[-1].get(self.monitor) if self.epochs else None
+        return {"monitor": self.monitor, "mode": self.mode, "best": best, "last": last,
+                "epochs": self.epochs}
+
+    def write(self) -> None:
+        atomic_write_text(self.dirpath / "metrics.json", json.dumps(self.summary(), indent=2))
+        keys = sorted({k for r in self.epochs for k in r}, key=lambda k: (k not in ("epoch", "step", "iteration"), k))
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows(self.epochs)
+        atomic_write_text(self.dirpath / "metrics.csv", buf.getvalue())
+
+
+class RunConfig(L.Callback):
+    """Stores the resolved run config (a plain dict) in every checkpoint under "fluidgan_config",
+    so that generate / compare / export can rebuild the networks from the checkpoint alone."""
+
+    def __init__(self, config: dict[str, Any]):
+        self.config = config
+
+    def on_save_checkpoint(self, trainer, pl_module, checkpoint: dict[str, Any]) -> None:
+        checkpoint["fluidgan_config"] = self.config

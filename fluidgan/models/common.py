@@ -1,0 +1,231 @@
+# Shared machinery of the Pix2Pix and CycleGAN LightningModules: argument checks, the NaN/inf guard,
+# Adam + constant-then-linear-decay schedules, clipping of unscaled gradients, validation metrics.
+"""Base class and helpers for the manual-optimization GAN modules.
+
+Step counting: a *training step* here is one batch (``self.iteration``). Lightning's
+``trainer.global_step`` counts optimizer steps, i.e. 2 per batch for two optimizers (D and G), and
+``1 + 1/n_critic`` per batch under WGAN-GP; ``trainer.max_steps`` refers to that count.
+"""
+from __future__ import annotations
+
+import inspect
+import types
+import typing
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import lightning as L
+import torch
+from torch import nn
+
+GAN_MODES = ("vanilla", "lsgan", "hinge", "wgan-gp")
+
+
+class NonFiniteLoss(FloatingPointError):
+    """A loss term became NaN or inf; the message names the term, the step, epoch and batch."""
+
+
+def check_finite(terms: Mapping[str, torch.Tensor], *, iteration: int, global_step: int,
+                 epoch: int, batch_idx: int) -> None:
+    """Raise `NonFiniteLoss` naming the first term of `terms` (name -> scalar tensor) that is NaN/inf."""
+    for name, value in terms.items():
+        if not bool(torch.isfinite(value.detach()).all()):
+            raise NonFiniteLoss(
+                f"loss term {name!r} is {value.detach().float().item()} at training step {iteration} "
+                f"(epoch {epoch}, batch {batch_idx}, optimizer steps {global_step}); "
+                "lower the learning rate, enable gradient clipping (model.gradient_clip_val) or use "
+                "bf16-mixed instead of 16-mixed")
+
+
+def linear_decay(n_epochs: int, n_epochs_decay: int) -> Callable[[int], float]:
+    """LR factor of epoch e (0-based): 1 for the first `n_epochs` epochs, then linear decay over
+    `n_epochs_decay` epochs, ``1 - max(0, e + 1 - n_epochs) / (n_epochs_decay + 1)`` (CycleGAN's
+    'linear' policy), so the last epoch runs at 1/(n_epochs_decay + 1) of the base rate."""
+    def factor(epoch: int) -> float:
+        return 1.0 - max(0, epoch + 1 - n_epochs) / float(n_epochs_decay + 1)
+    return factor
+
+
+def _matches(value: Any, tp: Any) -> bool:
+    """Whether `value` fits the annotation `tp` (the subset used by our constructors)."""
+    if tp is Any or tp is inspect.Parameter.empty:
+        return True
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        return any(_matches(value, a) for a in typing.get_args(tp))
+    if tp is type(None):
+        return value is None
+    if origin is typing.Literal:
+        return value in typing.get_args(tp)
+    if tp is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if tp is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if tp in (bool, str):
+        return isinstance(value, tp)
+    if origin in (tuple, Sequence, list) or tp in (tuple, list):
+        if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+            return False
+        args = typing.get_args(tp)
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            return len(value) == len(args) and all(_matches(v, a) for v, a in zip(value, args))
+        return not args or all(_matches(v, args[0]) for v in value)
+    if origin is Callable or tp is Callable or origin is typing.Callable:
+        return callable(value)
+    return True  # annotations we do not check (classes of other layers)
+
+
+def check_init_args(fn: Callable, values: Mapping[str, Any]) -> None:
+    """Raise TypeError when an argument in `values` does not fit `fn`'s annotation, naming the
+    argument, the expected type and what came in (Hydra configs give ints, floats, strs, lists)."""
+    hints = typing.get_type_hints(fn)
+    for name, value in values.items():
+        if name in hints and not _matches(value, hints[name]):
+            raise TypeError(f"{fn.__qualname__}: argument {name!r} expects {hints[name]}, "
+                            f"got {value!r} ({type(value).__name__})")
+
+
+class GANModule(L.LightningModule):
+    """Manual-optimization base of `Pix2PixModule` and `CycleGANModule`.
+
+    Subclasses build their networks, set ``self.gan`` (a `GANLoss`) and implement
+    ``generator_parameters()``, ``critic_parameters()``, ``translate(A) -> B`` and
+    ``training_step``. This base gives them: two Adam optimizers (G first, D second) with
+    constant-then-linear-decay LambdaLR schedules stepped per epoch; gradient-norm clipping of the
+    unscaled gradients (in ``on_before_optimizer_step``, which Lightning calls inside
+    ``optimizer.step()`` after the AMP scaler unscaled them); channels_last inputs; the finiteness
+    guard; validation PSNR / SSIM / FLIP of ``translate(A)`` against ``B`` and a few examples kept
+    in ``self.val_examples`` for the image-grid callback; and the batch counter in checkpoints.
+    """
+
+    def _check_critics(self, critics: Sequence[nn.Module], compile_discriminator: bool) -> None:
+        """Refuse batch norm in a gradient-penalised critic, and compiling such a critic."""
+        if not self.use_gp:
+            return
+        from fluidgan.models.losses import check_critic_norm
+        for critic in critics:
+            check_critic_norm(critic)
+        if compile_discriminator:
+            raise ValueError("compile_discriminator is not supported with a gradient penalty "
+                             "(wgan-gp): the penalty needs a double backward through the critic")
+
+    def _setup_common(self, *, gan_mode: str, lr: float, betas: Sequence[float],
+                      n_critic: int | None, gp_lambda: float | None, n_epochs: int, n_epochs_decay: int,
+                      gradient_clip_val: float | None, channels_last: bool, val_flip: bool,
+                      val_examples: int) -> None:
+        if gan_mode not in GAN_MODES:
+            raise ValueError(f"gan_mode must be one of {GAN_MODES}, got {gan_mode!r}")
+        if lr <= 0 or len(betas) != 2 or not all(0.0 <= b < 1.0 for b in betas):
+            raise ValueError(f"need lr > 0 and two betas in [0, 1), got lr={lr}, betas={list(betas)}")
+        if n_epochs < 0 or n_epochs_decay < 0:
+            raise ValueError(f"n_epochs and n_epochs_decay must be >= 0, got {n_epochs}, {n_epochs_decay}")
+        if gradient_clip_val is not None and not gradient_clip_val > 0:
+            raise ValueError(f"gradient_clip_val must be > 0 or null, got {gradient_clip_val}")
+        from fluidgan.models.losses import GANLoss
+        self.automatic_optimization = False
+        self.gan = GANLoss(gan_mode, n_critic=n_critic, gp_lambda=gp_lambda)
+        self.use_gp = self.gan.uses_gradient_penalty  # wgan-gp (or an explicit gp_lambda > 0)
+        self.iteration = 0  # batches trained (restored from checkpoints)
+        self.val_examples: dict[str, torch.Tensor] | None = None
+        self._clip, self._channels_last = gradient_clip_val, channels_last
+        self._val_flip, self._n_val_examples = val_flip, val_examples
+
+    # ------------------------------------------------------------------ subclass interface
+    def generator_parameters(self) -> list[nn.Parameter]:
+        raise NotImplementedError
+
+    def critic_parameters(self) -> list[nn.Parameter]:
+        raise NotImplementedError
+
+    def translate(self, A: torch.Tensor) -> torch.Tensor:
+        """Generator A -> B on (B, C, H, W) in [-1, 1]."""
+        raise NotImplementedError
+
+    def forward(self, A: torch.Tensor) -> torch.Tensor:
+        return self.translate(A)
+
+    # ------------------------------------------------------------------ optimizers
+    def configure_optimizers(self):
+        hp = self.hparams
+        factor = linear_decay(hp.n_epochs, hp.n_epochs_decay)
+        opts, scheds = [], []
+        for params in (self.generator_parameters(), self.critic_parameters()):
+            opt = torch.optim.Adam(params, lr=hp.lr, betas=tuple(hp.betas))
+            opts.append(opt)
+            scheds.append({"scheduler": torch.optim.lr_scheduler.LambdaLR(opt, factor),
+                           "interval": "epoch"})
+        return opts, scheds
+
+    def on_train_epoch_end(self) -> None:
+        for sched in self.lr_schedulers():
+            sched.step()
+
+    def on_before_optimizer_step(self, optimizer) -> None:
+        # Runs inside optimizer.step() after GradScaler.unscale_ (16-mixed), so the norm is the true one.
+        if self._clip is not None:
+            self.clip_gradients(optimizer, gradient_clip_val=self._clip, gradient_clip_algorithm="norm")
+
+    def step_optimizer(self, opt, loss: torch.Tensor) -> None:
+        """zero_grad -> backward -> (clip) -> step of `opt`; call it inside
+        ``with self.toggled_optimizer(opt):`` around the forward pass, so the other networks are
+        frozen (no gradients into them, and DDP sees them as unused in this backward)."""
+        opt.zero_grad(set_to_none=True)
+        self.manual_backward(loss)
+        opt.step()
+
+    def guard(self, terms: Mapping[str, torch.Tensor], batch_idx: int) -> None:
+        check_finite(terms, iteration=self.iteration, global_step=self.global_step,
+                     epoch=self.current_epoch, batch_idx=batch_idx)
+
+    def generator_turn(self) -> bool:
+        """True on the batches where the generator steps (every n_critic-th batch)."""
+        return self.iteration % self.gan.n_critic == self.gan.n_critic - 1
+
+    # ------------------------------------------------------------------ batches
+    def on_after_batch_transfer(self, batch, dataloader_idx: int = 0):
+        if self._channels_last:
+            batch = {k: v.contiguous(memory_format=torch.channels_last)
+                     if isinstance(v, torch.Tensor) and v.ndim == 4 else v for k, v in batch.items()}
+        return batch
+
+    @staticmethod
+    def images(batch: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        for key in ("A", "B"):
+            if key not in batch:
+                raise KeyError(f"batch must hold 'A' and 'B' image tensors, got keys {sorted(batch)}")
+        return batch["A"], batch["B"]
+
+    # ------------------------------------------------------------------ validation
+    def validation_step(self, batch, batch_idx: int) -> None:
+        from fluidgan import metrics
+        A, B = self.images(batch)
+        fake = self.translate(A).float()
+        pred01, target01 = (fake.clamp(-1, 1) + 1) / 2, (B.float() + 1) / 2  # display range [0, 1]
+        # Per-image metrics (B,) averaged over the batch; Lightning averages batches weighted by size.
+        values = {"val/l1": (fake - B.float()).abs().mean(),
+                  "val/psnr": metrics.psnr(pred01, target01).mean(),
+                  "val/ssim": metrics.ssim(pred01, target01).mean()}
+        if self._val_flip:
+            values["val/flip"] = metrics.flip(pred01, target01).mean()
+        self.log_dict({k: v.float().to(self.device) for k, v in values.items()},
+                      on_epoch=True, sync_dist=True, batch_size=A.shape[0])
+        if batch_idx == 0:
+            k = self._n_val_examples
+            self.val_examples = {"input": A[:k].detach().float().cpu(),
+                                 "output": fake[:k].detach().cpu(),
+                                 "target": B[:k].detach().float().cpu()}
+            if "mask" in batch:
+                self.val_examples["mask"] = batch["mask"][:k].detach().float().cpu()
+
+    # ------------------------------------------------------------------ checkpoints
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        checkpoint["fluidgan_iteration"] = self.iteration
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        self.iteration = int(checkpoint.get("fluidgan_iteration", 0))
+
+
+def maybe_compile(net: nn.Module, enabled: bool) -> Callable[[torch.Tensor], torch.Tensor]:
+    """`torch.compile(net)` when `enabled`, else `net`. Keep the plain module registered (the
+    checkpoint keys stay those of `net`) and call the returned callable in forward passes."""
+    return torch.compile(net) if enabled else net

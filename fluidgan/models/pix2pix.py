@@ -1,0 +1,110 @@
+# Pix2Pix (Isola et al. 2017): conditional GAN with an L1 term, G: A -> B, a PatchGAN critic that
+# judges cat(A, B); optionally WGAN-GP (Gulrajani et al. 2017) with n_critic critic steps per G step.
+"""Pix2PixModule: paired image-to-image translation, manual optimization (D step, then G step)."""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from fluidgan.models.common import GANModule, check_init_args, maybe_compile
+
+
+class Pix2PixModule(GANModule):
+    """Pix2Pix with the objective of Isola et al. (2017), Eq. 4:
+    G* = arg min_G max_D L_cGAN(G, D) + lambda_l1 * E|B - G(A)|_1, lambda_l1 = 100.
+
+    Parameters
+    ----------
+    generator, discriminator: partial constructors (Hydra ``_partial_: true``) called as
+        ``generator(input_nc=in_channels, output_nc=out_channels)`` and
+        ``discriminator(input_nc=in_channels + out_channels)`` (the critic sees cat(A, B)).
+    in_channels, out_channels: image channels of A and B (3 for both encodings).
+    gan_mode: "vanilla" | "lsgan" | "hinge" | "wgan-gp"; under wgan-gp the critic gets a gradient
+        penalty (weight `gp_lambda`) and steps on every batch, the generator every `n_critic`-th.
+    lr, betas: Adam settings of both networks (pix2pix: 2e-4, (0.5, 0.999)).
+    lambda_l1: weight of the L1 term.
+    n_epochs, n_epochs_decay: constant learning rate for n_epochs, then linear decay over
+        n_epochs_decay epochs (train for n_epochs + n_epochs_decay epochs).
+    gradient_clip_val: max global gradient norm per optimizer (unscaled under 16-mixed), or None.
+    channels_last: convert weights and image batches to channels_last memory format.
+    compile_generator: run the generator through ``torch.compile``. The critic is never compiled
+        under wgan-gp (its penalty needs a double backward); ``compile_discriminator`` compiles it
+        otherwise.
+    val_flip: also compute FLIP in validation (slower than PSNR/SSIM).
+    val_examples: how many images of the first validation batch to keep for the image grid.
+    target: "normals" | "raytrace" (what B holds; the image-grid callback shades normals targets).
+
+    Batches are dicts with "A" and "B": float (N, C, H, W) in [-1, 1]. Logged: train/loss_D,
+    train/loss_D_gp (wgan-gp), train/loss_G_gan, train/loss_G_l1, val/l1, val/psnr, val/ssim, val/flip.
+    """
+
+    def __init__(self, generator: Callable[..., nn.Module], discriminator: Callable[..., nn.Module],
+                 in_channels: int = 3, out_channels: int = 3, gan_mode: str = "vanilla",
+                 lr: float = 2e-4, betas: Sequence[float] = (0.5, 0.999), n_critic: int | None = None,
+                 gp_lambda: float | None = None, lambda_l1: float = 100.0, n_epochs: int = 100,
+                 n_epochs_decay: int = 100, gradient_clip_val: float | None = None,
+                 channels_last: bool = False, compile_generator: bool = False,
+                 compile_discriminator: bool = False, val_flip: bool = True,
+                 val_examples: int = 4, target: str = "normals"):
+        check_init_args(Pix2PixModule.__init__, {k: v for k, v in locals().items() if k != "self"})
+        super().__init__()
+        self.save_hyperparameters(ignore=["generator", "discriminator"])
+        self.hparams["betas"] = [float(b) for b in betas]
+        self._setup_common(gan_mode=gan_mode, lr=lr, betas=betas, n_critic=n_critic,
+                           gp_lambda=gp_lambda, n_epochs=n_epochs, n_epochs_decay=n_epochs_decay,
+                           gradient_clip_val=gradient_clip_val, channels_last=channels_last,
+                           val_flip=val_flip, val_examples=val_examples)
+        if lambda_l1 < 0:
+            raise ValueError(f"lambda_l1 must be >= 0, got {lambda_l1}")
+        self.generator = generator(input_nc=in_channels, output_nc=out_channels)
+        self.discriminator = discriminator(input_nc=in_channels + out_channels)
+        self._check_critics([self.discriminator], compile_discriminator)
+        if channels_last:
+            self.to(memory_format=torch.channels_last)
+        # Compiled callables are kept outside the module tree: checkpoint keys stay the plain ones.
+        self.__dict__["_G"] = maybe_compile(self.generator, compile_generator)
+        self.__dict__["_D"] = maybe_compile(self.discriminator, compile_discriminator)
+
+    def generator_parameters(self):
+        return list(self.generator.parameters())
+
+    def critic_parameters(self):
+        return list(self.discriminator.parameters())
+
+    def translate(self, A: torch.Tensor) -> torch.Tensor:
+        return self._G(A)
+
+    def training_step(self, batch, batch_idx: int) -> None:
+        opt_g, opt_d = self.optimizers()
+        A, B = self.images(batch)  # (N, C_in, H, W), (N, C_out, H, W)
+        hp = self.hparams
+
+        with self.toggled_optimizer(opt_g):  # G forward with G trainable, D frozen
+            fake_B = self._G(A)
+
+        # Critic step: real pair cat(A, B) against fake pair cat(A, G(A)).
+        with self.toggled_optimizer(opt_d):
+            fake_d = fake_B.detach()
+            real_pred = self._D(torch.cat([A, B], 1)).float()
+            fake_pred = self._D(torch.cat([A, fake_d], 1)).float()
+            terms = {"loss_D": self.gan.discriminator_loss(real_pred, fake_pred)}
+            if self.use_gp:
+                from fluidgan.models.losses import gradient_penalty
+                terms["loss_D_gp"] = gradient_penalty(self.discriminator, B, fake_d, condition=A,
+                                                      lambda_gp=self.gan.gp_lambda)
+            self.guard(terms, batch_idx)
+            self.step_optimizer(opt_d, sum(terms.values()))
+        log = {f"train/{k}": v.detach() for k, v in terms.items()}
+
+        if self.generator_turn():
+            with self.toggled_optimizer(opt_g):
+                g_terms = {"loss_G_gan": self.gan.generator_loss(self._D(torch.cat([A, fake_B], 1)).float()),
+                           "loss_G_l1": hp.lambda_l1 * F.l1_loss(fake_B.float(), B.float())}
+                self.guard(g_terms, batch_idx)
+                self.step_optimizer(opt_g, sum(g_terms.values()))
+            log.update({f"train/{k}": v.detach() for k, v in g_terms.items()})
+        self.iteration += 1
+        self.log_dict(log, prog_bar=False, on_step=True, on_epoch=True, batch_size=A.shape[0])

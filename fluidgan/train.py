@@ -1,0 +1,119 @@
+# Hydra training app: composes conf/train.yaml (+experiment=...), checks the config, builds data, model,
+# callbacks, loggers and the Lightning Trainer, fits (or resumes) and returns the monitored metric.
+"""Train Pix2Pix or CycleGAN on fluid image pairs.
+
+    python -m fluidgan.train +experiment=quickstart                  # CPU, minutes: ckpt + metrics + grid
+    python -m fluidgan.train +experiment=cyclegan_raytrace           # paper scale (512x512, batch 1, GPU)
+    python -m fluidgan.train +experiment=pix2pix_normals trainer=ddp # two GPUs
+    python -m fluidgan.train +experiment=quickstart ckpt_path=outputs/train/runs/<run>/checkpoints/last.ckpt
+    python -m fluidgan.train -m +experiment=quickstart model.lambda_l1=50,100   # sweep + summary table
+    python -m fluidgan.train +experiment=quickstart hparams_search=optuna       # Optuna study
+
+Experiments: pix2pix_normals, pix2pix_raytrace, cyclegan_normals, cyclegan_raytrace, their _wgan
+variants (WGAN-GP critic) and quickstart. Each run writes under ``outputs/<task_name>/runs/<time>/``:
+checkpoints/ (last.ckpt and the best on ``monitor``), metrics.json and metrics.csv (validation
+metrics per epoch), images/ (input | output | target grids), tensorboard/ and .hydra/ (the config).
+A multirun writes one such folder per job and summary.md / summary.csv in the sweep folder.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+OmegaConf.register_new_resolver("add", lambda *xs: sum(xs), replace=True)
+
+TOP_LEVEL_KEYS = {"data", "model", "loss", "trainer", "logger", "callbacks", "paths", "hydra",
+                  "seed", "monitor", "monitor_mode", "ckpt_path", "task_name", "experiment",
+                  "hparams_search", "optimized_metric", "float32_matmul_precision"}
+LOSS_KEYS = {"mode", "n_critic", "gp_lambda", "betas", "lr"}
+
+
+class ConfigError(ValueError):
+    """The composed training config is invalid; the message names the key and what was expected."""
+
+
+def _expect(cond: bool, message: str) -> None:
+    if not cond:
+        raise ConfigError(message)
+
+
+def validate_config(cfg: DictConfig) -> None:
+    """Check the parts of the composed config that instantiation does not check by itself: the
+    top-level keys and their types, the loss group's keys, the data resolution against the U-Net
+    depth. Constructor arguments are checked by the constructors (unknown or ill-typed keys of
+    model / data / trainer fail there with the argument named)."""
+    unknown = set(cfg.keys()) - TOP_LEVEL_KEYS
+    _expect(not unknown, f"unknown top-level config keys {sorted(unknown)}; expected a subset of "
+                         f"{sorted(TOP_LEVEL_KEYS)}")
+    for key in ("data", "model", "loss", "trainer"):
+        _expect(isinstance(cfg.get(key), DictConfig), f"config group {key!r} is missing or not a mapping")
+    _expect(isinstance(cfg.seed, int) and not isinstance(cfg.seed, bool), f"seed must be an int, got {cfg.seed!r}")
+    _expect(isinstance(cfg.monitor, str), f"monitor must be a metric name like 'val/psnr', got {cfg.monitor!r}")
+    _expect(cfg.monitor_mode in ("min", "max"), f"monitor_mode must be 'min' or 'max', got {cfg.monitor_mode!r}")
+    _expect(cfg.ckpt_path is None or Path(str(cfg.ckpt_path)).is_file(),
+            f"ckpt_path must be null or an existing checkpoint file, got {cfg.ckpt_path!r}")
+    _expect(cfg.float32_matmul_precision in ("highest", "high", "medium"),
+            f"float32_matmul_precision must be highest | high | medium, got {cfg.float32_matmul_precision!r}")
+    extra = set(cfg.loss.keys()) - LOSS_KEYS
+    _expect(not extra, f"unknown keys {sorted(extra)} in the loss group; expected {sorted(LOSS_KEYS)}")
+    res, gen = cfg.data.get("resolution"), cfg.model.get("generator", {})
+    if isinstance(res, int) and "num_downs" in gen:
+        _expect(res % (2 ** gen.num_downs) == 0,
+                f"data.resolution {res} is not divisible by 2**model.generator.num_downs = "
+                f"{2 ** gen.num_downs}; use num_downs = log2(resolution) (unet_128/256/512) or resize")
+
+
+def monitored_value(output_dir: Path, trainer, monitor: str, mode: str) -> float | None:
+    """Best value of `monitor` over the run (metrics.json if written, else the last logged value)."""
+    path = output_dir / "metrics.json"
+    if path.is_file():
+        best = json.loads(path.read_text()).get("best")
+        if best is not None:
+            return float(best)
+    value = trainer.callback_metrics.get(monitor)
+    return None if value is None else float(value)
+
+
+def train(cfg: DictConfig) -> dict[str, Any]:
+    """Build everything from `cfg` and fit. Returns {"monitor", "value", "output_dir", "best_ckpt",
+    "last_ckpt", "global_step"}. Raises ConfigError / hydra InstantiationException on bad configs,
+    fluidgan.models.common.NonFiniteLoss when a loss term turns NaN or inf."""
+    import lightning as L
+    import torch
+    from hydra.utils import instantiate
+
+    from fluidgan.callbacks import RunConfig
+
+    validate_config(cfg)
+    torch.set_float32_matmul_precision(cfg.float32_matmul_precision)
+    L.seed_everything(cfg.seed, workers=True)
+    output_dir = Path(cfg.paths.output_dir)
+    model = instantiate(cfg.model)  # fails first: bad model/loss settings are the cheapest to check
+    datamodule = instantiate(cfg.data)
+    callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
+    callbacks.append(RunConfig(OmegaConf.to_container(cfg, resolve=True)))
+    loggers = [instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
+    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.ckpt_path)
+    ckpt = trainer.checkpoint_callback
+    value = monitored_value(output_dir, trainer, cfg.monitor, cfg.monitor_mode)
+    result = {"monitor": cfg.monitor, "value": value, "output_dir": str(output_dir),
+              "best_ckpt": getattr(ckpt, "best_model_path", None) or None,
+              "last_ckpt": getattr(ckpt, "last_model_path", None) or None,
+              "global_step": trainer.global_step}
+    print(f"[fluidgan.train] {cfg.monitor} = {value}  (outputs in {output_dir})")
+    return result
+
+
+@hydra.main(config_path="../conf", config_name="train", version_base="1.3")
+def main(cfg: DictConfig) -> float:
+    value = train(cfg)["value"]
+    return float("nan") if value is None else value  # Optuna records NaN as a failed trial
+
+
+if __name__ == "__main__":
+    main()
