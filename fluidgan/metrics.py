@@ -1,0 +1,121 @@
+# Image quality metrics of generated frames against their targets: PSNR and SSIM (torchmetrics),
+# FLIP (flip-evaluator, LDR) and temporal flicker of an output sequence relative to its target's.
+"""Metrics on display images in [0, 1] (data range 1).
+
+=================  ==========================================================  ===============
+metric             definition                                                  identical
+=================  ==========================================================  ===============
+``psnr``           10 log10(1 / MSE), MSE over all C*H*W values of one image   +inf (no cap)
+``ssim``           mean SSIM, Gaussian window 11 px, sigma 1.5, k1 .01, k2 .03   1
+``flip``           mean LDR FLIP (Andersson et al. 2020) at 67 px/degree        0
+``flicker``        mean_t max(0, mean|O_t - O_{t-1}| - mean|T_t - T_{t-1}|)    0
+=================  ==========================================================  ===============
+
+Higher is better for PSNR and SSIM, lower for FLIP and flicker. PSNR of an exact match is +inf
+(not capped): a mean over images that contains one is +inf, so report a median or count exact
+matches separately. Network outputs in [-1, 1] must be mapped to [0, 1] with (x + 1) / 2 first;
+values outside [0, 1] are an error, not clamped.
+
+Temporal flicker (units of the data range): for each pair of consecutive frames, how much more the
+output changes than the target does, mean absolute change over all pixels and channels, floored at
+0 per frame pair (an output that changes less than its target, e.g. blurred motion, does not earn
+credit against another pair's flicker), averaged over the T - 1 pairs. It is 0 when the output
+follows the target's motion exactly, and it sees per-frame noise (stochastic impostors are
+re-drawn every frame) that a per-frame metric cannot. It compares amounts of change per frame, not
+where it happens; a change in the wrong place is PSNR's business.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torchmetrics.functional.image import (peak_signal_noise_ratio,
+                                           structural_similarity_index_measure)
+
+SSIM_WINDOW = 11
+
+
+def _images(x: torch.Tensor, name: str) -> torch.Tensor:
+    """Validate a (B, C, H, W) or (C, H, W) float image tensor in [0, 1]; return it as (B, C, H, W)."""
+    if not isinstance(x, torch.Tensor) or not x.is_floating_point():
+        raise TypeError(f"{name} must be a float torch.Tensor (B, C, H, W) in [0, 1], got "
+                        f"{type(x).__name__} {getattr(x, 'dtype', '')}")
+    if x.ndim == 3:
+        x = x.unsqueeze(0)
+    if x.ndim != 4:
+        raise ValueError(f"{name} must be (B, C, H, W) or (C, H, W), got shape {tuple(x.shape)}")
+    if x.numel() == 0:
+        raise ValueError(f"{name} is empty: shape {tuple(x.shape)}")
+    lo, hi = x.min().item(), x.max().item()
+    if not (0.0 <= lo and hi <= 1.0):  # also false for NaN
+        raise ValueError(f"{name} must lie in [0, 1] (data range 1), got min {lo}, max {hi}; map "
+                         "network outputs in [-1, 1] with (x + 1) / 2")
+    return x
+
+
+def _pair(output: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    o, t = _images(output, "output"), _images(target, "target")
+    if o.shape != t.shape:
+        raise ValueError(f"output {tuple(o.shape)} and target {tuple(t.shape)} differ in shape")
+    return o, t.to(o.device)
+
+
+def psnr(output: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Peak signal-to-noise ratio per image, dB, data range 1: (B,) float64 on the input device.
+    +inf for an exact match. Inputs (B, C, H, W) or (C, H, W) in [0, 1], same shape."""
+    o, t = _pair(output, target)
+    return peak_signal_noise_ratio(o.double(), t.double(), data_range=1.0, dim=(1, 2, 3),
+                                   reduction="none")
+
+
+def ssim(output: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Structural similarity per image (Wang et al. 2004; Gaussian window 11, sigma 1.5), data
+    range 1: (B,) float64 (computed in float64: float32 variances E[x^2] - E[x]^2 cancel
+    to ~1e-5) on the input device; 1 for an exact match. H, W >= 11."""
+    o, t = _pair(output, target)
+    if min(o.shape[2:]) < SSIM_WINDOW:
+        raise ValueError(f"ssim needs H, W >= {SSIM_WINDOW} (its window), got {tuple(o.shape[2:])}")
+    return structural_similarity_index_measure(o.double(), t.double(), data_range=1.0,
+                                               reduction="none")
+
+
+def flip(output: torch.Tensor, target: torch.Tensor, pixels_per_degree: float = 67.0) -> torch.Tensor:
+    """Mean LDR FLIP error per image (NVIDIA flip-evaluator), both images read as sRGB display
+    images, `target` the reference: (B,) float32 on CPU, 0 for an exact match, at most 1.
+
+    Inputs (B, 3, H, W) or (3, H, W) in [0, 1]; computed on CPU (numpy) image by image.
+    pixels_per_degree: viewing condition (67: a 0.7 m wide 4K monitor seen from 0.7 m).
+    """
+    import flip_evaluator
+
+    o, t = _pair(output, target)
+    if o.shape[1] != 3:
+        raise ValueError(f"flip needs 3-channel (RGB) images, got {o.shape[1]} channels")
+    o = o.detach().float().permute(0, 2, 3, 1).cpu().numpy()  # (B, H, W, 3)
+    t = t.detach().float().permute(0, 2, 3, 1).cpu().numpy()
+    means = [flip_evaluator.evaluate(np.ascontiguousarray(ref), np.ascontiguousarray(test), "LDR",
+                                     applyMagma=False, parameters={"ppd": float(pixels_per_degree)})[1]
+             for ref, test in zip(t, o)]
+    return torch.tensor(means, dtype=torch.float32)
+
+
+def temporal_flicker(outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """Flicker of an output sequence beyond its target's (module docstring), units of the data
+    range: scalar float64 tensor on the input device; 0 for outputs that equal the targets.
+
+    outputs, targets: (T, C, H, W) consecutive frames in [0, 1], T >= 2, same shape.
+    """
+    o, t = _pair(outputs, targets)
+    if o.shape[0] < 2:
+        raise ValueError(f"temporal_flicker needs T >= 2 frames, got {o.shape[0]}")
+    o, t = o.double(), t.double()
+    change_out = (o[1:] - o[:-1]).abs().mean(dim=(1, 2, 3))  # (T-1,)
+    change_target = (t[1:] - t[:-1]).abs().mean(dim=(1, 2, 3))
+    return (change_out - change_target).clamp(min=0.0).mean()
+
+
+def image_metrics(output: torch.Tensor, target: torch.Tensor, with_flip: bool = True) -> dict:
+    """Means over the batch of psnr (dB; +inf if any exact match), ssim and flip as floats."""
+    out = {"psnr": psnr(output, target).mean().item(), "ssim": ssim(output, target).mean().item()}
+    if with_flip:
+        out["flip"] = flip(output, target).mean().item()
+    return out
