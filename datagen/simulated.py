@@ -106,6 +106,10 @@ class SimulatedScene:
         for frame in simulate(scene, duration=self.duration, fps=self.fps, device=device, seed=int(seed)):
             if frame.time < skip_before:
                 continue
+            # own the arrays: on CPU warp's .numpy() views the solver's buffers, which later substeps overwrite
+            frame.positions = frame.positions.copy()
+            frame.velocities = None if frame.velocities is None else np.array(frame.velocities, copy=True)
+            frame.densities = None if frame.densities is None else np.array(frame.densities, copy=True)
             frame.index = emitted
             frame.scene = self.name
             frame.seed = int(seed)
