@@ -137,7 +137,8 @@ def encode_torch(normal: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor, 
     if not far > near:
         raise ValueError(f"need far > near, got near={near}, far={far}")
     z = torch.where(mask, depth, torch.full_like(depth, far))
-    enc = torch.cat([(normal[:, :2] + 1.0) * 0.5, 1.0 - (z - near) / (far - near)], 1)
+    n = normal[:, :2].clamp(-1.0, 1.0)  # unit normals: only round-off reaches past +-1
+    enc = torch.cat([(n + 1.0) * 0.5, 1.0 - (z - near) / (far - near)], 1)
     return enc * mask
 
 

@@ -44,7 +44,9 @@ class LoadedGenerator:
     generator_config: dict = field(default_factory=dict)
     config: dict = field(default_factory=dict)   # full run config when found, else {}
     config_source: str = ""
-    discard_probability: float = 0.5
+    discard_probability: float = 0.5   # impostor settings of the training data (defaults if absent)
+    iso_level: float = 0.5
+    impostor_hash: str = "pcg"
 
     def summary(self) -> dict:
         """JSON-able description for reports."""
@@ -182,7 +184,11 @@ def load_generator(path, map_location: str | torch.device = "cpu",
         raise CheckpointError(f"{path}: target must be 'normals' or 'raytrace' (hyper_parameters "
                               f"'target' or config target.kind), got {target!r}")
     dp = _find_key(run_cfg, "discard_probability")
+    iso = _dig(run_cfg, "target", "iso_level")
+    ihash = _find_key(run_cfg, "impostor_hash")
     return LoadedGenerator(generator=net.eval().to(map_location), model=kind, target=str(target),
                            path=str(path), hparams=hp, generator_config=gen_cfg, config=run_cfg,
                            config_source=source,
-                           discard_probability=float(dp) if dp is not None else 0.5)
+                           discard_probability=float(dp) if dp is not None else 0.5,
+                           iso_level=float(iso) if iso is not None else 0.5,
+                           impostor_hash=str(ihash) if ihash is not None else "pcg")

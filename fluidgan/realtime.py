@@ -100,16 +100,16 @@ class RealtimeRenderer:
     or "raytrace" (output is display sRGB). device: torch device string ("cpu", "cuda:0").
     precision: "fp32" | "bf16" | "fp16" (weights and activations in that dtype; output back in fp32).
     channels_last: NHWC memory format for the convolutions. cuda_graphs: capture one CUDA graph per
-    input shape (CUDA only; ignored on CPU). support_radius, iso_level, discard_probability, seed:
-    impostor settings (metres; see `fluidgan.render.render_impostors`). environment, shading:
+    input shape (CUDA only; ignored on CPU). support_radius, iso_level, discard_probability, seed,
+    impostor_hash: impostor settings (metres; see `fluidgan.render.render_impostors`). environment, shading:
     passed to `fluidgan.render.shading.shade` for normals networks.
     """
 
     def __init__(self, generator: nn.Module, target: str, device: str = "cpu",
                  precision: str = "fp32", channels_last: bool = True, cuda_graphs: bool = True,
                  support_radius: float | None = None, iso_level: float = 0.5,
-                 discard_probability: float = 0.5, seed: int = 0, environment=None, shading=None,
-                 info: RendererInfo | None = None):
+                 discard_probability: float = 0.5, seed: int = 0, impostor_hash: str = "pcg",
+                 environment=None, shading=None, info: RendererInfo | None = None):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         if precision not in PRECISIONS:
@@ -121,7 +121,7 @@ class RealtimeRenderer:
         self.channels_last = bool(channels_last)
         self.use_graphs = bool(cuda_graphs) and self.device.type == "cuda"
         self.support_radius, self.iso_level = support_radius, iso_level
-        self.discard_probability, self.seed = discard_probability, seed
+        self.discard_probability, self.seed, self.impostor_hash = discard_probability, seed, impostor_hash
         self.environment, self.shading = environment, shading
         net = generator.eval().requires_grad_(False).to(self.device, self.dtype)
         if self.channels_last:
@@ -142,12 +142,16 @@ class RealtimeRenderer:
         loaded = load_generator(path, map_location="cpu")
         info = RendererInfo(target=loaded.target, model=loaded.model, checkpoint=str(path))
         kwargs.setdefault("discard_probability", loaded.discard_probability)
+        kwargs.setdefault("iso_level", loaded.iso_level)
+        kwargs.setdefault("impostor_hash", loaded.impostor_hash)
         return cls(loaded.generator, loaded.target, device, precision, channels_last, cuda_graphs,
                    info=info, **kwargs)
 
     # --- stages -------------------------------------------------------------------------------
-    def impostor(self, positions, camera: Camera, support_radius: float | None = None):
-        """Stochastic impostor of `positions` (N,3) float32 metres seen by `camera`:
+    def impostor(self, positions, camera: Camera, support_radius: float | None = None,
+                 seed: int | None = None):
+        """Stochastic impostor of `positions` (N,3) float32 metres seen by `camera` (discard hash
+        seed `seed`, default the renderer's):
         ((1,3,H,W) float32 encoding in [0,1] on the renderer's device, (1,1,H,W) bool mask)."""
         from fluidgan.render import render_impostors
 
@@ -156,7 +160,8 @@ class RealtimeRenderer:
             raise ValueError("support_radius is needed (pass it to render() or the constructor)")
         wp_device = "cpu" if self.device.type == "cpu" else f"cuda:{self.device.index or 0}"
         img = render_impostors(positions, camera, support_radius=r, iso_level=self.iso_level,
-                               discard_probability=self.discard_probability, seed=self.seed,
+                               discard_probability=self.discard_probability,
+                               seed=self.seed if seed is None else seed, hash=self.impostor_hash,
                                device=wp_device)
         dev = self.device
         depth = torch.from_numpy(np.ascontiguousarray(img.depth)).to(dev, non_blocking=True)
@@ -188,10 +193,11 @@ class RealtimeRenderer:
         return shade(out01, None, camera, environment=self.environment, settings=self.shading)
 
     @torch.no_grad()
-    def render(self, positions, camera: Camera, support_radius: float | None = None) -> torch.Tensor:
+    def render(self, positions, camera: Camera, support_radius: float | None = None,
+               seed: int | None = None) -> torch.Tensor:
         """Particles (N,3) float32 world metres + camera -> (H,W,3) float32 display sRGB in [0,1]
-        on the renderer's device."""
-        enc, _ = self.impostor(positions, camera, support_radius)
+        on the renderer's device. seed: impostor discard seed of this frame (default the renderer's)."""
+        enc, _ = self.impostor(positions, camera, support_radius, seed)
         out = from_network(self.network_only(to_network(enc)))
         return self.postprocess(out, camera)[0].permute(1, 2, 0)
 
