@@ -46,7 +46,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     console = Console(width=max(Console().width, 120))
     if args.name is None:
-        console.print(generator_table())
+        try:
+            console.print(generator_table())
+        except ValueError as err:  # two distributions claim one name
+            Console(stderr=True, width=console.width).print(f"[red]{err}[/red]", highlight=False)
+            return 2
         return 0
     try:
         cls = load_generator_class(args.name)

@@ -133,8 +133,9 @@ def test_third_party_scene_through_the_simulate_app(tmp_path):
 def test_duplicate_name_is_an_error(tmp_path):
     root = make_distribution(tmp_path, {"dam_break": "myscene:MyScene"})
     res = run_python(["-m", "fluidgan.plugins"], root)
-    assert res.returncode != 0
-    assert "'dam_break' is declared twice: datagen.dam_break:DamBreak (fluidgan) and myscene:MyScene" in res.stderr
+    assert res.returncode == 2
+    assert ("'dam_break' is declared twice: datagen.dam_break:DamBreak (fluidgan) and myscene:MyScene"
+            in " ".join(res.stderr.split()))
 
 
 def test_show_one_generator_docstring():
