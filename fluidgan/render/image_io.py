@@ -13,6 +13,13 @@ DTYPES = {"half": (oiio.HALF, np.float16), "float": (oiio.FLOAT, np.float32),
 _FORMATS = {".exr": ("half", "float"), ".png": ("uint8", "uint16")}
 
 
+def file_mode() -> int:
+    """Permissions of a new file under the current umask (mkstemp alone would give 0600)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 class ImageReadError(OSError):
     """A file is missing or OpenImageIO cannot read it."""
 
@@ -98,6 +105,7 @@ def write_image(path, array, dtype: str | None = None) -> str:
         out.close()
         if not ok:
             raise OSError(f"OpenImageIO failed to write {path!r}: {err}")
+        os.chmod(tmp, file_mode())
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

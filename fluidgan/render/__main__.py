@@ -1,0 +1,200 @@
+"""Render one frame of a scene: the impostor input, both targets and a preview, as PNG and EXR.
+
+    python -m fluidgan.render scene=dam_break frame=10 out=runs/frame10
+    python -m fluidgan.render scene=drops frame=5 seed=2 width=256 height=256 device=cuda:0
+    python -m fluidgan.render frame_file=runs/sim/dam_break/seed0/frame_00010.npz out=runs/f10
+    python -m fluidgan.render scene=dam_break render=gold discard_probability=0.3 targets=[normals]
+
+Writes into <out>:
+  input.png, input.exr        stochastic impostor, normals/depth encoding (R,G = normal, B = depth)
+  input_depth.exr             impostor linear depth (m, inf where empty)
+  normals.png, normals.exr    exact ray-cast target in the same encoding; depth.exr its linear depth
+  raytrace.exr, raytrace.png  ray-traced target: linear HDR radiance / tone-mapped display sRGB
+  preview.png                 2x2 grid: input | normals / raytrace | fluid composited with the meshes
+  frame.json                  camera, seeds, particle count, settings and per-renderer wall times
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import pathlib
+import tempfile
+import time
+
+import hydra
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from fluidgan.render.camera import Camera, random_camera
+from fluidgan.render.image_io import file_mode, write_image
+from fluidgan.sim.frame import Frame
+
+TARGETS = ("normals", "raytrace")
+
+
+def build_scene(scene_cfg):
+    """A scene generator from its config: Hydra `_target_` or an installed entry-point `name`."""
+    cfg = OmegaConf.to_container(scene_cfg, resolve=True) if isinstance(scene_cfg, DictConfig) \
+        else dict(scene_cfg)
+    if "_target_" in cfg:
+        return hydra.utils.instantiate(cfg)
+    if "name" in cfg:
+        from importlib.metadata import entry_points
+
+        name = cfg.pop("name")
+        eps = {ep.name: ep for ep in entry_points(group="fluidgan.generators")}
+        if name not in eps:
+            raise ValueError(f"no scene generator named {name!r}; installed: {sorted(eps)}")
+        return eps[name].load()(**cfg)
+    raise ValueError(f"scene config needs '_target_' or 'name', got keys {sorted(cfg)}")
+
+
+def load_frame(cfg: DictConfig, console=print) -> Frame:
+    """Frame `cfg.frame` of sequence `cfg.seed` of `cfg.scene` (simulated up to it on cfg.device),
+    or the Frame saved in `cfg.frame_file`."""
+    if cfg.get("frame_file"):
+        return Frame.load_npz(cfg.frame_file)
+    k = int(cfg.frame)
+    gen = build_scene(cfg.scene)
+    if not (0 <= k < gen.num_frames):
+        raise ValueError(f"frame must be in [0, {gen.num_frames}) for scene {gen.name!r}, got {k}")
+    console(f"simulating {gen.name} seed {cfg.seed} up to frame {k} on {cfg.device}")
+    for n, frame in enumerate(gen.frames(seed=int(cfg.seed), device=str(cfg.device))):
+        if n == k:
+            return frame
+    raise RuntimeError(f"scene {gen.name!r} stopped before frame {k}")
+
+
+def derived_seeds(seed: int, frame: int) -> tuple[int, int]:
+    """(camera_seed, impostor_seed), uint32 each, from the sequence seed and the frame number."""
+    cam, imp = np.random.SeedSequence([int(seed), int(frame), 0x4E4D]).generate_state(2, np.uint32)
+    return int(cam), int(imp)
+
+
+def _grid(panels: list[np.ndarray], cols: int = 2, gap: int = 2) -> np.ndarray:
+    """Tile (H,W,3) float images in [0,1] row by row with a `gap`-pixel white border."""
+    h, w = panels[0].shape[:2]
+    rows = math.ceil(len(panels) / cols)
+    out = np.ones((rows * h + (rows + 1) * gap, cols * w + (cols + 1) * gap, 3), np.float32)
+    for k, p in enumerate(panels):
+        r, c = divmod(k, cols)
+        y, x = gap + r * (h + gap), gap + c * (w + gap)
+        out[y:y + h, x:x + w] = p
+    return out
+
+
+def _write_json(path: pathlib.Path, obj) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.json")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(obj, f, indent=2, allow_nan=False)
+        os.chmod(tmp, file_mode())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def render_frame(frame: Frame, camera: Camera, out, impostor_seed: int = 0,
+                 discard_probability: float = 0.5, hash: str = "pcg", iso_level: float = 0.5,
+                 targets=TARGETS, max_depth: int = 4, preview: bool = True,
+                 device: str = "cpu") -> dict:
+    """Render `frame` seen by `camera` and write the files listed in the module docstring into `out`
+    (created if needed). Returns the frame.json record (dict) including wall times in seconds."""
+    from fluidgan.render.impostor import render_impostors
+
+    unknown = set(targets) - set(TARGETS)
+    if unknown:
+        raise ValueError(f"targets must be among {TARGETS}, got {sorted(unknown)}")
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    R = frame.support_radius
+    times, files = {}, []
+
+    def put(name, array, dtype=None):
+        files.append(os.path.basename(write_image(out / name, array, dtype)))
+
+    t0 = time.perf_counter()
+    imp = render_impostors(frame.positions, camera, support_radius=R, iso_level=iso_level,
+                           discard_probability=discard_probability, seed=impostor_seed, hash=hash,
+                           device=device)
+    times["impostor_s"] = time.perf_counter() - t0
+    put("input.png", imp.encoded)
+    put("input.exr", imp.encoded)
+    put("input_depth.exr", imp.depth)
+    panels = [imp.encoded]
+    fluid_layer = (imp.encoded, imp.depth)
+    if "normals" in targets:
+        from fluidgan.render.raycast import raycast
+
+        t0 = time.perf_counter()
+        hit = raycast(frame.positions, camera, support_radius=R, iso_level=iso_level,
+                      method="exact", device=device)
+        times["raycast_s"] = time.perf_counter() - t0
+        put("normals.png", hit.encoded)
+        put("normals.exr", hit.encoded)
+        put("depth.exr", hit.depth)
+        panels.append(hit.encoded)
+        fluid_layer = (hit.encoded, hit.depth)
+    if "raytrace" in targets:
+        from fluidgan.render.raytrace import raytrace
+
+        t0 = time.perf_counter()
+        img = raytrace(frame.positions, camera, support_radius=R, iso_level=iso_level,
+                       max_depth=int(max_depth), meshes=frame.meshes, device=device)
+        times["raytrace_s"] = time.perf_counter() - t0
+        put("raytrace.exr", img.radiance)
+        put("raytrace.png", img.display)
+        panels.append(img.display)
+    if preview:
+        t0 = time.perf_counter()
+        layer = fluid_layer
+        if frame.meshes:  # no GL context at all for a scene without meshes
+            from fluidgan.render.rasterize import composite, rasterize_meshes
+
+            mesh_color, mesh_depth = rasterize_meshes(frame.meshes, camera)
+            layer = composite(fluid_layer, (mesh_color, mesh_depth))
+        panels.append(layer[0])
+        put("preview.png", _grid(panels))
+        times["preview_s"] = time.perf_counter() - t0
+    record = dict(scene=frame.scene, sequence_seed=int(frame.seed), frame_index=int(frame.index),
+                  time=float(frame.time), num_particles=frame.num_particles,
+                  support_radius=float(R), camera=camera.to_dict(), impostor_seed=int(impostor_seed),
+                  discard_probability=float(discard_probability), hash=hash,
+                  iso_level=float(iso_level), targets=list(targets), max_depth=int(max_depth),
+                  device=str(device), num_culled=imp.num_culled, num_kept=imp.num_kept,
+                  num_meshes=len(frame.meshes), files=files, wall_s=times)
+    _write_json(out / "frame.json", record)
+    return record
+
+
+def run(cfg: DictConfig, console=print) -> dict:
+    """The app: frame from cfg, camera from cfg (random around the frame's domain), render_frame."""
+    frame = load_frame(cfg, console)
+    cam_seed, imp_seed = derived_seeds(int(cfg.seed), int(frame.index))
+    cam_seed = cam_seed if cfg.get("camera_seed") is None else int(cfg.camera_seed)
+    imp_seed = imp_seed if cfg.get("impostor_seed") is None else int(cfg.impostor_seed)
+    cam_kw = OmegaConf.to_container(cfg.camera, resolve=True) if cfg.get("camera") else {}
+    camera = random_camera(frame.domain, seed=cam_seed, width=int(cfg.width),
+                           height=int(cfg.height), **cam_kw)
+    rec = render_frame(frame, camera, cfg.out, impostor_seed=imp_seed,
+                       discard_probability=float(cfg.discard_probability), hash=str(cfg.render.hash),
+                       iso_level=float(cfg.render.iso_level), targets=list(cfg.targets),
+                       max_depth=int(cfg.max_depth), preview=bool(cfg.preview),
+                       device=str(cfg.device))
+    rec["camera_seed"] = cam_seed
+    _write_json(pathlib.Path(cfg.out) / "frame.json", rec)
+    times = ", ".join(f"{k[:-2]} {v:.2f}s" for k, v in rec["wall_s"].items())
+    console(f"{rec['scene'] or 'frame'} #{rec['frame_index']}: {rec['num_particles']} particles, "
+            f"{cfg.width}x{cfg.height} -> {cfg.out} ({times})")
+    return rec
+
+
+@hydra.main(config_path="../../conf", config_name="render_frame", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,119 @@
+# The render app end to end: Hydra-composed config -> files on disk, checked against independent
+# re-renders with the library API (same camera and seeds read back from frame.json).
+import json
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+from hydra import compose, initialize_config_dir
+
+from fluidgan.render.__main__ import derived_seeds, run
+from fluidgan.render.camera import Camera, random_camera
+from fluidgan.render.image_io import read_image
+from fluidgan.sim.frame import Frame, MeshInstance
+
+CONF = str(pathlib.Path(__file__).resolve().parents[1] / "conf")
+SMALL = ["scene=dam_break", "scene.spacing=0.08", "scene.num_frames=2", "width=32", "height=24"]
+
+
+def _cfg(overrides):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        return compose(config_name="render_frame", overrides=overrides)
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    out = tmp_path_factory.mktemp("frame1")
+    cfg = _cfg(SMALL + ["frame=1", f"out={out}"])
+    rec = run(cfg, console=lambda *a: None)
+    return out, rec, cfg
+
+
+def test_app_writes_every_image_and_they_match_the_library(rendered):
+    from fluidgan.render.impostor import render_impostors
+    from fluidgan.render.raycast import raycast
+    from fluidgan.render.raytrace import raytrace
+    from datagen.dam_break import DamBreak
+
+    out, rec, _ = rendered
+    want = {"input.png", "input.exr", "input_depth.exr", "normals.png", "normals.exr", "depth.exr",
+            "raytrace.exr", "raytrace.png", "preview.png"}
+    assert set(rec["files"]) == want
+    assert want | {"frame.json"} == {p.name for p in out.iterdir()}
+    meta = json.loads((out / "frame.json").read_text())
+    assert meta["files"] == rec["files"] and meta["frame_index"] == 1
+    # the frame is frame 1 of the sequence, the camera the seeded random camera around its domain
+    frames = list(DamBreak(spacing=0.08, num_frames=2).frames(seed=0))
+    frame = frames[1]
+    cam_seed, imp_seed = derived_seeds(0, 1)
+    cam = random_camera(frame.domain, seed=cam_seed, width=32, height=24)
+    assert Camera.from_dict(meta["camera"]) == cam and meta["impostor_seed"] == imp_seed
+    R = frame.support_radius
+    imp = render_impostors(frame.positions, cam, support_radius=R, discard_probability=0.5,
+                           seed=imp_seed)
+    np.testing.assert_array_equal(read_image(out / "input.exr"), imp.encoded)
+    np.testing.assert_array_equal(read_image(out / "input_depth.exr")[..., 0], imp.depth)
+    np.testing.assert_array_equal(read_image(out / "input.png", raw=True),
+                                  np.rint(imp.encoded * 255).astype(np.uint8))
+    hit = raycast(frame.positions, cam, support_radius=R, method="exact")
+    assert hit.mask.sum() > 20
+    np.testing.assert_array_equal(read_image(out / "normals.exr"), hit.encoded)
+    np.testing.assert_array_equal(read_image(out / "depth.exr")[..., 0], hit.depth)
+    rt = raytrace(frame.positions, cam, support_radius=R, max_depth=4)
+    np.testing.assert_array_equal(read_image(out / "raytrace.exr"), rt.radiance)
+    np.testing.assert_array_equal(read_image(out / "raytrace.png", raw=True),
+                                  np.rint(rt.display * 255).astype(np.uint8))
+    prev = read_image(out / "preview.png")
+    assert prev.shape == (2 * 24 + 3 * 2, 2 * 32 + 3 * 2, 3)
+    np.testing.assert_allclose(prev[2:26, 2:34], np.rint(imp.encoded * 255) / 255, atol=1e-7)
+
+
+def test_app_composites_meshes_from_a_frame_file(tmp_path):
+    from fluidgan.render.rasterize import composite, rasterize_meshes
+    from fluidgan.render.raycast import raycast
+
+    rng = np.random.default_rng(0)
+    pos = rng.uniform((0.2, 0.0, 0.2), (0.8, 0.3, 0.8), (150, 3)).astype(np.float32)
+    box = trimesh.creation.box((0.15, 0.5, 0.15))
+    box.apply_translation((0.5, 0.25, 0.5))
+    mesh = MeshInstance("paddle", box.vertices.astype(np.float32), box.faces.astype(np.int32),
+                        color=(0.9, 0.2, 0.2))
+    frame = Frame(positions=pos, spacing=0.05, support_radius=0.1, time=0.0, index=3,
+                  domain=((0, 0, 0), (1, 0.6, 1)), meshes=[mesh], scene="box")
+    frame.save_npz(tmp_path / "f.npz")
+    out = tmp_path / "out"
+    cfg = _cfg(SMALL + [f"frame_file={tmp_path / 'f.npz'}", f"out={out}", "targets=[normals]",
+                        "camera_seed=5", "impostor_seed=9", "discard_probability=0.25"])
+    rec = run(cfg, console=lambda *a: None)
+    assert "raytrace.exr" not in rec["files"] and rec["num_meshes"] == 1
+    assert rec["impostor_seed"] == 9 and rec["discard_probability"] == 0.25
+    cam = random_camera(frame.domain, seed=5, width=32, height=24)
+    hit = raycast(pos, cam, support_radius=0.1, method="exact")
+    loaded = Frame.load_npz(tmp_path / "f.npz").meshes  # (the .npz keeps geometry, not colour)
+    mc, md = rasterize_meshes(loaded, cam)
+    color, _ = composite((hit.encoded, hit.depth), (mc, md))
+    assert np.isfinite(md).sum() > 10
+    prev = read_image(out / "preview.png")
+    assert prev.shape == (2 * 24 + 6, 2 * 32 + 6, 3)  # input | normals / composite
+    np.testing.assert_allclose(prev[28:52, 2:34], np.rint(color * 255) / 255, atol=1e-7)
+
+
+def test_frame_out_of_range_raises(tmp_path):
+    with pytest.raises(ValueError, match="frame must be in"):
+        run(_cfg(SMALL + ["frame=2", f"out={tmp_path}"]), console=lambda *a: None)
+    with pytest.raises(ValueError, match="targets"):
+        run(_cfg(SMALL + ["frame=0", f"out={tmp_path}", "targets=[depth]"]), console=lambda *a: None)
+
+
+def test_command_line_entry_point(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "fluidgan.render", *SMALL, "frame=0", f"out={tmp_path}",
+                        "targets=[normals]", "preview=false", "render=gold"],
+                       capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stderr[-2000:]
+    meta = json.loads((tmp_path / "frame.json").read_text())
+    assert meta["hash"] == "gold" and meta["frame_index"] == 0
+    assert read_image(tmp_path / "normals.exr").shape == (24, 32, 3)
+    assert not (tmp_path / "preview.png").exists()
