@@ -1,0 +1,344 @@
+# Recursive ray tracer of the metaball fluid (Fresnel-weighted reflection and refraction, total
+# internal reflection, Beer-Lambert absorption) with opaque Lambert scene meshes and an environment.
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from fluidgan.render.camera import Camera
+from fluidgan.render.encoding import encode_normals_depth
+from fluidgan.render.environment import Environment, env_lookup
+from fluidgan.render.field import ParticleBvh
+from fluidgan.render.fresnel import fresnel_dielectric_wp, refract_dir
+from fluidgan.render.polyroot import NO_ROOT
+from fluidgan.render.raycast import (DEFAULT_MAX_CANDIDATES, DEFAULT_STEP, DEFAULT_WINDOW,
+                                     CandidateOverflowError, camera_arrays, check_settings,
+                                     first_hit_exact, first_hit_march, surface_normal)
+from fluidgan.render.tonemap import tonemap
+
+MAX_DEPTH_LIMIT = 16
+STACK = MAX_DEPTH_LIMIT + 2  # depth-first: at most one pending sibling per level
+SECONDARY_T_MAX = wp.constant(1.0e6)
+
+
+class SceneMeshes:
+    """Opaque scene meshes merged into one wp.Mesh on `device`, with a Lambert albedo per face.
+
+    meshes: fluidgan.sim.frame.MeshInstance (world-space vertices, `color`) or trimesh.Trimesh
+    (albedo from `default_color`)."""
+
+    def __init__(self, meshes, device: str = "cpu", default_color=(0.6, 0.6, 0.6)):
+        verts, faces, colors = [], [], []
+        offset = 0
+        for m in meshes:
+            v = np.asarray(m.vertices, np.float32)
+            f = np.asarray(m.faces, np.int64)
+            if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+                raise ValueError(f"mesh {getattr(m, 'name', '?')!r}: need (V,3) vertices and (F,3) "
+                                 f"faces, got {v.shape} and {f.shape}")
+            if len(f) and (f.min() < 0 or f.max() >= len(v)):
+                raise ValueError(f"mesh {getattr(m, 'name', '?')!r}: face index out of range")
+            c = getattr(m, "color", None) if not hasattr(m, "visual") else None
+            colors.append(np.tile(np.asarray(c if c is not None else default_color, np.float32),
+                                  (len(f), 1)))
+            verts.append(v)
+            faces.append(f + offset)
+            offset += len(v)
+        self.num_faces = int(sum(len(f) for f in faces))
+        self.mesh = None
+        if self.num_faces:
+            self.points = wp.array(np.concatenate(verts), dtype=wp.vec3, device=device)
+            self.indices = wp.array(np.concatenate(faces).astype(np.int32).ravel(), dtype=wp.int32,
+                                    device=device)
+            self.mesh = wp.Mesh(points=self.points, indices=self.indices)
+            self.face_color = wp.array(np.concatenate(colors), dtype=wp.vec3, device=device)
+        else:
+            self.face_color = wp.zeros(1, dtype=wp.vec3, device=device)
+
+    @property
+    def id(self) -> int:
+        return 0 if self.mesh is None else self.mesh.id
+
+
+@wp.struct
+class TraceSettings:
+    radius: float
+    iso: float
+    method: int  # 0 exact, 1 march
+    window: float
+    step: float
+    refine_iterations: int
+    ior: float
+    absorption: wp.vec3  # 1/m
+    max_depth: int
+    min_throughput: float
+    refraction: int
+    has_mesh: int
+    mesh: wp.uint64
+    light_dir: wp.vec3
+    light_color: wp.vec3
+    ambient: float
+    fluid_color: wp.vec3  # albedo of the opaque (refraction off) fluid's diffuse base
+    has_fluid: int
+
+
+@wp.func
+def lambert(albedo: wp.vec3, n: wp.vec3, env: wp.array2d(dtype=wp.vec3), s: TraceSettings):
+    """Lambert surface lit by one directional light and environment ambient in the normal direction."""
+    irr = s.ambient * env_lookup(env, n) + wp.max(wp.dot(n, s.light_dir), 0.0) * s.light_color
+    return wp.cw_mul(albedo, irr)
+
+
+@functools.lru_cache(maxsize=None)
+def trace_kernel(cap: int):
+    """Ray-trace kernel with `cap` exact-method candidates and a STACK-deep ray stack per pixel."""
+
+    @wp.kernel(module="unique")
+    def raytrace_kernel(bvh: wp.uint64, positions: wp.array(dtype=wp.vec3),
+                        dirs: wp.array(dtype=wp.vec3), eye: wp.vec3, basis: wp.mat33, near: float,
+                        far: float, env: wp.array2d(dtype=wp.vec3),
+                        face_color: wp.array(dtype=wp.vec3), s: TraceSettings,
+                        radiance: wp.array(dtype=wp.vec3), depth: wp.array(dtype=float),
+                        normal: wp.array(dtype=wp.vec3), hit: wp.array(dtype=wp.int32),
+                        overflow: wp.array(dtype=wp.int32), rays: wp.array(dtype=wp.int32)):
+        tid = wp.tid()
+        d0 = dirs[tid]
+        dz = -wp.dot(wp.vec3(basis[2, 0], basis[2, 1], basis[2, 2]), d0)
+        c_tc = wp.zeros(shape=cap, dtype=float)
+        c_rr = wp.zeros(shape=cap, dtype=float)
+        c_in = wp.zeros(shape=cap, dtype=float)
+        c_out = wp.zeros(shape=cap, dtype=float)
+        st_o = wp.zeros(shape=STACK, dtype=wp.vec3)
+        st_d = wp.zeros(shape=STACK, dtype=wp.vec3)
+        st_w = wp.zeros(shape=STACK, dtype=wp.vec3)
+        st_in = wp.zeros(shape=STACK, dtype=wp.int32)
+        st_k = wp.zeros(shape=STACK, dtype=wp.int32)
+        st_t = wp.zeros(shape=STACK, dtype=float)  # t_min: start just off the surface, on its side
+        st_o[0] = eye
+        st_d[0] = d0
+        st_w[0] = wp.vec3(1.0)
+        sp = int(1)
+        L = wp.vec3(0.0)
+        n_rays = int(0)
+        flag = int(0)
+        inv_r2 = 1.0 / (s.radius * s.radius)
+        eps = 1.0e-3 * s.radius
+        depth[tid] = wp.inf
+        normal[tid] = wp.vec3(0.0)
+        hit[tid] = 0
+        while sp > 0:
+            sp -= 1
+            o = st_o[sp]
+            d = st_d[sp]
+            w = st_w[sp]
+            inside = st_in[sp]
+            k = st_k[sp]
+            t_min = st_t[sp]
+            primary = n_rays == 0
+            n_rays += 1
+            t_max = SECONDARY_T_MAX
+            if primary:
+                t_min = near / dz
+                t_max = far / dz
+            tf = float(NO_ROOT)
+            if s.has_fluid == 0:
+                tf = float(NO_ROOT)
+            elif s.method == 0:
+                tf, of = first_hit_exact(bvh, positions, o, d, t_min, t_max, inside, s.radius,
+                                         s.iso, s.window, c_tc, c_rr, c_in, c_out, cap)
+                flag = wp.max(flag, of)
+            else:
+                tf = first_hit_march(bvh, positions, o, d, t_min, t_max, inside, s.radius, s.iso,
+                                     s.step, s.refine_iterations)
+            if tf >= t_max:
+                tf = float(NO_ROOT)
+            tm = float(NO_ROOT)
+            nm = wp.vec3(0.0)
+            face = int(0)
+            if s.has_mesh == 1:
+                mq = wp.mesh_query_ray(s.mesh, o, d, wp.min(tf, t_max))
+                if mq.result and mq.t >= t_min:
+                    tm = mq.t
+                    nm = wp.normalize(mq.normal)
+                    face = mq.face
+            if inside == 1:  # Beer-Lambert over the path inside the fluid
+                dist = wp.min(tf, tm)
+                if dist < NO_ROOT:
+                    w = wp.cw_mul(w, wp.vec3(wp.exp(-s.absorption[0] * dist),
+                                             wp.exp(-s.absorption[1] * dist),
+                                             wp.exp(-s.absorption[2] * dist)))
+            if tm < tf:  # opaque mesh first
+                if wp.dot(nm, d) > 0.0:
+                    nm = -nm
+                L += wp.cw_mul(w, lambert(face_color[face], nm, env, s))
+                continue
+            if tf >= NO_ROOT:  # escapes: environment
+                L += wp.cw_mul(w, env_lookup(env, d))
+                continue
+            x = o + tf * d
+            n_out = surface_normal(bvh, positions, x, inv_r2, d)
+            if primary:
+                depth[tid] = tf * dz
+                normal[tid] = basis * n_out
+                hit[tid] = 1
+            if k >= s.max_depth:  # depth limit: continue straight into the environment
+                L += wp.cw_mul(w, env_lookup(env, d))
+                continue
+            nf = n_out
+            if inside == 1:
+                nf = -n_out
+            cos_i = -wp.dot(d, nf)
+            if cos_i < 0.0:  # normal of the wrong side (grazing, numerical)
+                nf = -nf
+                cos_i = -cos_i
+            cos_i = wp.min(cos_i, 1.0)
+            n1 = float(1.0)
+            n2 = s.ior
+            if inside == 1:
+                n1 = s.ior
+                n2 = 1.0
+            fr = fresnel_dielectric_wp(cos_i, n1, n2)
+            wr = w * fr
+            if wp.max(wr) >= s.min_throughput and sp < STACK:
+                st_o[sp] = x
+                st_t[sp] = eps / wp.max(cos_i, 0.05)  # reflected ray leaves at angle acos(cos_i)
+                st_d[sp] = wp.normalize(d + 2.0 * cos_i * nf)
+                st_w[sp] = wr
+                st_in[sp] = inside
+                st_k[sp] = k + 1
+                sp += 1
+            if s.refraction == 1:
+                wt = w * (1.0 - fr)
+                if fr < 1.0 and wp.max(wt) >= s.min_throughput and sp < STACK:
+                    td = refract_dir(d, nf, cos_i, n1 / n2)
+                    st_o[sp] = x
+                    st_t[sp] = eps / wp.max(-wp.dot(td, nf), 0.05)
+                    st_d[sp] = td
+                    st_w[sp] = wt
+                    st_in[sp] = 1 - inside
+                    st_k[sp] = k + 1
+                    sp += 1
+            else:  # opaque fluid: diffuse base under the Fresnel-weighted coat
+                L += wp.cw_mul(w * (1.0 - fr), lambert(s.fluid_color, nf, env, s))
+        radiance[tid] = L
+        overflow[tid] = flag
+        rays[tid] = n_rays
+
+    return raytrace_kernel
+
+
+@dataclass
+class RaytraceResult:
+    """Ray-traced image. radiance: (H,W,3) float32 linear HDR; display: (H,W,3) float32 sRGB in
+    [0,1] (ACES filmic + sRGB OETF); depth (H,W) float32 linear depth of the primary fluid hit
+    (+inf elsewhere); normal (H,W,3) camera-space; mask (H,W) bool primary fluid hit; rays_traced:
+    total rays (primary + secondary)."""
+
+    radiance: np.ndarray
+    display: np.ndarray
+    depth: np.ndarray
+    normal: np.ndarray
+    mask: np.ndarray
+    camera: Camera
+    rays_traced: int
+
+    @property
+    def encoded(self) -> np.ndarray:
+        return encode_normals_depth(self.normal, self.depth, self.mask, self.camera.near,
+                                    self.camera.far)
+
+
+def _vec3_setting(name, value, nonneg=True):
+    v = np.asarray(value, np.float64).reshape(-1)
+    if v.size == 1:
+        v = np.repeat(v, 3)
+    if v.size != 3 or not np.all(np.isfinite(v)) or (nonneg and np.any(v < 0)):
+        raise ValueError(f"{name} must be a finite non-negative scalar or (r,g,b), got {value!r}")
+    return wp.vec3(*v.astype(np.float32))
+
+
+def raytrace(positions, camera: Camera, support_radius: float, environment: Environment | None = None,
+             iso_level: float = 0.5, ior: float = 1.33, absorption=(0.45, 0.09, 0.06),
+             max_depth: int = 4, min_throughput: float = 1e-3, meshes=(), refraction: bool = True,
+             device: str = "cpu", method: str = "exact", step: float | None = None,
+             window: float = DEFAULT_WINDOW, max_candidates: int = DEFAULT_MAX_CANDIDATES,
+             light_direction=(0.4, 0.75, -0.5), light_color=(1.0, 1.0, 1.0), ambient: float = 1.0,
+             fluid_color=(0.1, 0.3, 0.5), exposure: float = 1.0,
+             particles: ParticleBvh | None = None, scene_meshes: SceneMeshes | None = None
+             ) -> RaytraceResult:
+    """Ray-trace the fluid surface F = iso_level of particles `positions` (N,3) float32 (m).
+
+    At each fluid hit the ray splits into reflection and refraction weighted by the exact dielectric
+    Fresnel reflectance (index `ior` inside, 1 outside; total internal reflection gives R = 1);
+    light inside the fluid is attenuated by exp(-absorption * distance) (absorption per metre,
+    scalar or (r,g,b)). A path stops after `max_depth` fluid interactions (it then continues
+    straight into the environment) or when its throughput drops below `min_throughput` (pruned).
+    Escaping rays read `environment` (default Environment.default()). `meshes` (MeshInstance or
+    trimesh, world space) are opaque Lambert surfaces lit by `light_direction`/`light_color` plus
+    `ambient` x environment in the normal direction; without meshes no mesh query runs.
+    refraction=False makes the fluid opaque: Fresnel reflection over a diffuse `fluid_color`.
+    method/step/window/max_candidates: the fluid intersection, as in `raycast`.
+    Returns RaytraceResult with host numpy fields; `display` is tone-mapped with ACES + sRGB.
+    """
+    check_settings(iso_level, method, step, window, max_candidates)
+    if not (isinstance(max_depth, (int, np.integer)) and 0 <= max_depth <= MAX_DEPTH_LIMIT):
+        raise ValueError(f"max_depth must be an int in [0, {MAX_DEPTH_LIMIT}], got {max_depth!r}")
+    if not (np.isfinite(ior) and ior > 0):
+        raise ValueError(f"ior must be a positive refractive index, got {ior}")
+    if not (np.isfinite(min_throughput) and 0 <= min_throughput < 1):
+        raise ValueError(f"min_throughput must be in [0, 1), got {min_throughput}")
+    env = environment if environment is not None else Environment.default()
+    pb = particles if particles is not None else ParticleBvh(positions, support_radius, device)
+    device = pb.device
+    sm = scene_meshes if scene_meshes is not None else SceneMeshes(meshes, device)
+    ld = np.asarray(light_direction, np.float64)
+    if ld.shape != (3,) or not np.linalg.norm(ld) > 0:
+        raise ValueError(f"light_direction must be a non-zero 3-vector, got {light_direction!r}")
+    s = TraceSettings()
+    s.radius = pb.support_radius
+    s.iso = float(iso_level)
+    s.method = 0 if method == "exact" else 1
+    s.window = float(window)
+    s.step = float(step or DEFAULT_STEP)
+    s.refine_iterations = 30
+    s.ior = float(ior)
+    s.absorption = _vec3_setting("absorption", absorption)
+    s.max_depth = int(max_depth)
+    s.min_throughput = float(min_throughput)
+    s.refraction = int(bool(refraction))
+    s.has_mesh = int(sm.mesh is not None)
+    s.mesh = wp.uint64(sm.id)
+    s.light_dir = wp.vec3(*(ld / np.linalg.norm(ld)).astype(np.float32))
+    s.light_color = _vec3_setting("light_color", light_color)
+    s.ambient = float(ambient)
+    s.fluid_color = _vec3_setting("fluid_color", fluid_color)
+    s.has_fluid = int(pb.num_particles > 0)
+    H, W = camera.height, camera.width
+    n = H * W
+    out = dict(radiance=wp.zeros(n, dtype=wp.vec3, device=device),
+               depth=wp.zeros(n, dtype=float, device=device),
+               normal=wp.zeros(n, dtype=wp.vec3, device=device),
+               hit=wp.zeros(n, dtype=wp.int32, device=device),
+               overflow=wp.zeros(n, dtype=wp.int32, device=device),
+               rays=wp.zeros(n, dtype=wp.int32, device=device))
+    dirs, eye, basis = camera_arrays(camera, device)
+    wp.launch(trace_kernel(int(max_candidates)), dim=n,
+              inputs=[pb.id, pb.positions, dirs, eye, basis, camera.near, camera.far,
+                      env.to_warp(device), sm.face_color, s],
+              outputs=list(out.values()), device=device)
+    n_over = int(out["overflow"].numpy().sum())
+    if n_over:
+        raise CandidateOverflowError(f"{n_over} of {n} pixels had a ray with more than "
+                                     f"max_candidates={max_candidates} particle intervals per window")
+    radiance = out["radiance"].numpy().reshape(H, W, 3).astype(np.float32)
+    if not np.all(np.isfinite(radiance)):
+        raise FloatingPointError(f"ray tracer produced {int((~np.isfinite(radiance)).sum())} "
+                                 f"non-finite radiance values (ior={ior}, max_depth={max_depth})")
+    return RaytraceResult(radiance=radiance, display=tonemap(radiance, exposure),
+                          depth=out["depth"].numpy().reshape(H, W).astype(np.float32),
+                          normal=out["normal"].numpy().reshape(H, W, 3).astype(np.float32),
+                          mask=out["hit"].numpy().reshape(H, W).astype(bool), camera=camera,
+                          rays_traced=int(out["rays"].numpy().sum()))

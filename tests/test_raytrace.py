@@ -1,0 +1,166 @@
+# Ray tracer: Fresnel against the textbook, energy conservation in a white furnace, the centre ray
+# of a refracting sphere going straight through (with Beer-Lambert), Lambert meshes, tone mapping.
+import math
+
+import numpy as np
+import pytest
+import trimesh
+import warp as wp
+
+from fluidgan.render import Camera
+from fluidgan.render.environment import Environment, _srgb_to_linear
+from fluidgan.render.fresnel import fresnel_dielectric, fresnel_dielectric_wp, refract_np
+from fluidgan.render.raycast import raycast
+from fluidgan.render.raytrace import raytrace
+from fluidgan.render.tonemap import aces_filmic, srgb_oetf, tonemap
+
+wp.config.quiet = True
+N = 1.33
+
+
+def test_fresnel_textbook_values():
+    assert fresnel_dielectric(1.0, 1.0, N) == pytest.approx(((1 - N) / (1 + N)) ** 2, rel=1e-12)
+    assert fresnel_dielectric(1.0, N, 1.0) == pytest.approx(((1 - N) / (1 + N)) ** 2, rel=1e-12)
+    # Brewster angle: r_p = 0, so R = r_s^2 / 2 with r_s = cos(ti + tt) / cos(ti - tt) ... via sines
+    tb = math.atan(N)
+    tt = math.asin(math.sin(tb) / N)
+    rs = -math.sin(tb - tt) / math.sin(tb + tt)
+    assert fresnel_dielectric(math.cos(tb), 1.0, N) == pytest.approx(0.5 * rs * rs, rel=1e-9)
+    # total internal reflection beyond the critical angle asin(1/1.33), not before
+    tc = math.asin(1.0 / N)
+    assert fresnel_dielectric(math.cos(tc + 1e-4), N, 1.0) == 1.0
+    assert fresnel_dielectric(math.cos(tc - 1e-3), N, 1.0) < 1.0
+    assert fresnel_dielectric(0.0, 1.0, N) == pytest.approx(1.0)  # grazing
+    # a generic angle by Hecht's sine/tangent forms, unpolarized
+    ti = 0.7
+    tt = math.asin(math.sin(ti) / N)
+    rs = math.sin(ti - tt) / math.sin(ti + tt)
+    rp = math.tan(ti - tt) / math.tan(ti + tt)
+    assert fresnel_dielectric(math.cos(ti), 1.0, N) == pytest.approx(0.5 * (rs**2 + rp**2), rel=1e-9)
+    with pytest.raises(ValueError, match="cos_incident"):
+        fresnel_dielectric(1.5, 1.0, N)
+
+
+@wp.kernel
+def _fresnel_kernel(c: wp.array(dtype=float), n1: float, n2: float, out: wp.array(dtype=float)):
+    i = wp.tid()
+    out[i] = fresnel_dielectric_wp(c[i], n1, n2)
+
+
+@pytest.mark.parametrize("n1,n2", [(1.0, N), (N, 1.0)])
+def test_warp_fresnel_matches_numpy(n1, n2):
+    c = np.linspace(0.0, 1.0, 501).astype(np.float32)
+    out = wp.zeros(501, dtype=float)
+    wp.launch(_fresnel_kernel, dim=501, inputs=[wp.array(c), n1, n2], outputs=[out])
+    ref = fresnel_dielectric(c.astype(np.float64), n1, n2)
+    np.testing.assert_allclose(out.numpy(), ref, atol=2e-5)
+    tir = np.cos(np.arcsin(np.minimum(n2 / n1, 1.0)))  # cos of the critical angle
+    assert np.all(out.numpy()[c < tir - 1e-3] == 1.0) if n1 > n2 else True
+
+
+def test_snell_refraction():
+    d = np.array([math.sin(0.5), -math.cos(0.5), 0.0])
+    t = refract_np(d, np.array([0.0, 1.0, 0.0]), 1.0, N)
+    assert math.sin(math.acos(-t[1])) == pytest.approx(math.sin(0.5) / N, rel=1e-12)
+
+
+def _uniform_env(value=1.0):
+    return Environment(np.full((8, 16, 3), value, np.float32), name="uniform")
+
+
+def test_white_furnace_weights_sum_to_one():
+    """No absorption, uniform environment, no pruning: every path ends in the environment, so the
+    radiance is the sum of all branch weights, which must be 1 (R + T = 1 at every split)."""
+    rng = np.random.default_rng(0)
+    p = (rng.normal(size=(25, 3)) * 0.05).astype(np.float32)
+    cam = Camera.look_at(eye=(0.2, 0.3, 1.0), target=(0, 0, 0), width=24, height=24, fov_y=25.0)
+    r = raytrace(p, cam, 0.1, environment=_uniform_env(1.0), absorption=0.0, max_depth=6,
+                 min_throughput=0.0)
+    assert r.mask.sum() > 100
+    np.testing.assert_allclose(r.radiance, 1.0, atol=2e-5)
+    pruned = raytrace(p, cam, 0.1, environment=_uniform_env(1.0), absorption=0.0, max_depth=6,
+                      min_throughput=0.05)
+    assert pruned.rays_traced < r.rays_traced
+    assert np.all(pruned.radiance <= 1.0 + 2e-5) and pruned.radiance.min() > 0.8
+
+
+def _gradient_env():
+    """Environment whose radiance varies strongly with direction (so a deviated ray reads a
+    different value)."""
+    h, w = 64, 128
+    u = (np.arange(w) + 0.5) / w
+    v = (np.arange(h) + 0.5) / h
+    uu, vv = np.meshgrid(u, v)
+    return Environment(np.stack([uu * 4, vv * 4, 1 + uu * vv], -1).astype(np.float32), "gradient")
+
+
+def test_centre_ray_goes_straight_through_refracting_sphere():
+    R = 0.1  # sphere radius R/2, chord through the centre = R
+    sigma = np.array([3.0, 1.0, 0.5])
+    cam = Camera.look_at(eye=(0.05, 0.08, 1.0), target=(0, 0, 0), width=33, height=33, fov_y=8.0)
+    env = _gradient_env()
+    r = raytrace(np.zeros((1, 3), np.float32), cam, R, environment=env, absorption=sigma,
+                 max_depth=4, min_throughput=0.01)
+    d = cam.ray_directions(np.float64)[16, 16]
+    r0 = ((1 - N) / (1 + N)) ** 2
+    through = (1 - r0) ** 2 * np.exp(-sigma * R) * env.lookup(d)
+    # reflected at entry, and once-internally reflected back out (weight (1-r0) r0 (1-r0));
+    # the next internal bounce (weight ~ r0^2) falls below min_throughput and is pruned
+    back = (r0 + (1 - r0) ** 2 * r0 * np.exp(-2 * sigma * R)) * env.lookup(-d)
+    np.testing.assert_allclose(r.radiance[16, 16], through + back, rtol=1e-5)
+    # the primary fields equal the normals target
+    c = raycast(np.zeros((1, 3), np.float32), cam, R)
+    np.testing.assert_array_equal(r.mask, c.mask)
+    np.testing.assert_array_equal(r.depth, c.depth)
+    np.testing.assert_allclose(r.normal, c.normal, atol=1e-6)
+
+
+def test_empty_scene_reads_environment_and_mesh_is_lambert():
+    env = _gradient_env()
+    cam = Camera.look_at(eye=(0.0, 0.5, 1.0), target=(0, 0, 0), width=16, height=16, fov_y=60.0)
+    r = raytrace(np.zeros((0, 3), np.float32), cam, 0.1, environment=env)
+    np.testing.assert_allclose(r.radiance, env.lookup(cam.ray_directions(np.float64)), atol=1e-4)
+    assert not r.mask.any()
+    floor = trimesh.Trimesh(vertices=[[-5, -0.1, -5], [5, -0.1, -5], [5, -0.1, 5], [-5, -0.1, 5]],
+                            faces=[[0, 2, 1], [0, 3, 2]], process=False)
+    light = np.array([0.3, 0.8, 0.2])
+    m = raytrace(np.zeros((0, 3), np.float32), cam, 0.1, environment=env, meshes=[floor],
+                 light_direction=light, light_color=(2.0, 1.5, 1.0), ambient=0.5)
+    up = np.array([0.0, 1.0, 0.0])
+    expect = 0.6 * (0.5 * env.lookup(up) + (light / np.linalg.norm(light))[1] * np.array([2, 1.5, 1]))
+    np.testing.assert_allclose(m.radiance[-1, 8], expect, rtol=1e-4)  # bottom row sees the floor
+
+
+def test_refraction_off_and_depth_trade_rays():
+    rng = np.random.default_rng(1)
+    p = (rng.normal(size=(20, 3)) * 0.05).astype(np.float32)
+    cam = Camera.look_at(eye=(0.0, 0.2, 1.0), target=(0, 0, 0), width=20, height=20, fov_y=25.0)
+    full = raytrace(p, cam, 0.1)
+    opaque = raytrace(p, cam, 0.1, refraction=False)
+    shallow = raytrace(p, cam, 0.1, max_depth=1)
+    assert opaque.rays_traced < full.rays_traced and shallow.rays_traced < full.rays_traced
+    assert full.display.min() >= 0 and full.display.max() <= 1 and full.display.dtype == np.float32
+    march = raytrace(p, cam, 0.1, method="march", step=0.02)
+    assert (march.mask != full.mask).mean() < 0.01
+
+
+def test_tonemap_curves():
+    lin = np.linspace(0, 1, 101)
+    np.testing.assert_allclose(_srgb_to_linear(srgb_oetf(lin)), lin, atol=1e-12)
+    x = np.array([0.0, 0.18, 1.0, 10.0])
+    ref = np.clip(x * (2.51 * x + 0.03) / (x * (2.43 * x + 0.59) + 0.14), 0, 1)
+    np.testing.assert_allclose(aces_filmic(x), ref)
+    assert tonemap(np.zeros((2, 2, 3)))[0, 0, 0] == 0.0
+    with pytest.raises(ValueError, match="non-finite"):
+        tonemap(np.full((1, 1, 3), np.nan))
+
+
+def test_bad_settings_raise():
+    cam = Camera.look_at(eye=(0, 0, 1), target=(0, 0, 0), width=4, height=4)
+    p = np.zeros((1, 3), np.float32)
+    with pytest.raises(ValueError, match="max_depth"):
+        raytrace(p, cam, 0.1, max_depth=40)
+    with pytest.raises(ValueError, match="ior"):
+        raytrace(p, cam, 0.1, ior=-1.0)
+    with pytest.raises(ValueError, match="absorption"):
+        raytrace(p, cam, 0.1, absorption=(1.0, -1.0, 0.0))
