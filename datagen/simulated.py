@@ -80,13 +80,14 @@ class SimulatedScene:
     def build_scene(self, rng: np.random.Generator):
         raise NotImplementedError
 
-    def make_scene(self, fluids: list, meshes: list | None = None):
-        """A fluidgan.sim.Scene in this generator's domain, spacing, settings and metaball radius."""
+    def make_scene(self, fluids: list, meshes: list | None = None, **scene_kwargs):
+        """A fluidgan.sim.Scene in this generator's domain, spacing, settings and metaball radius;
+        `scene_kwargs` go to Scene (e.g. overlap_tolerance)."""
         from fluidgan.sim import Scene, SolverSettings
 
         return Scene(domain=self.domain, fluids=fluids, spacing=self.spacing, meshes=list(meshes or []),
                      settings=SolverSettings(**self.settings), metaball_radius=self.support_radius,
-                     name=self.name)
+                     name=self.name, **scene_kwargs)
 
     def scene(self, seed: int = 0):
         """The fluidgan.sim.Scene of sequence `seed` (deterministic in the seed)."""

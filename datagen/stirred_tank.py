@@ -122,4 +122,13 @@ class StirredTank(SimulatedScene):
         pool = FluidBox(tuple(lo), (hi[0], float(lo[1] + fill), hi[2]))
         paddle = MeshBody(self.paddle, animation=RigidAnimation(times, translations, rotations),
                           closed=True, name="paddle")
-        return self.make_scene([pool], [paddle])
+        return self.make_scene([pool], [paddle], overlap_tolerance=self.displaced_fraction(fill))
+
+    def displaced_fraction(self, fill: float) -> float:
+        """Overlap tolerance for the solver: twice the pool fraction that the submerged paddle, grown
+        by spacing/2 on every side (the solver also clears that shell), can displace; capped at 1."""
+        lo, hi = (np.asarray(b, np.float64) for b in self.domain)
+        t, height, w = self.paddle.extents + self.spacing
+        submerged = float(np.clip(fill - self.clearance + 0.5 * self.spacing, 0.0, height))
+        pool = (hi[0] - lo[0]) * (hi[2] - lo[2]) * fill
+        return float(min(1.0, 2.0 * t * w * submerged / pool))

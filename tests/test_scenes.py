@@ -61,8 +61,10 @@ def test_frames_fields_and_counts(runs, name):
         assert f.domain == gen.domain
         for key in ("substeps", "dt_min", "dt_mean", "density_error_mean", "density_error_max", "max_speed"):
             assert key in f.stats
-    # gravity acts: the mean height falls between frame 0 and frame 2 (particles start at rest or falling)
-    assert frames[2].positions[:, 1].mean() < frames[0].positions[:, 1].mean()
+    if name != "stirred_tank":   # a collapsing column / falling drops: the mean height drops
+        assert frames[2].positions[:, 1].mean() < frames[0].positions[:, 1].mean()
+    else:                        # a resting pool: the paddle sets it moving
+        assert frames[2].stats["max_speed"] > 0.05
     assert frames[2].stats["substeps"] >= 1
 
 
@@ -145,3 +147,16 @@ def test_simulate_app_dam_break(tmp_path):
         assert float(row["density_error_max"]) == pytest.approx(f.stats["density_error_max"], rel=1e-12)
         rho = f.densities.astype(np.float64) / 1000.0 - 1.0          # recomputed from the densities
         assert float(row["density_error_max"]) == pytest.approx(max(rho.max(), 0.0), rel=1e-6, abs=1e-9)
+
+
+@pytest.mark.parametrize("name", list(TINY))
+def test_config_defaults_pass_solver_setup(name):
+    """conf/scene/<name>.yaml builds a generator whose frame 0 the solver sets up (no stepping)."""
+    from omegaconf import OmegaConf
+
+    from fluidgan.data.generator import generator_from_config
+
+    cfg = OmegaConf.load(os.path.join(os.path.dirname(__file__), "..", "conf", "scene", f"{name}.yaml"))
+    gen = generator_from_config(cfg, num_frames=1)
+    (frame,) = gen.frames(seed=0)
+    assert 500 <= frame.num_particles <= 3000 and frame.time == 0.0
