@@ -75,7 +75,8 @@ class FakeRenderers:
         self.delay = delay
         self.calls = 0
 
-    def impostors(self, positions, camera, support_radius, discard_probability, seed, device):
+    def impostors(self, positions, camera, support_radius, iso_level, discard_probability, hash, seed,
+                  device):
         self.calls += 1
         time.sleep(self.delay)
         rng = np.random.default_rng(seed)

@@ -77,6 +77,7 @@ class FluidPairDataModule(L.LightningDataModule):
         self.renderers, self.shuffle, self.verify, self.seed = renderers, shuffle, verify, seed
         self.generate_missing, self.progress = generate_missing, progress
         self.testsets, self.testset_frames, self.target_cfg = list(testsets), testset_frames, target
+        self.input_cfg = input
         self.source = SceneSource(scene, frames_per_sequence,
                                   frame_cache_dir=self.cache_dir / "frames" if self.cache_dir else None,
                                   device=device)
@@ -141,7 +142,7 @@ class FluidPairDataModule(L.LightningDataModule):
         for name in self.testsets:
             pairs = make_testset(name, self.scene, self.testset_frames,
                                  [self.settings.width, self.settings.height], self.target_cfg,
-                                 input={"discard_probability": self.settings.discard_probability},
+                                 input=self.input_cfg,
                                  renderers=self.renderers, device=self.device, cache_dir=self.cache_dir)
             loaders.append(DataLoader(_PairList(pairs), batch_size=self.batch_size, shuffle=False,
                                       collate_fn=collate_pairs))

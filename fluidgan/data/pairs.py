@@ -60,7 +60,8 @@ class PairSettings:
 
     target: "normals" (exact ray-cast normals/depth encoding) or "raytrace" (tone-mapped sRGB).
     width, height: pixels. discard_probability: impostor fragment discard probability in [0,1).
-    iso_level: metaball iso level T. method: ray-cast root finder ("exact" | "march").
+    impostor_hash: fragment-discard hash ("pcg" | "gold"). iso_level: metaball iso level T (the
+    impostor spheres use the isolated-particle radius at T too). method: ray-cast root finder ("exact" | "march").
     max_depth: ray-tracing recursion depth. environment: environment map name ("default").
     keep_radiance: also keep the linear HDR radiance of a raytrace target.
     camera: keyword arguments of `fluidgan.render.random_camera` (distance, elevation_deg, fov_y, ...).
@@ -70,6 +71,7 @@ class PairSettings:
     width: int = 64
     height: int = 64
     discard_probability: float = 0.5
+    impostor_hash: str = "pcg"
     iso_level: float = 0.5
     method: str = "exact"
     max_depth: int = 4
@@ -111,9 +113,11 @@ class PairSettings:
         if unknown:
             raise ValueError(f"unknown target settings {sorted(unknown)}; expected some of {sorted(allowed)}")
         inp = dict(input or {})
-        unknown = set(inp) - {"discard_probability"}
+        if "hash" in inp:
+            inp["impostor_hash"] = inp.pop("hash")
+        unknown = set(inp) - {"discard_probability", "impostor_hash"}
         if unknown:
-            raise ValueError(f"unknown input settings {sorted(unknown)}; expected 'discard_probability'")
+            raise ValueError(f"unknown input settings {sorted(unknown)}; expected 'discard_probability', 'hash'")
         cam = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in dict(camera or {}).items()}
         return cls(target=kind, width=w, height=h, camera=cam, **inp, **t)
 
@@ -173,24 +177,28 @@ def _checked_image(name: str, img, shape, where: str, lo=0.0, hi=1.0) -> np.ndar
 
 
 class Renderers:
-    """The three renderers a pair needs; the default calls fluidgan.render. Tests and other backends
+    """The three renderers a pair needs; the default calls fluidgan.render (imported from the
+    submodules: the package attribute `raycast` is shadowed by the submodule of the same name). Tests and other backends
     pass an object with the same three methods (returning objects with the same fields)."""
 
-    def impostors(self, positions, camera, support_radius, discard_probability, seed, device):
-        from fluidgan.render import render_impostors
+    def impostors(self, positions, camera, support_radius, iso_level, discard_probability, hash, seed,
+                  device):
+        from fluidgan.render.impostor import render_impostors
 
-        return render_impostors(positions, camera, support_radius=support_radius,
-                                discard_probability=discard_probability, seed=seed, device=device)
+        return render_impostors(positions, camera, support_radius=support_radius, iso_level=iso_level,
+                                discard_probability=discard_probability, seed=seed, hash=hash,
+                                device=device)
 
     def raycast(self, positions, camera, support_radius, iso_level, method, device):
-        from fluidgan.render import raycast
+        from fluidgan.render.raycast import raycast
 
         return raycast(positions, camera, support_radius=support_radius, iso_level=iso_level,
                        method=method, device=device)
 
     def raytrace(self, positions, camera, support_radius, iso_level, environment, max_depth, meshes,
                  device):
-        from fluidgan.render import Environment, raytrace
+        from fluidgan.render.environment import Environment
+        from fluidgan.render.raytrace import raytrace
 
         if environment != "default":
             raise ValueError(f"environment {environment!r} is not known; expected 'default'")
@@ -208,8 +216,8 @@ def render_input(frame: Frame, camera: Camera, settings: PairSettings, impostor_
                  renderers: Renderers | None = None, device: str = "cpu"):
     """Stochastic impostor of `frame` seen by `camera`: ((H,W,3) float32 [0,1], (H,W) bool mask)."""
     r = renderers or Renderers()
-    img = r.impostors(frame.positions, camera, frame.support_radius, settings.discard_probability,
-                      impostor_seed, device)
+    img = r.impostors(frame.positions, camera, frame.support_radius, settings.iso_level,
+                      settings.discard_probability, settings.impostor_hash, impostor_seed, device)
     shape = (camera.height, camera.width)
     where = f"impostor of {frame.scene!r} seed {frame.seed} frame {frame.index}"
     return _checked_image("encoded", img.encoded, shape + (3,), where), np.asarray(img.mask, bool)

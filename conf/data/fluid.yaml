@@ -1,0 +1,34 @@
+# Paper-scale fluid pairs (fluidgan/data/datamodule.py): 512x512, 20 sequences x 50 frames x 2 cameras
+# = 2000 training pairs (+2 validation sequences), read from the cache that prepare_data (or
+#   python -m fluidgan.generate) fills.  Other scene / target:  scene@data.scene=stirred_tank
+#   target@data.target=raytrace  (overrides of single keys: data.scene.spacing=0.02)
+defaults:
+  - /scene@scene: dam_break
+  - /target@target: normals
+  - _self_
+
+_target_: fluidgan.data.datamodule.FluidPairDataModule
+_recursive_: false        # the scene config is hashed into the cache address, not instantiated here
+resolution: 512
+mode: cached              # cached | on_the_fly
+paired: true              # false: CycleGAN (B from another frame and camera)
+num_sequences: 20
+val_sequences: 2
+frames_per_sequence: 50
+cameras_per_frame: 2
+seed: 0
+batch_size: 1
+num_workers: 4
+device: cpu               # simulation/render device for on-the-fly or missing samples (cuda:0 ok)
+cache_dir: ${paths.cache_dir}
+input:
+  discard_probability: 0.5
+  hash: pcg               # pcg | gold (the paper's gold noise)
+camera: {}                # random_camera kwargs: distance, elevation_deg, fov_y, target_jitter
+testsets: [consecutive, zoom]
+testset_frames: 60
+shuffle: true
+verify: true
+generate_missing: true
+pin_memory: false
+progress: true

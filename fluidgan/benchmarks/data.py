@@ -1,0 +1,185 @@
+# Data-loading benchmark: samples per second rendered on the fly (simulation and rendering timed apart)
+# and read back from the checksummed cache through DataLoader workers, per device present.
+"""python -m fluidgan.bench suite=data [suite.resolution=64] [suite.devices=[cpu,cuda:0]]
+
+Writes experiments/data_<tag>/results.csv (one row per measurement), results.png and README.md.
+Rows: mode "simulate" (s per sequence -> frames/s), "render" (pairs/s from frames in memory),
+"on_the_fly" (pairs/s through the DataLoader, simulation included), "cached" (pairs/s through the
+DataLoader from the cache, checksums on or off), plus "train_step" rows copied from
+experiments/train_*/results.csv when the training benchmark has written them.
+"""
+from __future__ import annotations
+
+import csv
+import os
+import platform
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from fluidgan.data.pairs import PairSettings, plain
+
+FIELDS = ["device", "mode", "target", "resolution", "num_workers", "verify", "samples", "seconds",
+          "per_second", "unit", "bytes_per_sample", "note"]
+
+
+def _row(**kw) -> dict:
+    r = {k: "" for k in FIELDS}
+    r.update(kw)
+    if r["seconds"] not in ("", 0) and r["samples"] != "":
+        r["per_second"] = round(float(r["samples"]) / float(r["seconds"]), 3)
+    return r
+
+
+def _sync(device: str) -> None:
+    if str(device).startswith("cuda"):
+        import warp as wp
+
+        wp.synchronize_device(device)
+
+
+def bench_device(scene: Any, settings: PairSettings, device: str, num_sequences: int,
+                 frames_per_sequence: int, cameras_per_frame: int, workers: list[int],
+                 cache_root: Path, renderers=None, batch_size: int = 4) -> list[dict]:
+    """All measurements of one device. The cache is built by the on-the-fly pass (same samples)."""
+    import torch
+
+    from fluidgan.data.cache import PairCache
+    from fluidgan.data.datasets import CachedPairs, EpochLoader, OnTheFlyPairs, collate_pairs
+    from fluidgan.generate import PairFactory, SceneSource, cache_config, sample_keys
+    from fluidgan.data.pairs import sample_key
+
+    res = f"{settings.width}x{settings.height}"
+    base = dict(device=device, target=settings.target, resolution=res)
+    rows = []
+    keys = sample_keys(range(num_sequences), frames_per_sequence, cameras_per_frame)
+    # warm-up: compile kernels on this device (one short sequence, one pair), not timed
+    warm = SceneSource(scene, 1, device=device)
+    PairFactory(warm, settings, "", renderers, device).render((10_000, 0, 0))
+
+    source = SceneSource(scene, frames_per_sequence, device=device, keep=num_sequences + 1)
+    t0 = time.perf_counter()
+    for s in range(num_sequences):
+        source.sequence(s)
+    _sync(device)
+    t_sim = time.perf_counter() - t0
+    n_part = source.sequence(0)[0].num_particles
+    rows.append(_row(mode="simulate", samples=num_sequences * frames_per_sequence, seconds=t_sim,
+                     unit="frames", note=f"{n_part} particles", **base))
+
+    cache = PairCache(cache_root, cache_config(scene, settings))
+    f = PairFactory(source, settings, cache.hash, renderers, device)
+    t0 = time.perf_counter()
+    for k in keys:
+        cache.write(sample_key(*k), f.render(k))
+    _sync(device)
+    rows.append(_row(mode="render", samples=len(keys), seconds=time.perf_counter() - t0, unit="pairs",
+                     note="frames in memory; includes the cache write", **base))
+    size = sum(e["bytes"] for e in cache.manifest().values()) / len(keys)
+
+    cuda = str(device).startswith("cuda")
+    for nw in ([0] if cuda else workers):  # CUDA generation stays in the main process
+        fresh = SceneSource(scene, frames_per_sequence, device=device)
+        ds = OnTheFlyPairs(keys, PairFactory(fresh, settings, cache.hash, renderers, device))
+        loader = EpochLoader(ds, batch_size=batch_size, num_workers=nw, collate_fn=collate_pairs)
+        t0 = time.perf_counter()
+        n = sum(b["A"].shape[0] for b in loader)
+        rows.append(_row(mode="on_the_fly", num_workers=nw, samples=n, seconds=time.perf_counter() - t0,
+                         unit="pairs", note="simulation included", **base))
+    for verify in (True, False):
+        for nw in workers:
+            ds = CachedPairs(keys, PairCache(cache.path, cache.config), verify=verify)
+            loader = torch.utils.data.DataLoader(ds, batch_size=batch_size, num_workers=nw, shuffle=True,
+                                                 collate_fn=collate_pairs)
+            t0 = time.perf_counter()
+            n = sum(b["A"].shape[0] for b in loader)
+            rows.append(_row(mode="cached", num_workers=nw, verify=verify, samples=n,
+                             seconds=time.perf_counter() - t0, unit="pairs",
+                             bytes_per_sample=int(size), note="sha256 on read" if verify else "", **base))
+    return rows
+
+
+def train_step_rows(experiments: Path) -> list[dict]:
+    """Training step rates other benchmarks wrote (experiments/train_*/results.csv), if any."""
+    rows = []
+    for f in sorted(experiments.glob("train_*/results.csv")):
+        with open(f) as fh:
+            for r in csv.DictReader(fh):
+                rate = r.get("steps_per_s") or r.get("steps_per_second") or r.get("it_per_s")
+                if rate:
+                    rows.append(_row(device=r.get("device", ""), mode="train_step",
+                                     resolution=r.get("resolution", ""), per_second=rate, unit="steps",
+                                     note=f"from {f.parent.name}; batch {r.get('batch_size', '?')}"))
+    return rows
+
+
+def write_outputs(rows: list[dict], out: Path, command: str, sizes: str) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / ".results.csv.tmp"
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, out / "results.csv")
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        lab = [f"{r['device']} {r['mode']} w{r['num_workers']}{' sha' if r['verify'] is True else ''}"
+               for r in rows]
+        fig, ax = plt.subplots(figsize=(8, 0.35 * len(rows) + 1))
+        ax.barh(lab, [float(r["per_second"] or 0) for r in rows])
+        ax.set_xscale("log")
+        ax.set_xlabel("per second (pairs; frames for simulate; steps for train_step)")
+        fig.tight_layout()
+        fig.savefig(out / "results.png", dpi=100)
+        plt.close(fig)
+    except ImportError:
+        pass
+    lines = [f"# Data loading throughput ({sizes})", "", f"Command: `{command}`", "",
+             f"Machine: {platform.node()} {platform.processor() or platform.machine()}, "
+             f"{os.cpu_count()} CPU cores visible.", "",
+             "| device | mode | workers | sha256 | per second | unit | note |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['device']} | {r['mode']} | {r['num_workers']} | {r['verify']} | "
+                     f"{r['per_second']} | {r['unit']} | {r['note']} |")
+    (out / "README.md").write_text("\n".join(lines) + "\n")
+
+
+def run(cfg) -> Path:
+    """Entry point of `python -m fluidgan.bench suite=data`."""
+    cfg = plain(cfg)
+    settings = PairSettings.from_config(cfg["target"], cfg["resolution"], cfg.get("input"))
+    root = Path(cfg.get("experiments_dir", "experiments"))
+    cache_root = Path(tempfile.mkdtemp(prefix="fluidgan_bench_data_"))
+    devices = [d for d in cfg["devices"] if not d.startswith("cuda") or _cuda_ok()]
+    rows = []
+    try:
+        for d in devices:
+            rows += bench_device(cfg["scene"], settings, d, cfg["num_sequences"], cfg["frames_per_sequence"],
+                                 cfg["cameras_per_frame"], list(cfg["num_workers"]), cache_root / d.replace(":", "_"),
+                                 batch_size=cfg.get("batch_size", 4))
+    finally:
+        shutil.rmtree(cache_root, ignore_errors=True)
+    rows += train_step_rows(root)
+    out = root / f"data_{cfg.get('tag', 'cpu')}"
+    sizes = (f"{settings.width}x{settings.height}, {cfg['num_sequences']} sequences x "
+             f"{cfg['frames_per_sequence']} frames x {cfg['cameras_per_frame']} cameras, target {settings.target}")
+    write_outputs(rows, out, cfg.get("command", "python -m fluidgan.bench suite=data"), sizes)
+    for r in rows:
+        print(f"{r['device']:>7} {r['mode']:>10} w={r['num_workers']!s:>2} sha={r['verify']!s:>5} "
+              f"{r['per_second']!s:>10} {r['unit']}/s  {r['note']}")
+    return out
+
+
+def _cuda_ok() -> bool:
+    try:
+        import warp as wp
+
+        return wp.get_cuda_device_count() > 0
+    except Exception:
+        return False
