@@ -9,8 +9,8 @@ Variants: fp32 (TF32 off: the reference), tf32 (cuDNN TF32 convs, PyTorch's defa
 bf16 / fp16 (weights and input cast, no autocast: the deployment form), bf16_cl (bf16 +
 channels_last), bf16_cl_compile (+ torch.compile, default mode; only the models in
 --compile-models, and only while --budget-s (default 60 s) lasts: compiling takes ~0.5 min per
-model). Networks are freshly initialised (normal(0, 0.02)) in eval mode (batch norm uses running statistics, dropout off), so the errors show the
-arithmetic's precision, not a trained net's; the timings do not depend on the weights.
+model). Networks are freshly initialised (normal(0, 0.02)) in eval mode (batch norm uses running
+statistics, dropout off), so the errors show the arithmetic's precision, not a trained net's; the timings do not depend on the weights.
 
 Writes DIR/networks.csv (one row per model and variant: params, ms median / p90 per frame, frames/s,
 max and mean |output - fp32 output| on a random input in [-1, 1] (outputs are tanh, range 2), peak
