@@ -166,8 +166,9 @@ def test_bad_settings_and_renders_raise_specific_errors(tmp_path):
         PairSettings(target="depth")
     with pytest.raises(ValueError, match=r"discard_probability must be in \[0, 1\)"):
         PairSettings(discard_probability=1.0)
-    with pytest.raises(ValueError, match="unknown target settings"):
-        PairSettings.from_config({"kind": "normals", "iso": 0.4})
+    with pytest.raises(ValueError, match=r"unknown normals target options \['iso'\]"):
+        PairFactory(SceneSource(FakeScene(50, 2)), PairSettings.from_config({"kind": "normals", "iso": 0.4}, 32),
+                    "", None).render((0, 0, 0))
     with pytest.raises(ValueError, match="mode must be one of"):
         _dm(tmp_path, "stream")
     with pytest.raises(ValueError, match="num_workers=0"):

@@ -83,11 +83,12 @@ class FakeRenderers:
         keep = rng.random((len(positions), camera.height, camera.width)) >= discard_probability
         return _splat(positions, camera, support_radius / 2, keep)
 
-    def raycast(self, positions, camera, support_radius, iso_level, method, device):
+    def raycast(self, positions, camera, support_radius, iso_level, method, device, **options):
         self.calls += 1
         return _splat(positions, camera, support_radius / 2)
 
-    def raytrace(self, positions, camera, support_radius, iso_level, environment, max_depth, meshes, device):
+    def raytrace(self, positions, camera, support_radius, iso_level, method, environment, max_depth, meshes,
+                 device, **options):
         self.calls += 1
         s = _splat(positions, camera, support_radius / 2)
         radiance = (0.2 + 3.0 * s.normal[..., [2, 1, 0]] ** 2).astype(np.float32)

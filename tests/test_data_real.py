@@ -86,7 +86,10 @@ def test_generate_app_fills_the_cache_the_datamodule_reads(tmp_path):
 
 @pytest.mark.skipif(not HAS_RAYTRACE, reason="fluidgan.render.raytrace not available yet")
 def test_real_raytrace_pair_keeps_hdr_and_is_deterministic(tmp_path):
-    s = PairSettings(target="raytrace", width=32, height=32, max_depth=2)
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        target = compose("generate", overrides=["target=raytrace", "target.max_depth=2"]).target
+    s = PairSettings.from_config(target, 32)  # conf/target/raytrace.yaml's options reach raytrace
+    assert s.options["ior"] == 1.33
     a = PairFactory(SceneSource(SCENE), s).render((1, 1, 0))
     b = PairFactory(SceneSource(SCENE), s).render((1, 1, 0))
     assert encode_sample(a) == encode_sample(b)

@@ -1,6 +1,14 @@
-# Recursively ray-traced target: tone-mapped sRGB for training, linear HDR radiance kept in the cache.
+# Recursively ray-traced target (fluidgan.render.raytrace): tone-mapped sRGB for training, linear HDR
+# radiance kept in the cache. Every key is hashed into the cache address; further raytrace keyword
+# arguments (light_direction, min_throughput, ...) may be added here and are passed through.
 kind: raytrace
 iso_level: 0.5
+method: exact
 max_depth: 4
 environment: default
 keep_radiance: true
+ior: 1.33
+absorption: [0.45, 0.09, 0.06]
+refraction: true
+fluid_color: [0.1, 0.3, 0.5]
+exposure: 1.0

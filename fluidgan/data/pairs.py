@@ -65,6 +65,8 @@ class PairSettings:
     max_depth: ray-tracing recursion depth. environment: environment map name ("default").
     keep_radiance: also keep the linear HDR radiance of a raytrace target.
     camera: keyword arguments of `fluidgan.render.random_camera` (distance, elevation_deg, fov_y, ...).
+    options: further keyword arguments of the target renderer (raycast or raytrace: ior, absorption,
+    exposure, step, ...), checked against its signature when rendering.
     """
 
     target: str = "normals"
@@ -78,6 +80,7 @@ class PairSettings:
     environment: str = "default"
     keep_radiance: bool = True
     camera: dict = field(default_factory=dict)
+    options: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if self.target not in TARGETS:
@@ -108,10 +111,10 @@ class PairSettings:
             if len(res) != 2:
                 raise ValueError(f"resolution must be an int or [width, height], got {resolution!r}")
             w, h = int(res[0]), int(res[1])
-        allowed = {"iso_level", "method", "max_depth", "environment", "keep_radiance"}
-        unknown = set(t) - allowed
-        if unknown:
-            raise ValueError(f"unknown target settings {sorted(unknown)}; expected some of {sorted(allowed)}")
+        fields = {"iso_level", "method", "max_depth", "environment", "keep_radiance"}
+        options = dict(t.pop("options", None) or {})
+        options.update({k: t.pop(k) for k in list(t) if k not in fields})
+        options = {k: (list(v) if isinstance(v, tuple) else v) for k, v in options.items()}
         inp = dict(input or {})
         if "hash" in inp:
             inp["impostor_hash"] = inp.pop("hash")
@@ -119,7 +122,7 @@ class PairSettings:
         if unknown:
             raise ValueError(f"unknown input settings {sorted(unknown)}; expected 'discard_probability', 'hash'")
         cam = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in dict(camera or {}).items()}
-        return cls(target=kind, width=w, height=h, camera=cam, **inp, **t)
+        return cls(target=kind, width=w, height=h, camera=cam, options=options, **inp, **t)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -189,27 +192,36 @@ class Renderers:
                                 discard_probability=discard_probability, seed=seed, hash=hash,
                                 device=device)
 
-    def raycast(self, positions, camera, support_radius, iso_level, method, device):
+    def raycast(self, positions, camera, support_radius, iso_level, method, device, **options):
         from fluidgan.render.raycast import raycast
 
+        _check_options(raycast, options, "normals")
         return raycast(positions, camera, support_radius=support_radius, iso_level=iso_level,
-                       method=method, device=device)
+                       method=method, device=device, **options)
 
-    def raytrace(self, positions, camera, support_radius, iso_level, environment, max_depth, meshes,
-                 device):
+    def raytrace(self, positions, camera, support_radius, iso_level, method, environment, max_depth,
+                 meshes, device, **options):
         from fluidgan.render.environment import Environment
         from fluidgan.render.raytrace import raytrace
 
         if environment != "default":
             raise ValueError(f"environment {environment!r} is not known; expected 'default'")
-        kw = {}
-        if "iso_level" in inspect.signature(raytrace).parameters:
-            kw["iso_level"] = iso_level
-        elif iso_level != 0.5:
-            raise ValueError(f"this raytrace has no iso_level parameter; got iso_level={iso_level}")
-        return raytrace(positions, camera, support_radius=support_radius,
-                        environment=Environment.default(), max_depth=max_depth, meshes=meshes,
-                        device=device, **kw)
+        _check_options(raytrace, options, "raytrace")
+        return raytrace(positions, camera, support_radius=support_radius, iso_level=iso_level,
+                        method=method, environment=Environment.default(), max_depth=max_depth,
+                        meshes=meshes, device=device, **options)
+
+
+_FIXED = {"positions", "camera", "support_radius", "iso_level", "method", "device", "environment",
+          "max_depth", "meshes", "particles", "scene_meshes"}
+
+
+def _check_options(fn, options: dict, target: str) -> None:
+    accepted = set(inspect.signature(fn).parameters) - _FIXED
+    unknown = set(options) - accepted
+    if unknown:
+        raise ValueError(f"unknown {target} target options {sorted(unknown)}; "
+                         f"{fn.__module__}.{fn.__name__} accepts {sorted(accepted)}")
 
 
 def render_input(frame: Frame, camera: Camera, settings: PairSettings, impostor_seed: int,
@@ -232,11 +244,11 @@ def render_target(frame: Frame, camera: Camera, settings: PairSettings,
     where = f"{settings.target} target of {frame.scene!r} seed {frame.seed} frame {frame.index}"
     if settings.target == "normals":
         img = r.raycast(frame.positions, camera, frame.support_radius, settings.iso_level,
-                        settings.method, device)
+                        settings.method, device, **settings.options)
         return _checked_image("encoded", img.encoded, shape + (3,), where), \
             np.asarray(img.mask, bool), None
-    img = r.raytrace(frame.positions, camera, frame.support_radius, settings.iso_level,
-                     settings.environment, settings.max_depth, frame.meshes, device)
+    img = r.raytrace(frame.positions, camera, frame.support_radius, settings.iso_level, settings.method,
+                     settings.environment, settings.max_depth, frame.meshes, device, **settings.options)
     display = _checked_image("display", img.display, shape + (3,), where)
     radiance = (_checked_image("radiance", img.radiance, shape + (3,), where, hi=None)
                 if settings.keep_radiance else None)
