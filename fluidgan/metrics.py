@@ -35,7 +35,7 @@ SSIM_WINDOW = 11
 
 
 def _images(x: torch.Tensor, name: str) -> torch.Tensor:
-    """Validate a (B, C, H, W) or (C, H, W) float image tensor in [0, 1]; return it as (B, C, H, W)."""
+    """Validate a (B, C, H, W) or (C, H, W) float image tensor in [0, 1]; return (B, C, H, W)."""
     if not isinstance(x, torch.Tensor) or not x.is_floating_point():
         raise TypeError(f"{name} must be a float torch.Tensor (B, C, H, W) in [0, 1], got "
                         f"{type(x).__name__} {getattr(x, 'dtype', '')}")
@@ -78,7 +78,8 @@ def ssim(output: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
                                                reduction="none")
 
 
-def flip(output: torch.Tensor, target: torch.Tensor, pixels_per_degree: float = 67.0) -> torch.Tensor:
+def flip(output: torch.Tensor, target: torch.Tensor,
+         pixels_per_degree: float = 67.0) -> torch.Tensor:
     """Mean LDR FLIP error per image (NVIDIA flip-evaluator), both images read as sRGB display
     images, `target` the reference: (B,) float32 on CPU, 0 for an exact match, at most 1.
 
@@ -92,8 +93,10 @@ def flip(output: torch.Tensor, target: torch.Tensor, pixels_per_degree: float = 
         raise ValueError(f"flip needs 3-channel (RGB) images, got {o.shape[1]} channels")
     o = o.detach().float().permute(0, 2, 3, 1).cpu().numpy()  # (B, H, W, 3)
     t = t.detach().float().permute(0, 2, 3, 1).cpu().numpy()
+    params = {"ppd": float(pixels_per_degree)}
+    # flip_evaluator.evaluate(reference, test, "LDR") -> (error map (H, W, 1), mean error, params)
     means = [flip_evaluator.evaluate(np.ascontiguousarray(ref), np.ascontiguousarray(test), "LDR",
-                                     applyMagma=False, parameters={"ppd": float(pixels_per_degree)})[1]
+                                     applyMagma=False, parameters=params)[1]
              for ref, test in zip(t, o)]
     return torch.tensor(means, dtype=torch.float32)
 

@@ -100,7 +100,8 @@ def test_penalty_linear_critic_is_analytic_at_every_resolution(size):
     w = [0.3, -1.2, 0.7]
     analytic = 10.0 * (math.sqrt(sum(v * v for v in w)) - 1.0) ** 2
     g = torch.Generator().manual_seed(size)
-    real, fake = torch.rand(3, 3, size, size, generator=g), torch.rand(3, 3, size, size, generator=g)
+    real = torch.rand(3, 3, size, size, generator=g)
+    fake = torch.rand(3, 3, size, size, generator=g)
     pen = gradient_penalty(_conv1x1(w), real, fake, lambda_gp=10.0)
     assert pen.item() == pytest.approx(analytic, rel=1e-5)
 

@@ -2,15 +2,16 @@
 # resnet_9blocks/6blocks and unet_256/512 at fp32, tf32, bf16, fp16, channels_last, torch.compile.
 """Time each generator per frame and measure each fast variant's output error against strict fp32.
 
-    python experiments/gpu/networks.py --out runs/gpu_networks                      # cuda:0, ~2 min
-    python experiments/gpu/networks.py --out /tmp/net --smoke --device cpu          # tiny CPU check (~20 s)
+    python experiments/gpu/networks.py --out runs/gpu_networks               # cuda:0, ~2 min
+    python experiments/gpu/networks.py --out /tmp/net --smoke --device cpu   # tiny CPU run, ~20 s
 
 Variants: fp32 (TF32 off: the reference), tf32 (cuDNN TF32 convs, PyTorch's default for convs),
 bf16 / fp16 (weights and input cast, no autocast: the deployment form), bf16_cl (bf16 +
 channels_last), bf16_cl_compile (+ torch.compile, default mode; only the models in
 --compile-models, and only while --budget-s (default 60 s) lasts: compiling takes ~0.5 min per
 model). Networks are freshly initialised (normal(0, 0.02)) in eval mode (batch norm uses running
-statistics, dropout off), so the errors show the arithmetic's precision, not a trained net's; the timings do not depend on the weights.
+statistics, dropout off), so the errors show the arithmetic's precision, not a trained net's;
+the timings do not depend on the weights.
 
 Writes DIR/networks.csv (one row per model and variant: params, ms median / p90 per frame, frames/s,
 max and mean |output - fp32 output| on a random input in [-1, 1] (outputs are tanh, range 2), peak
@@ -70,7 +71,8 @@ def time_model(net, x, warmup: int, iters: int, device: torch.device) -> list[fl
         times = []
         for _ in range(iters):
             if device.type == "cuda":
-                start, end = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
+                start = torch.cuda.Event(enable_timing=True)
+                end = torch.cuda.Event(enable_timing=True)
                 start.record()
                 net(x)
                 end.record()
@@ -94,7 +96,8 @@ def run_variant(name, base, variant, x32, reference, args, device) -> dict:
     net = net.to(dtype=dtype)
     x = x32.to(dtype)
     if channels_last:
-        net, x = net.to(memory_format=torch.channels_last), x.contiguous(memory_format=torch.channels_last)
+        net = net.to(memory_format=torch.channels_last)
+        x = x.contiguous(memory_format=torch.channels_last)
     if compiled:
         net = torch.compile(net)
     if device.type == "cuda":
@@ -134,7 +137,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", required=True, type=pathlib.Path)
     parser.add_argument("--device", default="cuda:0")
-    parser.add_argument("--smoke", action="store_true", help="tiny networks (ngf 4, 2 iterations), CPU-able")
+    parser.add_argument("--smoke", action="store_true",
+                        help="tiny networks (ngf 4, 2 iterations), CPU-able")
     parser.add_argument("--size", type=int, default=512)
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--ngf", type=int, default=64)

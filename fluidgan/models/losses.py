@@ -1,5 +1,5 @@
 # GAN objectives (vanilla BCE, least squares, hinge, Wasserstein) and the WGAN-GP gradient penalty,
-# computed in fp32 on the mean-over-patches score so that it holds at every resolution and precision.
+# computed in fp32 on the mean-over-patches score, the same at every resolution and precision.
 """GAN losses for patch discriminators.
 
 A discriminator (critic) returns a score map (B, 1, h, w) (one logit per patch) or (B,) / (B, 1);
@@ -69,8 +69,8 @@ class GANLoss:
         if not math.isfinite(self.gp_lambda) or self.gp_lambda < 0:
             raise ValueError(f"gp_lambda must be finite and >= 0, got {gp_lambda!r}")
         if wgan and self.gp_lambda == 0:
-            raise ValueError("wgan-gp needs gp_lambda > 0 (the paper uses 10); a Wasserstein critic "
-                             "without the gradient penalty is unconstrained and diverges")
+            raise ValueError("wgan-gp needs gp_lambda > 0 (the paper uses 10); a Wasserstein "
+                             "critic without the gradient penalty is unconstrained and diverges")
 
     @property
     def default_betas(self) -> tuple[float, float]:
@@ -124,9 +124,9 @@ def check_critic_norm(critic: nn.Module) -> None:
     if bad:
         raise ValueError(f"wgan-gp critic has BatchNorm layers ({', '.join(bad[:4])}"
                          f"{', ...' if len(bad) > 4 else ''}): batch norm couples the samples of a "
-                         "batch and breaks the per-sample gradient penalty; build the discriminator "
-                         "with norm='instance', 'layer' or 'none' (e.g. model.discriminator.norm="
-                         "instance)")
+                         "batch and breaks the per-sample gradient penalty; build the "
+                         "discriminator with norm='instance', 'layer' or 'none' (e.g. "
+                         "model.discriminator.norm=instance)")
 
 
 def critic_gradient_norm(critic: nn.Module, x: torch.Tensor, condition: torch.Tensor | None = None,

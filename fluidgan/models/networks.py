@@ -1,5 +1,5 @@
 # Image-to-image GAN networks: U-Net and ResNet generators, PatchGAN and pixel discriminators, with
-# batch / instance / layer / no normalization and normal(0, 0.02) initialization (pix2pix, CycleGAN).
+# batch / instance / layer / no norm and normal(0, 0.02) initialization (pix2pix, CycleGAN).
 """Generators and discriminators of Pix2Pix (Isola et al. 2017) and CycleGAN (Zhu et al. 2017).
 
 The classic configurations reproduce the published parameter counts exactly:
@@ -67,8 +67,8 @@ def init_weights(net: nn.Module, init_type: str = "normal", gain: float = 0.02) 
 
     Conv / ConvTranspose / Linear weights: ``"normal"`` N(0, gain) (pix2pix: gain = 0.02 is the
     standard deviation), ``"xavier"`` (xavier_normal, gain), ``"kaiming"`` (kaiming_normal, fan_in,
-    gain ignored), ``"orthogonal"`` (gain); their biases 0. Affine norm layers (BatchNorm, GroupNorm):
-    scale N(1, gain), shift 0.
+    gain ignored), ``"orthogonal"`` (gain); their biases 0. Affine norm layers (BatchNorm,
+    GroupNorm): scale N(1, gain), shift 0.
     """
     if init_type not in ("normal", "xavier", "kaiming", "orthogonal"):
         raise ValueError(f"init_type must be normal|xavier|kaiming|orthogonal, got {init_type!r}")
@@ -125,7 +125,8 @@ def _check_input(x: torch.Tensor, channels: int, multiple: int, who: str) -> Non
     if x.ndim != 4 or x.shape[1] != channels:
         raise ValueError(f"{who} expects (B, {channels}, H, W), got shape {tuple(x.shape)}")
     if x.shape[2] % multiple or x.shape[3] % multiple:
-        raise ValueError(f"{who} needs H and W divisible by {multiple}, got {x.shape[2]}x{x.shape[3]}")
+        raise ValueError(f"{who} needs H and W divisible by {multiple}, "
+                         f"got {x.shape[2]}x{x.shape[3]}")
 
 
 # ----------------------------------------------------------------------------------------- ResNet
@@ -134,7 +135,7 @@ def _check_input(x: torch.Tensor, channels: int, multiple: int, who: str) -> Non
 class Upsample2x(nn.Sequential):
     """Double the resolution and map `in_nc` to `out_nc` channels.
 
-    ``mode="transpose"``: ConvTranspose2d(k=3, stride 2, padding 1, output_padding 1) as in CycleGAN.
+    ``mode="transpose"``: ConvTranspose2d(k=3, stride 2, padding 1, output_padding 1), CycleGAN's.
     Its kernel overlaps unevenly (k=3 is not a multiple of stride 2), which imprints a period-2
     checkerboard on the output. ``mode="resize"``: nearest-neighbour 2x resize, then a 3x3 conv
     (Odena et al. 2016, "Deconvolution and Checkerboard Artifacts"): every output pixel sees the
@@ -220,7 +221,7 @@ class ResnetGenerator(nn.Module):
 
 def unet_depth_for(resolution: int) -> int:
     """Number of stride-2 levels that takes a square `resolution` image down to a 1x1 bottleneck:
-    log2(resolution) (7 for 128, 8 for 256, 9 for 512). `resolution` must be a power of two >= 32."""
+    log2(resolution) (7 for 128, 8 for 256, 9 for 512); `resolution`: a power of two >= 32."""
     if resolution < 32 or resolution & (resolution - 1):
         raise ValueError(f"resolution must be a power of two >= 32, got {resolution}")
     return int(math.log2(resolution))
@@ -245,7 +246,8 @@ class UnetSkipConnectionBlock(nn.Module):
             layers = [downconv, submodule, nn.ReLU(True), upconv, _final_activation(final)]
         elif innermost:
             upconv = nn.ConvTranspose2d(inner_nc, outer_nc, 4, stride=2, padding=1, bias=bias)
-            layers = [nn.LeakyReLU(0.2, True), downconv, nn.ReLU(True), upconv, norm_layer(outer_nc)]
+            layers = [nn.LeakyReLU(0.2, True), downconv, nn.ReLU(True), upconv,
+                      norm_layer(outer_nc)]
         else:
             upconv = nn.ConvTranspose2d(2 * inner_nc, outer_nc, 4, stride=2, padding=1, bias=bias)
             layers = [nn.LeakyReLU(0.2, True), downconv, norm_layer(inner_nc), submodule,
@@ -264,7 +266,7 @@ class UnetGenerator(nn.Module):
     """Pix2Pix U-Net: `num_downs` stride-2 levels (channels ngf, 2ngf, 4ngf, then 8ngf), skip
     connections between mirrored levels; dropout 0.5 in the `num_downs - 5` innermost 8ngf levels.
     Use ``num_downs = unet_depth_for(resolution)`` (7 for 128, 8 for 256, 9 for 512) for a 1x1
-    bottleneck. Input (B, input_nc, H, W) with H, W divisible by 2**num_downs -> (B, output_nc, H, W).
+    bottleneck. Input (B, input_nc, H, W), H, W divisible by 2**num_downs -> (B, output_nc, H, W).
     ``unet_256`` (num_downs 8, ngf 64, batch norm, dropout) has 54,413,955 parameters.
     """
 
