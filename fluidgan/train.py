@@ -95,7 +95,9 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     model = instantiate(cfg.model)  # fails first: bad model/loss settings are the cheapest to check
     datamodule = instantiate(cfg.data)
     callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
-    callbacks.append(RunConfig(OmegaConf.to_container(cfg, resolve=True)))
+    run_config = {k: OmegaConf.to_container(v, resolve=True) if OmegaConf.is_config(v) else v
+                  for k, v in cfg.items() if k != "hydra"}
+    callbacks.append(RunConfig(run_config))
     loggers = [instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
     trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
     trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.ckpt_path)

@@ -1,27 +1,38 @@
 # @package _global_
-# CPU-sized Pix2Pix run that finishes in minutes and leaves a checkpoint, metrics and an image grid:
+# CPU-sized Pix2Pix on real fluid pairs (dam break, ray-cast normals targets, 64x64) that finishes in
+# minutes on 2 cores and leaves a checkpoint, metrics.json/csv and image grids:
 #   python -m fluidgan.train +experiment=quickstart
 defaults:
-  - override /data: synthetic
+  - override /data: fluid
+  - override /target@data.target: normals
   - override /model: pix2pix
-  - override /model/generator: unet_128
+  - override /model/generator: unet_256
   - override /loss: vanilla
   - override /trainer: cpu
 
 task_name: quickstart
 data:
   resolution: 64
-  num_train: 32
-  num_val: 4
+  mode: cached            # rendered once by prepare_data into paths.cache_dir, then read each epoch
+  num_sequences: 2
+  val_sequences: 1
+  frames_per_sequence: 8
+  cameras_per_frame: 2
   batch_size: 4
+  num_workers: 0
+  progress: false
+  testsets: []
+  scene:
+    spacing: 0.05
+    num_frames: 8
 model:
+  target: normals
   generator:
-    num_downs: 6
+    num_downs: 6          # 64 = 2^6: 1x1 bottleneck
     ngf: 16
   discriminator:
     ndf: 16
-  n_epochs: 3
-  n_epochs_decay: 2
-  val_flip: true
+  n_epochs: 4
+  n_epochs_decay: 4
 trainer:
   log_every_n_steps: 4

@@ -11,6 +11,7 @@ from __future__ import annotations
 import inspect
 import types
 import typing
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -157,8 +158,12 @@ class GANModule(L.LightningModule):
         return opts, scheds
 
     def on_train_epoch_end(self) -> None:
-        for sched in self.lr_schedulers():
-            sched.step()
+        for opt, sched in zip(self.optimizers(), self.lr_schedulers()):
+            self.log(f"train/lr_{'G' if opt is self.optimizers()[0] else 'D'}",
+                     opt.optimizer.param_groups[0]["lr"], on_epoch=True)
+            with warnings.catch_warnings():  # a G optimizer may not have stepped yet (n_critic > 1)
+                warnings.filterwarnings("ignore", "Detected call of `lr_scheduler.step", UserWarning)
+                sched.step()
 
     def on_before_optimizer_step(self, optimizer) -> None:
         # Runs inside optimizer.step() after GradScaler.unscale_ (16-mixed), so the norm is the true one.

@@ -1,0 +1,22 @@
+# @package _global_
+# CycleGAN (ResNet-9 generators, 70x70 PatchGANs, cycle x10, identity 0.5, pools of 50)
+# on raytrace targets at paper scale: 512x512, batch 1, 40 epochs over 2000 pairs (conf/data/fluid.yaml).
+#   python -m fluidgan.train +experiment=cyclegan_raytrace            (one GPU, bf16-mixed)
+#   CPU-sized: add trainer=cpu data=fluid_tiny and smaller networks (tests/test_train.py::tiny)
+defaults:
+  - override /data: fluid
+  - override /target@data.target: raytrace
+  - override /model: cyclegan
+  - override /model/generator: resnet_9blocks
+  - override /loss: lsgan
+  - override /trainer: gpu
+
+task_name: cyclegan_raytrace
+data:
+  resolution: 512
+  batch_size: 1
+  paired: false
+model:
+  target: raytrace
+  n_epochs: 20
+  n_epochs_decay: 20

@@ -1,0 +1,22 @@
+# @package _global_
+# Pix2Pix (U-Net 512, conditional 70x70 PatchGAN, L1 x100)
+# on normals targets at paper scale: 512x512, batch 1, 40 epochs over 2000 pairs (conf/data/fluid.yaml).
+#   python -m fluidgan.train +experiment=pix2pix_normals            (one GPU, bf16-mixed)
+#   CPU-sized: add trainer=cpu data=fluid_tiny and smaller networks (tests/test_train.py::tiny)
+defaults:
+  - override /data: fluid
+  - override /target@data.target: normals
+  - override /model: pix2pix
+  - override /model/generator: unet_512
+  - override /loss: vanilla
+  - override /trainer: gpu
+
+task_name: pix2pix_normals
+data:
+  resolution: 512
+  batch_size: 1
+  paired: true
+model:
+  target: normals
+  n_epochs: 20
+  n_epochs_decay: 20

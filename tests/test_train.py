@@ -1,0 +1,236 @@
+# Train app: every experiment composes and runs fast_dev_run at tiny size, invalid configs fail at start,
+# resume continues step count / optimizer / scheduler, 2-job multirun summary, 2-process ddp_spawn (gloo).
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.errors import ConfigCompositionException, InstantiationException
+import lightning as L
+
+from fluidgan.models.common import linear_decay
+from fluidgan.train import ConfigError, train
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = str(ROOT / "conf")
+EXPERIMENTS = sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml"))
+
+SYNTHETIC = ["data=synthetic", "data.resolution=32", "data.num_train=4", "data.num_val=2",
+             "data.batch_size=2"]
+# Real fluid pairs, rendered on the fly at 32x32 from 2 + 1 coarse two-frame dam-break sequences.
+FLUID_TINY = ["data=fluid_tiny", "data.resolution=32", "data.batch_size=2", "data.mode=on_the_fly",
+              "data.num_sequences=2", "data.val_sequences=1", "data.frames_per_sequence=2",
+              "data.cameras_per_frame=1", "data.scene.spacing=0.08", "data.scene.num_frames=2",
+              "data.testsets=[]", "data.num_workers=0"]
+
+
+def tiny(experiment: str | None, data: list[str] = SYNTHETIC) -> list[str]:
+    """Overrides shrinking any experiment to 32x32 pairs and ngf/ndf 8 networks."""
+    o = ([f"+experiment={experiment}"] if experiment else []) + data + ["model.generator.ngf=8",
+                                                                        "model.discriminator.ndf=8",
+                                                                        "model.val_flip=false"]
+    if experiment is None or experiment.startswith(("pix2pix", "quickstart")):
+        o += ["model.generator.num_downs=5"]
+    else:
+        o += ["model.generator.n_blocks=2"]
+    return o
+
+
+@pytest.fixture(scope="session")
+def fluid_cache(tmp_path_factory):
+    """One cache folder for all tests, so the tiny simulations are run once."""
+    return tmp_path_factory.mktemp("fluid_cache")
+
+
+def compose_cfg(overrides: list[str], out: Path):
+    """Compose conf/train.yaml like the app does, with paths under `out`."""
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose("train", overrides=overrides + [f"paths.output_dir={out}", f"paths.root_dir={out}"],
+                      return_hydra_config=True)
+    HydraConfig().set_config(cfg)
+    return cfg
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_experiment_fast_dev_run(experiment, tmp_path, fluid_cache):
+    cfg = compose_cfg(tiny(experiment, FLUID_TINY) + ["trainer=fast_dev", f"paths.cache_dir={fluid_cache}"],
+                      tmp_path)
+    assert cfg.data.resolution == 32 and cfg.model.generator.ngf == 8
+    result = train(cfg)
+    wgan = experiment.endswith("_wgan")
+    assert cfg.model.gan_mode == ("wgan-gp" if wgan else cfg.model.gan_mode)
+    # fast_dev_run = 1 batch: D + G steps (G waits n_critic batches under wgan-gp)
+    assert result["global_step"] == (1 if wgan else 2)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert 0 < m["epochs"][0]["val/psnr"] < 60
+    assert (tmp_path / "images" / "latest.png").is_file()
+
+
+def test_experiments_set_paper_scale():
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        for name in EXPERIMENTS:
+            if name == "quickstart":
+                continue
+            cfg = compose("train", overrides=[f"+experiment={name}"])
+            assert cfg.data.resolution == 512 and cfg.data.batch_size == 1, name
+            epochs = cfg.model.n_epochs + cfg.model.n_epochs_decay
+            assert 30 <= epochs <= 50, name
+            assert cfg.model.target == name.split("_")[1], name
+            assert (cfg.loss.mode == "wgan-gp") == name.endswith("_wgan"), name
+            if name.endswith("_wgan"):
+                assert cfg.model.discriminator.norm != "batch", name
+
+
+def test_unknown_key_fails_with_hydra_message(tmp_path):
+    with pytest.raises(ConfigCompositionException, match="model.lambda_l2"):
+        compose_cfg(["model.lambda_l2=3"], tmp_path)
+
+
+def test_added_unknown_model_key_fails_at_instantiation(tmp_path):
+    cfg = compose_cfg(tiny(None) + ["+model.lambda_l2=3", "trainer=fast_dev"], tmp_path)
+    with pytest.raises(InstantiationException, match="lambda_l2"):
+        train(cfg)
+
+
+def test_unknown_top_level_key(tmp_path):
+    cfg = compose_cfg(tiny(None) + ["+epochs=3"], tmp_path)
+    with pytest.raises(ConfigError, match="epochs"):
+        train(cfg)
+
+
+def test_wrong_type_fails(tmp_path):
+    cfg = compose_cfg(tiny(None) + ["model.lambda_l1=many", "trainer=fast_dev"], tmp_path)
+    with pytest.raises(InstantiationException, match="lambda_l1.*expects.*float.*'many'"):
+        train(cfg)
+
+
+def test_batchnorm_critic_under_wgan_gp_fails(tmp_path):
+    cfg = compose_cfg(tiny(None) + ["loss=wgan_gp", "model.discriminator.norm=batch", "trainer=fast_dev"],
+                      tmp_path)
+    with pytest.raises(InstantiationException, match="BatchNorm"):
+        train(cfg)
+
+
+def test_resolution_not_divisible_by_unet_depth(tmp_path):
+    cfg = compose_cfg(tiny(None) + ["data.resolution=48"], tmp_path)
+    with pytest.raises(ConfigError, match="48"):
+        train(cfg)
+
+
+class _StateProbe(L.Callback):
+    """Records global_step, Adam step counters and lrs at the start of fit and per epoch."""
+
+    def __init__(self):
+        self.start = None
+        self.lrs = []
+
+    def on_train_start(self, trainer, pl_module):
+        opts = pl_module.optimizers()
+        self.start = {"global_step": trainer.global_step, "iteration": pl_module.iteration,
+                      "adam_steps": [float(next(iter(o.optimizer.state.values()))["step"])
+                                     if o.optimizer.state else 0.0 for o in opts],
+                      "last_epoch": [s.last_epoch for s in pl_module.lr_schedulers()]}
+
+    def on_train_epoch_start(self, trainer, pl_module):
+        self.lrs.append([o.optimizer.param_groups[0]["lr"] for o in pl_module.optimizers()])
+
+
+def test_resume_continues_steps_optimizer_and_scheduler(tmp_path, monkeypatch):
+    base = tiny(None) + ["trainer=cpu", "logger=none", "model.n_epochs=2", "model.n_epochs_decay=2",
+                         "trainer.enable_progress_bar=false", "data.num_train=4"]
+    # first run: 2 of the 4 epochs
+    cfg = compose_cfg(base + ["trainer.max_epochs=2"], tmp_path / "a")
+    first = train(cfg)
+    assert first["global_step"] == 2 * 2 * 2  # 2 epochs x 2 batches x (D + G)
+    ckpt = torch.load(first["last_ckpt"], weights_only=False)
+    assert ckpt["fluidgan_iteration"] == 4 and ckpt["fluidgan_config"]["model"]["lambda_l1"] == 100.0
+    adam_ckpt = [float(next(iter(o["state"].values()))["step"]) for o in ckpt["optimizer_states"]]
+    assert adam_ckpt == [4.0, 4.0]
+    # resume to the end (4 epochs) and probe the restored state
+    probe = _StateProbe()
+    import fluidgan.train as app
+    real_instantiate = __import__("hydra.utils", fromlist=["instantiate"]).instantiate
+
+    def with_probe(config, *args, **kwargs):
+        if "callbacks" in kwargs:
+            kwargs["callbacks"] = kwargs["callbacks"] + [probe]
+        return real_instantiate(config, *args, **kwargs)
+
+    monkeypatch.setattr("hydra.utils.instantiate", with_probe)
+    cfg = compose_cfg(base + [f"ckpt_path={first['last_ckpt']}"], tmp_path / "b")
+    second = app.train(cfg)
+    assert probe.start["global_step"] == 8 and probe.start["iteration"] == 4
+    assert probe.start["adam_steps"] == [4.0, 4.0]
+    assert probe.start["last_epoch"] == [2, 2]
+    assert second["global_step"] == 16
+    # lr of epochs 2, 3 after resume follow 1 - max(0, e + 1 - 2) / 3 (computed here, not by the code)
+    base_lr = cfg.loss.lr
+    assert probe.lrs == [[pytest.approx(base_lr * (1 - 1 / 3))] * 2, [pytest.approx(base_lr * (1 - 2 / 3))] * 2]
+    assert linear_decay(2, 2)(3) == pytest.approx(1 / 3)
+    m = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    assert [r["epoch"] for r in m["epochs"]] == [0, 1, 2, 3]  # callback state resumed too
+
+
+def _run_app(args: list[str], cwd: Path, timeout: int = 240) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(ROOT), HYDRA_FULL_ERROR="1")
+    return subprocess.run([sys.executable, "-m", "fluidgan.train", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_two_job_multirun_writes_summary(tmp_path):
+    sweep = tmp_path / "sweep"
+    args = ["-m", *tiny(None), "trainer=cpu", "logger=none", "model.n_epochs=1", "model.n_epochs_decay=0",
+            "trainer.enable_progress_bar=false", "model.lambda_l1=10,100", f"hydra.sweep.dir={sweep}"]
+    r = _run_app(args, tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    for job in ("0", "1"):
+        m = json.loads((sweep / job / "metrics.json").read_text())
+        assert m["monitor"] == "val/psnr" and m["best"] is not None
+        assert (sweep / job / "checkpoints" / "last.ckpt").is_file()
+    rows = (sweep / "summary.csv").read_text().strip().splitlines()
+    assert len(rows) == 3 and "model.lambda_l1=10" in rows[1] + rows[2]
+    table = (sweep / "summary.md").read_text()
+    assert table.count("| ok |") == 2 and "model.lambda_l1=100" in table and "val/psnr" in r.stdout
+
+
+class _ParamChecksum(L.Callback):
+    """Each rank writes its parameter vector at the end of training (gradient sync check)."""
+
+    def __init__(self, out: str):
+        self.out = out
+
+    def on_train_end(self, trainer, pl_module):
+        vec = torch.cat([p.detach().flatten() for p in pl_module.parameters()])
+        torch.save(vec, os.path.join(self.out, f"params_rank{trainer.global_rank}.pt"))
+
+
+def test_ddp_spawn_two_processes_cpu(tmp_path, monkeypatch):
+    cfg = compose_cfg(tiny(None) + ["trainer=ddp_spawn_cpu", "logger=none", "model.n_epochs=1",
+                                    "model.n_epochs_decay=0", "trainer.enable_progress_bar=false",
+                                    "data.num_train=8", "model.generator.norm=instance",
+                                    "model.discriminator.norm=instance"], tmp_path)
+    probe = _ParamChecksum(str(tmp_path))
+    real_instantiate = __import__("hydra.utils", fromlist=["instantiate"]).instantiate
+
+    def with_probe(config, *args, **kwargs):
+        if "callbacks" in kwargs:
+            kwargs["callbacks"] = kwargs["callbacks"] + [probe]
+        return real_instantiate(config, *args, **kwargs)
+
+    monkeypatch.setattr("hydra.utils.instantiate", with_probe)
+    result = train(cfg)
+    # 8 samples / 2 ranks / batch 2 = 2 batches per rank, D + G each
+    assert result["global_step"] == 4
+    p0, p1 = (torch.load(tmp_path / f"params_rank{r}.pt") for r in (0, 1))
+    assert torch.equal(p0, p1)  # gradients were all-reduced for both optimizers
+    assert (tmp_path / "metrics.json").is_file() and result["value"] is not None
