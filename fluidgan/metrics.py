@@ -7,7 +7,7 @@ metric             definition                                                  i
 =================  ==========================================================  ===============
 ``psnr``           10 log10(1 / MSE), MSE over all C*H*W values of one image   +inf (no cap)
 ``ssim``           mean SSIM, Gaussian window 11 px, sigma 1.5, k1 .01, k2 .03   1
-``flip``           mean LDR FLIP (Andersson et al. 2020) at 67 px/degree        0
+``flip``           mean LDR FLIP (Andersson et al. 2020) at 67 px/degree         0
 ``flicker``        mean_t max(0, mean|O_t - O_{t-1}| - mean|T_t - T_{t-1}|)    0
 =================  ==========================================================  ===============
 
@@ -79,12 +79,13 @@ def ssim(output: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
 
 def flip(output: torch.Tensor, target: torch.Tensor,
-         pixels_per_degree: float = 67.0) -> torch.Tensor:
+         pixels_per_degree: float | None = None) -> torch.Tensor:
     """Mean LDR FLIP error per image (NVIDIA flip-evaluator), both images read as sRGB display
     images, `target` the reference: (B,) float32 on CPU, 0 for an exact match, at most 1.
 
     Inputs (B, 3, H, W) or (3, H, W) in [0, 1]; computed on CPU (numpy) image by image.
-    pixels_per_degree: viewing condition (67: a 0.7 m wide 4K monitor seen from 0.7 m).
+    pixels_per_degree: viewing condition; None keeps FLIP's default, 67.02 (a 0.7 m wide 3840 px
+    monitor seen from 0.7 m).
     """
     import flip_evaluator
 
@@ -93,7 +94,7 @@ def flip(output: torch.Tensor, target: torch.Tensor,
         raise ValueError(f"flip needs 3-channel (RGB) images, got {o.shape[1]} channels")
     o = o.detach().float().permute(0, 2, 3, 1).cpu().numpy()  # (B, H, W, 3)
     t = t.detach().float().permute(0, 2, 3, 1).cpu().numpy()
-    params = {"ppd": float(pixels_per_degree)}
+    params = {} if pixels_per_degree is None else {"ppd": float(pixels_per_degree)}
     # flip_evaluator.evaluate(reference, test, "LDR") -> (error map (H, W, 1), mean error, params)
     means = [flip_evaluator.evaluate(np.ascontiguousarray(ref), np.ascontiguousarray(test), "LDR",
                                      applyMagma=False, parameters=params)[1]
