@@ -2,14 +2,14 @@
 # FLIP (flip-evaluator, LDR) and temporal flicker of an output sequence relative to its target's.
 """Metrics on display images in [0, 1] (data range 1).
 
-=================  ==========================================================  ===============
-metric             definition                                                  identical
-=================  ==========================================================  ===============
-``psnr``           10 log10(1 / MSE), MSE over all C*H*W values of one image   +inf (no cap)
-``ssim``           mean SSIM, Gaussian window 11 px, sigma 1.5, k1 .01, k2 .03   1
-``flip``           mean LDR FLIP (Andersson et al. 2020) at 67 px/degree         0
-``flicker``        mean_t max(0, mean|O_t - O_{t-1}| - mean|T_t - T_{t-1}|)    0
-=================  ==========================================================  ===============
+===========  ===========================================================  =============
+metric       definition                                                   identical
+===========  ===========================================================  =============
+``psnr``     10 log10(1 / MSE), MSE over all C*H*W values of one image    +inf (no cap)
+``ssim``     mean SSIM, Gaussian window 11 px, sigma 1.5, k1 .01, k2 .03  1
+``flip``     mean LDR FLIP (Andersson et al. 2020), 67 px/degree          0
+``flicker``  mean_t max(0, mean|O_t - O_{t-1}| - mean|T_t - T_{t-1}|)     0
+===========  ===========================================================  =============
 
 Higher is better for PSNR and SSIM, lower for FLIP and flicker. PSNR of an exact match is +inf
 (not capped): a mean over images that contains one is +inf, so report a median or count exact
