@@ -39,6 +39,8 @@ def frame_stats(frame: Frame, wall_s: float) -> dict[str, object]:
     positions (and velocities) are all finite, and the wall time (s) spent producing it.
     max_speed is computed from the velocities when the generator did not report it."""
     row: dict[str, object] = {k: frame.stats.get(k, "") for k in STATS_COLUMNS}
+    if row["substeps"] == 0:          # the initial frame: no step taken, so no step size either
+        row["dt_min"] = row["dt_mean"] = ""
     finite = bool(np.all(np.isfinite(frame.positions)))
     if frame.velocities is not None:
         vel = np.asarray(frame.velocities)
@@ -71,7 +73,8 @@ def read_stats_csv(path) -> dict[str, np.ndarray]:
 
 def plot_stats(csv_path, png_path, title: str = "") -> None:
     """Plot density error, max speed, time step and substeps against time (matplotlib, Agg) and
-    write the PNG atomically. Panels whose column is entirely blank say "not reported"."""
+    write the PNG atomically. Panels whose column is entirely blank say "not reported".
+    matplotlib is imported here only (ImportError where it is missing)."""
     import matplotlib
 
     matplotlib.use("Agg")

@@ -84,3 +84,6 @@ def test_stats_rows_round_trip(tmp_path):
     np.testing.assert_array_equal(back["substeps"], [12, 12])
     np.testing.assert_array_equal(back["finite"], [1, 0])
     assert np.isnan(back["dt_mean"]).all() and back["time"][0] == 0.5
+    frame.stats.update(substeps=0, dt_min=0.0, dt_mean=0.0)  # frame 0: no step, so no dt
+    first = frame_stats(frame, 0.0)
+    assert first["substeps"] == 0 and first["dt_min"] == "" and first["dt_mean"] == ""
