@@ -122,6 +122,10 @@ class RealtimeRenderer:
         self.use_graphs = bool(cuda_graphs) and self.device.type == "cuda"
         self.support_radius, self.iso_level = support_radius, iso_level
         self.discard_probability, self.seed, self.impostor_hash = discard_probability, seed, impostor_hash
+        if environment is None and target == "normals":
+            from fluidgan.render.environment import Environment
+
+            environment = Environment.default()  # built once, not per frame
         self.environment, self.shading = environment, shading
         net = generator.eval().requires_grad_(False).to(self.device, self.dtype)
         if self.channels_last:
@@ -205,16 +209,20 @@ class RealtimeRenderer:
     def time_network(self, height: int, width: int, repeats: int = 20, warmup: int = 3) -> float:
         """Median seconds of one generator pass on a (1,3,height,width) input (device-synchronised)."""
         x = torch.rand(1, 3, height, width, device=self.device) * 2 - 1
-        return _median_time(lambda: self.network_only(x), self.device, repeats, warmup)
+        return median_time(lambda: self.network_only(x), self.device, repeats, warmup)
 
     def time_render(self, positions, camera: Camera, support_radius: float | None = None,
                     repeats: int = 10, warmup: int = 2) -> float:
         """Median seconds of one end-to-end `render` (impostor + network + shading)."""
-        return _median_time(lambda: self.render(positions, camera, support_radius), self.device,
+        return median_time(lambda: self.render(positions, camera, support_radius), self.device,
                             repeats, warmup)
 
 
-def _median_time(fn, device: torch.device, repeats: int, warmup: int) -> float:
+def median_time(fn, device: torch.device | str, repeats: int, warmup: int) -> float:
+    """Median wall seconds of `fn()` over `repeats` calls after `warmup` calls, synchronising the
+    CUDA device after each call so that queued kernels are counted."""
+    device = torch.device(device)
+
     def sync():
         if device.type == "cuda":
             torch.cuda.synchronize(device)

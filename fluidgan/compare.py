@@ -1,0 +1,358 @@
+# Compares trained generators (Pix2Pix/CycleGAN, normals/raytrace) with classical baselines and the
+# reference renderers on the held-out test sequences: PSNR/SSIM/FLIP, temporal flicker, latency.
+"""Checkpoint comparison app.
+
+    python -m fluidgan.compare ckpts=[outputs/train/runs/a/checkpoints/last.ckpt,b.ckpt]
+    python -m fluidgan.compare ckpts=[a.ckpt] scene=drops testsets=[zoom] resolution=256 device=cuda:0
+
+Writes under ``out``: report.md, results.csv, results.json, grid_<testset>.png (input, baselines,
+each checkpoint, targets) and metrics_<testset>_<space>.png (per-frame curves).
+
+Scores are computed in up to three image spaces, each against its own target:
+
+==========  ==================================  ==================================================
+space       target                              methods
+==========  ==================================  ==================================================
+normals     ray-cast normals/depth encoding     impostor, screen_space, normals checkpoints
+shaded      ray-cast target, shaded             the same, each put through the same shading pass
+raytrace    ray-traced display sRGB             impostor and screen_space shaded, ray cast +
+                                                shading (reference), raytrace checkpoints
+==========  ==================================  ==================================================
+
+Latency per frame (median, ms) is measured on the first frame of each test set at the test-set
+resolution on ``device``: ``net_ms`` the network alone, ``e2e_ms`` particles to final image.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any, Sequence
+
+import hydra
+import numpy as np
+import torch
+
+from fluidgan import metrics
+from fluidgan.baselines import ScreenSpaceFilter
+from fluidgan.checkpoints import LoadedGenerator, load_generator
+from fluidgan.realtime import RealtimeRenderer, encode_on_device, from_network, median_time, to_network
+from fluidgan.render.camera import Camera
+from fluidgan.report import (format_markdown_report, git_revision, image_grid, markdown_table,
+                             metric_plot, write_csv, write_json)
+
+COLUMNS = ["testset", "space", "method", "kind", "psnr", "psnr_median", "ssim", "flip", "flicker",
+           "net_ms", "e2e_ms", "frames"]
+
+
+def score_sequence(outputs: torch.Tensor, targets: torch.Tensor, with_flip: bool = True) -> dict:
+    """Per-frame PSNR (dB), SSIM, FLIP and the sequence's temporal flicker of `outputs` against
+    `targets`, both (T,3,H,W) display values in [0,1] (T >= 2 for flicker, else NaN).
+    Returns {"psnr": [T], "ssim": [T], "flip": [T] (if with_flip), "flicker": float}."""
+    out = {"psnr": metrics.psnr(outputs, targets).tolist(),
+           "ssim": metrics.ssim(outputs, targets).tolist()}
+    if with_flip:
+        out["flip"] = metrics.flip(outputs, targets).tolist()
+    out["flicker"] = (float(metrics.temporal_flicker(outputs, targets)) if outputs.shape[0] >= 2
+                      else math.nan)
+    return out
+
+
+def summarize(scores: dict) -> dict:
+    """Means over frames (PSNR mean is +inf when a frame matches exactly; psnr_median is robust)."""
+    s = {"psnr": float(np.mean(scores["psnr"])), "psnr_median": float(np.median(scores["psnr"])),
+         "ssim": float(np.mean(scores["ssim"])), "flicker": scores["flicker"],
+         "frames": len(scores["psnr"])}
+    if "flip" in scores:
+        s["flip"] = float(np.mean(scores["flip"]))
+    return s
+
+
+def _stack(images: Sequence[np.ndarray], device) -> torch.Tensor:
+    """(H,W,C) or (H,W) arrays -> (T,C,H,W) float32 tensor."""
+    a = np.stack([np.asarray(x, np.float32) for x in images])
+    a = a[..., None] if a.ndim == 3 else a
+    return torch.from_numpy(a).permute(0, 3, 1, 2).contiguous().to(device)
+
+
+def _renderers(renderers):
+    if renderers is not None:
+        return renderers
+    from fluidgan.data.pairs import Renderers
+
+    return Renderers()
+
+
+def _target_config(kind: str, loaded: Sequence[LoadedGenerator]) -> dict:
+    """Target settings of test sets of `kind`: the target group of the first checkpoint trained on
+    `kind` (so test targets are rendered as its training targets were), else the defaults."""
+    for lg in loaded:
+        t = lg.config.get("target") if isinstance(lg.config, dict) else None
+        if isinstance(t, dict) and t.get("kind") == kind:
+            return dict(t)
+    return {"kind": kind}
+
+
+def _labels(paths: Sequence[str], loaded: Sequence[LoadedGenerator]) -> list[str]:
+    return [f"ckpt{i}_{lg.model}_{lg.target}" for i, lg in enumerate(loaded)]
+
+
+class _Shader:
+    """The one shading pass used for every normals image (targets, baselines, networks)."""
+
+    def __init__(self, environment=None, settings=None):
+        from fluidgan.render.environment import Environment
+        from fluidgan.render.shading import shade
+
+        self._shade, self.settings = shade, settings
+        self.environment = environment if environment is not None else Environment.default()
+
+    def __call__(self, encoded, mask, cameras):
+        return self._shade(encoded, mask, cameras, environment=self.environment,
+                           settings=self.settings).clamp_(0.0, 1.0)
+
+
+def _latency_baselines(frame, cam, imp_seed, settings: dict, r, device, shader, ssf, repeats) -> dict:
+    """Median ms per frame of the baselines and the reference renderers on one frame, through the
+    same render functions the data pipeline uses. settings: target kind -> PairSettings of the
+    test sets (their impostor settings agree)."""
+    from fluidgan.data.pairs import PairSettings, render_input, render_target
+
+    dev = torch.device(device)
+    s_any = next(iter(settings.values()))
+    s_rc = settings.get("normals") or PairSettings(target="normals", width=cam.width,
+                                                   height=cam.height, iso_level=s_any.iso_level)
+    t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).to(dev)  # noqa: E731
+
+    def impostor():
+        enc, mask = render_input(frame, cam, s_any, imp_seed, r, device)
+        return t(enc).permute(2, 0, 1)[None], t(mask)[None, None]
+
+    def impostor_shaded():
+        return shader(*impostor(), [cam])
+
+    def screen_space():
+        enc, m = impostor()
+        depth = torch.where(m, cam.near + (1.0 - enc[:, 2:3]) * (cam.far - cam.near), math.inf)
+        return shader(*ssf(depth, m, cam), [cam])
+
+    def raycast():
+        return render_target(frame, cam, s_rc, r, device)
+
+    def raycast_shaded():
+        enc, mask, _ = raycast()
+        return shader(t(enc).permute(2, 0, 1)[None], t(mask)[None, None], [cam])
+
+    ms = lambda fn, n=repeats: 1e3 * median_time(fn, dev, n, 1)  # noqa: E731
+    slow = max(1, repeats // 2)
+    out = {"impostor": {"e2e_ms": ms(impostor_shaded), "impostor_ms": ms(impostor)},
+           "screen_space": {"e2e_ms": ms(screen_space)},
+           "raycast": {"e2e_ms": ms(raycast, slow)},
+           "raycast_shaded": {"e2e_ms": ms(raycast_shaded, slow)}}
+    if "raytrace" in settings:
+        out["raytrace"] = {"e2e_ms": ms(lambda: render_target(frame, cam, settings["raytrace"], r,
+                                                              device), slow)}
+    return out
+
+
+def _grid_rows(num_frames: int, k: int) -> list[int]:
+    k = max(1, min(k, num_frames))
+    return sorted({round(i * (num_frames - 1) / max(k - 1, 1)) for i in range(k)})
+
+
+def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequence[str] = ("consecutive", "zoom"),
+            num_frames: int = 8, resolution: Any = 64, device: str = "cpu", precision: str = "fp32",
+            include_reference: bool = True, seed: int = 0, discard_probability: float | None = None,
+            filter: ScreenSpaceFilter | dict | None = None, latency_repeats: int = 3,
+            with_flip: bool = True, grid_frames: int = 4, renderers=None,
+            cache_dir: str | Path | None = None, environment=None, shading=None) -> dict:
+    """Score `ckpts` and the baselines on the named held-out test sets of `scene` and write the report
+    under `out` (module docstring). scene: a scene name, Hydra mapping or generator object (see
+    fluidgan.data.testsets.make_testset). resolution: int or [width, height]. discard_probability:
+    impostor setting of the test inputs (None: the first checkpoint's training value). filter: the
+    screen-space filter's settings (sigma_depth None: half the support radius). Returns the JSON
+    document that results.json holds."""
+    from fluidgan.data.pairs import PairSettings
+    from fluidgan.data.testsets import heldout_sequence_seed, make_testset
+    from fluidgan.generate import SceneSource
+
+    if not ckpts:
+        raise ValueError("ckpts must list at least one checkpoint, got none")
+    out = Path(out)
+    cache_dir = Path(cache_dir) if cache_dir is not None else out / "cache"
+    loaded = [load_generator(p) for p in ckpts]
+    labels = _labels(ckpts, loaded)
+    dp = discard_probability if discard_probability is not None else loaded[0].discard_probability
+    kinds = sorted({lg.target for lg in loaded} | ({"normals"} if include_reference else set()))
+    imp = {"discard_probability": float(dp)}
+    settings = {k: PairSettings.from_config(_target_config(k, loaded), resolution, imp) for k in kinds}
+    fcfg = dict(filter or {}) if not isinstance(filter, ScreenSpaceFilter) else asdict(filter)
+    shader = _Shader(environment, shading)
+    environment = shader.environment  # built once, shared with the real-time renderers
+    dev = torch.device(device)
+    cuda = dev.type == "cuda"
+    rr = [RealtimeRenderer(lg.generator, lg.target, device, precision, channels_last=cuda,
+                           cuda_graphs=cuda, discard_probability=float(dp), iso_level=lg.iso_level,
+                           impostor_hash=lg.impostor_hash, environment=environment, shading=shading)
+          for lg in loaded]
+    r = _renderers(renderers)
+    rows, per_frame, latency = [], {}, {}
+    for name in testsets:
+        pairs = {k: make_testset(name, scene, num_frames, resolution, _target_config(k, loaded), seed,
+                                 imp, renderers, device, cache_dir) for k in kinds}
+        first = pairs[kinds[0]]
+        for k in kinds[1:]:  # the impostor input does not depend on the target
+            if not all(np.array_equal(a.input, b.input) for a, b in zip(first, pairs[k])):
+                raise RuntimeError(f"test set {name!r}: impostor inputs differ between targets {kinds}")
+        cams = [Camera.from_dict(p.meta["camera"]) for p in first]
+        frames = SceneSource(scene, num_frames, frame_cache_dir=cache_dir / "frames",
+                             device=device).sequence(heldout_sequence_seed(name, seed))
+        R = float(frames[0].support_radius)
+        ssf = ScreenSpaceFilter(**{**fcfg, "sigma_depth": fcfg.get("sigma_depth") or 0.5 * R})
+        inp = _stack([p.input for p in first], dev)                        # (T,3,H,W) [0,1]
+        inp_mask = _stack([p.input_mask for p in first], dev).bool()       # (T,1,H,W)
+        near = torch.tensor([c.near for c in cams], device=dev).view(-1, 1, 1, 1)
+        far = torch.tensor([c.far for c in cams], device=dev).view(-1, 1, 1, 1)
+        depth = torch.where(inp_mask, near + (1.0 - inp[:, 2:3]) * (far - near), math.inf)
+        ssf_enc, ssf_mask = zip(*(ssf(depth[t:t + 1], inp_mask[t:t + 1], cams[t]) for t in range(len(cams))))
+        ssf_enc, ssf_mask = torch.cat(ssf_enc), torch.cat(ssf_mask)
+        with torch.no_grad():
+            outs = [from_network(x.network_only(to_network(inp))).clamp_(0.0, 1.0) for x in rr]
+        display = {"input": inp, "impostor": shader(inp, inp_mask, cams),
+                   "screen_space": shader(ssf_enc, ssf_mask, cams)}
+        for lab, lg, o in zip(labels, loaded, outs):
+            display[lab] = shader(o, None, cams) if lg.target == "normals" else o
+        spaces: dict[str, tuple[torch.Tensor, dict]] = {}
+        if "normals" in pairs:
+            tgt = _stack([p.target for p in pairs["normals"]], dev)
+            tmask = _stack([p.mask for p in pairs["normals"]], dev).bool()
+            display["ray cast + shading"] = shader(tgt, tmask, cams)
+            if any(lg.target == "normals" for lg in loaded):
+                spaces["normals"] = (tgt, {"impostor": inp, "screen_space": ssf_enc,
+                                           **{lab: o for lab, lg, o in zip(labels, loaded, outs)
+                                              if lg.target == "normals"}})
+                spaces["shaded"] = (display["ray cast + shading"],
+                                    {"impostor": display["impostor"], "screen_space": display["screen_space"],
+                                     **{lab: display[lab] for lab, lg in zip(labels, loaded)
+                                        if lg.target == "normals"}})
+        if "raytrace" in pairs:
+            display["ray traced"] = _stack([p.target for p in pairs["raytrace"]], dev)
+            m = {"impostor": display["impostor"], "screen_space": display["screen_space"]}
+            if include_reference and "ray cast + shading" in display:
+                m["raycast_shaded"] = display["ray cast + shading"]
+            m.update({lab: display[lab] for lab, lg in zip(labels, loaded) if lg.target == "raytrace"})
+            spaces["raytrace"] = (display["ray traced"], m)
+
+        lat = _latency_baselines(frames[0], cams[0], int(first[0].meta["impostor_seed"]), settings, r,
+                                 device, shader, ssf, latency_repeats)
+        H, W = inp.shape[2:]
+        for lab, x in zip(labels, rr):
+            lat[lab] = {"net_ms": 1e3 * x.time_network(H, W, repeats=latency_repeats, warmup=1),
+                        "e2e_ms": 1e3 * x.time_render(frames[0].positions, cams[0], R,
+                                                      repeats=latency_repeats, warmup=1)}
+        latency[name] = lat
+        for space, (target, methods) in spaces.items():
+            series = {}
+            for method, images in methods.items():
+                sc = score_sequence(images, target, with_flip)
+                series[method] = {k: v for k, v in sc.items() if k != "flicker"}
+                kind = ("checkpoint" if method in labels else
+                        "reference" if method.startswith("raycast") else "baseline")
+                lat_m = lat.get(method, {})
+                rows.append({"testset": name, "space": space, "method": method, "kind": kind,
+                             **summarize(sc), "net_ms": lat_m.get("net_ms", ""),
+                             "e2e_ms": lat_m.get("e2e_ms", "")})
+            per_frame[f"{name}/{space}"] = series
+            metric_plot(series, out / f"metrics_{name}_{space}.png", title=f"{name}: {space}")
+        rows_idx = _grid_rows(len(cams), grid_frames)
+        cols = list(display)
+        image_grid([[display[c][t].permute(1, 2, 0).cpu().numpy() for c in cols] for t in rows_idx],
+                   out / f"grid_{name}.png", col_labels=cols, row_labels=[f"frame {t}" for t in rows_idx])
+    doc = {"git_revision": git_revision(), "device": _device_name(dev), "precision": precision,
+           "settings": {"testsets": list(testsets), "num_frames": num_frames, "resolution": resolution,
+                        "seed": seed, "discard_probability": dp, "filter": fcfg,
+                        "pairs": {k: s.to_dict() for k, s in settings.items()}},
+           "checkpoints": {lab: {**lg.summary(), "config": lg.config,
+                                 "git_revision": _recorded_revision(lg.config)}
+                           for lab, lg in zip(labels, loaded)},
+           "rows": rows, "latency_ms": latency, "per_frame": per_frame}
+    _write_report(out, doc, labels)
+    return doc
+
+
+def _recorded_revision(cfg: dict) -> str:
+    for key in ("git_revision", "git"):
+        v = cfg.get(key) if isinstance(cfg, dict) else None
+        if isinstance(v, str) and v:
+            return v
+    return "not recorded"
+
+
+def _device_name(dev: torch.device) -> str:
+    if dev.type == "cuda":
+        return f"{dev} ({torch.cuda.get_device_name(dev)})"
+    import platform
+
+    return f"cpu ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)"
+
+
+def _write_report(out: Path, doc: dict, labels: Sequence[str]) -> None:
+    rows = doc["rows"]
+    write_csv(out / "results.csv", rows, COLUMNS)
+    write_json(out / "results.json", doc)
+    sections = [("Setup", f"- device: {doc['device']}, precision {doc['precision']}\n"
+                          f"- git revision: {doc['git_revision']}\n"
+                          f"- settings: `{doc['settings']['testsets']}`, {doc['settings']['num_frames']} "
+                          f"frames, resolution {doc['settings']['resolution']}, impostor discard "
+                          f"probability {doc['settings']['discard_probability']}\n"
+                          "- higher is better for PSNR (dB) and SSIM; lower for FLIP and flicker; "
+                          "PSNR mean is inf when a frame matches exactly (see psnr_median)")]
+    for name in dict.fromkeys(r["testset"] for r in rows):
+        for space in dict.fromkeys(r["space"] for r in rows if r["testset"] == name):
+            sel = [r for r in rows if r["testset"] == name and r["space"] == space]
+            sections.append((f"{name}: {space}", markdown_table(sel, COLUMNS[2:]) +
+                             f"\n![metrics](metrics_{name}_{space}.png)\n"))
+        sections.append((f"{name}: images", f"![grid](grid_{name}.png)\n"))
+        lat = doc["latency_ms"][name]
+        sections.append((f"{name}: reference renderers", markdown_table(
+            [{"renderer": k, **v} for k, v in lat.items() if k.startswith(("raycast", "raytrace"))],
+            ["renderer", "e2e_ms"])))
+    ck = []
+    for lab in labels:
+        c = doc["checkpoints"][lab]
+        ck.append(f"- **{lab}**: `{c['path']}` ({c['model']}, target {c['target']}, "
+                  f"{c['parameters']:,} parameters, git revision {c['git_revision']})\n"
+                  f"  generator: `{c['generator']}`")
+    sections.append(("Checkpoints", "\n".join(ck) + "\n\nFull configs: results.json `checkpoints`."))
+    from fluidgan.report import write_atomic
+
+    write_atomic(out / "report.md", format_markdown_report("Checkpoint comparison", sections))
+
+
+def main_from_config(cfg) -> dict:
+    """Run `compare` from a composed conf/compare.yaml (DictConfig or mapping)."""
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    c = OmegaConf.to_container(cfg, resolve=True) if not isinstance(cfg, dict) else cfg
+    if c.get("ckpts") in (None, "???") or not c.get("ckpts"):
+        raise ValueError("ckpts is required: python -m fluidgan.compare ckpts=[a.ckpt,b.ckpt]")
+    renderers = instantiate(c["renderers"]) if c.get("renderers") else None
+    return compare(list(c["ckpts"]), c["scene"], c["out"], testsets=list(c["testsets"]),
+                   num_frames=int(c["num_frames"]), resolution=c["resolution"], device=c["device"],
+                   precision=c["precision"], include_reference=bool(c["include_reference"]),
+                   seed=int(c["seed"]), discard_probability=c.get("discard_probability"),
+                   filter=dict(c.get("filter") or {}), latency_repeats=int(c["latency_repeats"]),
+                   with_flip=bool(c["flip"]), grid_frames=int(c["grid_frames"]),
+                   renderers=renderers, cache_dir=c.get("cache_dir"))
+
+
+@hydra.main(config_path="../conf", config_name="compare", version_base="1.3")
+def main(cfg) -> None:
+    doc = main_from_config(cfg)
+    print(markdown_table(doc["rows"], COLUMNS))
+    print(f"[fluidgan.compare] report in {cfg.out}/report.md")
+
+
+if __name__ == "__main__":
+    main()
