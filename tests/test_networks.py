@@ -48,6 +48,16 @@ def test_resnet_6blocks_count_by_hand():
     assert count_parameters(ResnetGenerator(n_blocks=6)) == PUBLISHED["resnet_9blocks"] - 3 * block
 
 
+def test_unet_depth_and_pixel_counts_by_hand():
+    """One more 8ngf U-Net level: conv4x4 512->512 and convT4x4 1024->512 (no bias), two batch
+    norms of 512 (scale + shift). Pixel D: 1x1 convs 6->64 (+bias), 64->128, BN 128, 128->1
+    (+bias)."""
+    level = 512 * 512 * 16 + 1024 * 512 * 16 + 2 * (2 * 512)
+    assert count_parameters(UnetGenerator(num_downs=7)) == PUBLISHED["unet_256"] - level
+    assert count_parameters(UnetGenerator(num_downs=9)) == PUBLISHED["unet_256"] + level
+    assert count_parameters(PixelDiscriminator(6)) == (6 * 64 + 64) + 64 * 128 + 2 * 128 + 129
+
+
 def test_unet_depth_for_resolution():
     assert [unet_depth_for(r) for r in (128, 256, 512)] == [7, 8, 9]
     for bad in (100, 16, 0):
