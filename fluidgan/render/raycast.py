@@ -136,6 +136,20 @@ def first_hit_exact(bvh: wp.uint64, positions: wp.array(dtype=wp.vec3), o: wp.ve
                     b = c_out[k]
             mid = 0.5 * (a + b)
             h = 0.5 * (b - a) * inv_r
+            # cheap bounds of F on [a, b] (each kernel at its nearest / farthest point) rule out
+            # most segments before any polynomial is built
+            f_hi = float(0.0)
+            f_lo = float(0.0)
+            for k in range(n):
+                if c_in[k] < mid and c_out[k] > mid:
+                    tn = wp.clamp(c_tc[k], a, b)
+                    un = (tn - c_tc[k]) * inv_r
+                    uf = wp.max(wp.abs(a - c_tc[k]), wp.abs(b - c_tc[k])) * inv_r
+                    f_hi += wyvill_q_wp(c_rr[k] + un * un)
+                    f_lo += wyvill_q_wp(c_rr[k] + uf * uf)
+            if first == 0 and ((inside == 0 and f_hi < iso) or (inside == 1 and f_lo >= iso)):
+                a = b
+                continue
             coef = vec7()
             active = int(0)
             for k in range(n):

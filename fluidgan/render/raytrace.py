@@ -230,6 +230,12 @@ def trace_kernel(cap: int):
     return raytrace_kernel
 
 
+@functools.lru_cache(maxsize=1)
+def default_environment() -> Environment:
+    """Environment.default(), built once per process (its warp copies are cached per device)."""
+    return Environment.default()
+
+
 @dataclass
 class RaytraceResult:
     """Ray-traced image. radiance: (H,W,3) float32 linear HDR; display: (H,W,3) float32 sRGB in
@@ -276,7 +282,7 @@ def raytrace(positions, camera: Camera, support_radius: float, environment: Envi
     light inside the fluid is attenuated by exp(-absorption * distance) (absorption per metre,
     scalar or (r,g,b)). A path stops after `max_depth` fluid interactions (it then continues
     straight into the environment) or when its throughput drops below `min_throughput` (pruned).
-    Escaping rays read `environment` (default Environment.default()). `meshes` (MeshInstance or
+    Escaping rays read `environment` (default Environment.default(), built once). `meshes` (MeshInstance or
     trimesh, world space) are opaque Lambert surfaces lit by `light_direction`/`light_color` plus
     `ambient` x environment in the normal direction; without meshes no mesh query runs.
     refraction=False makes the fluid opaque: Fresnel reflection over a diffuse `fluid_color`.
@@ -290,7 +296,7 @@ def raytrace(positions, camera: Camera, support_radius: float, environment: Envi
         raise ValueError(f"ior must be a positive refractive index, got {ior}")
     if not (np.isfinite(min_throughput) and 0 <= min_throughput < 1):
         raise ValueError(f"min_throughput must be in [0, 1), got {min_throughput}")
-    env = environment if environment is not None else Environment.default()
+    env = environment if environment is not None else default_environment()
     pb = particles if particles is not None else ParticleBvh(positions, support_radius, device)
     device = pb.device
     sm = scene_meshes if scene_meshes is not None else SceneMeshes(meshes, device)

@@ -1,0 +1,24 @@
+# python -m fluidgan.bench suite=render : time per image against error (fluidgan/benchmarks/render.py)
+name: render
+tag: cpu
+devices: [cpu, "cuda:0"]    # cuda:0 is skipped when absent
+sizes:
+  cpu:                      # small: the whole CPU suite runs in a few minutes on one core
+    width: 64
+    height: 64
+    scenes:
+      - {kind: cluster, particles: 300}
+      - {kind: block, particles: 512}
+  cuda:
+    width: 512
+    height: 512
+    scenes:
+      - {kind: block, particles: 29791}    # 31^3
+      - {kind: block, particles: 250047}   # 63^3
+steps: [0.4, 0.2, 0.1, 0.05, 0.025]       # march steps in units of R
+depths: [1, 2, 3, 4]                      # ray-trace max depths
+repeats: 3
+reference_pixels: 1500                    # float64 reference caster runs on this many covered pixels
+seed: 0
+experiments_dir: experiments
+command: python -m fluidgan.bench suite=render

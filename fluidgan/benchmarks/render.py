@@ -1,0 +1,244 @@
+# Render benchmark: time per image against error for the exact and marching ray casts and the ray
+# tracer at depths 1..4, per device present, and what each skip (secondary rays, refraction, mesh
+# queries, empty pixels) saves.
+"""python -m fluidgan.bench suite=render [suite.width=96] [suite.devices=[cpu,cuda:0]]
+
+Writes experiments/render_<tag>/results.csv (one row per measurement), results.png and README.md.
+Rows: task "raycast" (method exact / march step, errors against a float64 exact reference caster
+on sampled pixels), "raytrace" (max depth 1..4 and march steps; display-sRGB RMSE against the
+tightest setting: exact, depth 8, no pruning), "skip" (ms with and without each skip).
+"""
+from __future__ import annotations
+
+import csv
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from fluidgan.benchmarks.render_reference import reference_raycast, surface_errors
+from fluidgan.render.camera import Camera
+from fluidgan.render.encoding import encode_normals_depth
+from fluidgan.render.field import ParticleBvh
+from fluidgan.render.raycast import raycast
+from fluidgan.render.raytrace import SceneMeshes, raytrace
+
+FIELDS = ["device", "scene", "particles", "width", "height", "task", "method", "step", "max_depth",
+          "setting", "ms_per_image", "ms_min", "depth_err_median_R", "depth_err_p99_R",
+          "normal_err_median_deg", "normal_err_p99_deg", "missed_pct", "spurious_pct", "image_rmse",
+          "rays_per_pixel", "baseline_ms", "saving_pct", "note"]
+
+
+# --- scenes ------------------------------------------------------------------------------------
+
+def make_scene(kind: str, particles: int, width: int, height: int, seed: int = 0):
+    """Fixed scenes without simulation: "cluster" (uniform ball, R = 2 x mean spacing) or "block"
+    (jittered cubic lattice of spacing h, R = 2h, like a fluid at rest). Returns
+    (positions (N,3) float32, R, camera, bounds)."""
+    rng = np.random.default_rng(seed)
+    if kind == "cluster":
+        rad = 0.25
+        v = rng.normal(size=(particles, 3))
+        v *= (rad * rng.uniform(0, 1, particles) ** (1 / 3) / np.linalg.norm(v, axis=1))[:, None]
+        p = v + 0.5
+        h = (4 / 3 * np.pi * rad**3 / particles) ** (1 / 3)
+    elif kind == "block":
+        k = max(int(round(particles ** (1 / 3))), 1)
+        h = 0.5 / k
+        g = (np.stack(np.meshgrid(*[np.arange(k)] * 3, indexing="ij"), -1).reshape(-1, 3) + 0.5) * h
+        p = g + 0.25 + rng.uniform(-0.1, 0.1, g.shape) * h
+    else:
+        raise ValueError(f"scene kind must be 'cluster' or 'block', got {kind!r}")
+    p = p.astype(np.float32)
+    R = 2.0 * h
+    cam = Camera.look_at(eye=(1.45, 1.2, 1.7), target=(0.5, 0.5, 0.5), fov_y=40.0, width=width,
+                         height=height, near=0.05, far=4.0)
+    return p, R, cam, (p.min(0) - R, p.max(0) + R)
+
+
+def time_call(fn, device: str, repeats: int):
+    """(median ms, min ms, last result) of fn() after one warm-up call (kernel compilation)."""
+    out = fn()
+    wp.synchronize_device(device)
+    times = []
+    for _ in range(max(repeats, 1)):
+        t0 = time.perf_counter()
+        out = fn()
+        wp.synchronize_device(device)
+        times.append(1e3 * (time.perf_counter() - t0))
+    return float(np.median(times)), float(np.min(times)), out
+
+
+def _encoded_rmse(depth, normal, mask, ref_depth, ref_normal, pixels, cam) -> float:
+    e = encode_normals_depth(normal.reshape(-1, 3)[pixels][None], depth.reshape(-1)[pixels][None],
+                             mask.reshape(-1)[pixels][None], cam.near, cam.far)
+    rm = np.isfinite(ref_depth)
+    r = encode_normals_depth(ref_normal[None], np.where(rm, ref_depth, cam.far)[None], rm[None],
+                             cam.near, cam.far)
+    return float(np.sqrt(np.mean((e - r) ** 2)))
+
+
+def _row(**kw) -> dict:
+    r = {k: "" for k in FIELDS}
+    r.update(kw)
+    return r
+
+
+# --- measurements ------------------------------------------------------------------------------
+
+def measure_scene(device: str, kind: str, particles: int, width: int, height: int, steps,
+                  depths, repeats: int, reference_pixels: int, seed: int = 0, log=print) -> list[dict]:
+    """All rows for one scene on one device (see the module docstring)."""
+    p, R, cam, bounds = make_scene(kind, particles, width, height, seed)
+    base = dict(device=device, scene=kind, particles=len(p), width=width, height=height)
+    rows = []
+    t0 = time.perf_counter()
+    pb = ParticleBvh(p, R, device)
+    wp.synchronize_device(device)
+    rows.append(_row(**base, task="bvh_build", ms_per_image=1e3 * (time.perf_counter() - t0)))
+    # reference on sampled pixels where something could be hit (the float64 caster is slow)
+    rng = np.random.default_rng(seed + 1)
+    ex_ms, ex_min, ex = time_call(lambda: raycast(None, cam, R, particles=pb), device, repeats)
+    covered = np.nonzero(_coverage(p, R, cam).reshape(-1))[0]
+    pix = np.sort(rng.choice(covered, min(reference_pixels, len(covered)), replace=False))
+    t0 = time.perf_counter()
+    ref_d, ref_n = reference_raycast(p, cam, R, pixels=pix)
+    log(f"  [{device} {kind} N={len(p)}] float64 reference on {len(pix)} pixels: "
+        f"{time.perf_counter() - t0:.1f} s")
+
+    def cast_row(method, step, ms, ms_min, s, setting=""):
+        err = surface_errors(s.depth, s.normal, s.mask, ref_d, ref_n, pix, R)
+        rows.append(_row(**base, task="raycast", method=method, step=step, setting=setting,
+                         ms_per_image=ms, ms_min=ms_min, **err,
+                         image_rmse=_encoded_rmse(s.depth, s.normal, s.mask, ref_d, ref_n, pix, cam),
+                         rays_per_pixel=1.0))
+        log(f"  raycast {method:5s} step={step!s:6s} {ms:9.2f} ms  depth err med "
+            f"{err.get('depth_err_median_R', float('nan')):.2e} R  missed {err['missed_pct']:.2f}%")
+
+    cast_row("exact", "", ex_ms, ex_min, ex)
+    for st in steps:
+        ms, mn, s = time_call(lambda: raycast(None, cam, R, method="march", step=st, particles=pb),
+                              device, repeats)
+        cast_row("march", st, ms, mn, s)
+    # ray tracing: reference = tightest setting
+    sm_none = SceneMeshes([], device)
+    ref = raytrace(None, cam, R, max_depth=8, min_throughput=0.0, particles=pb, scene_meshes=sm_none)
+
+    def trace_row(method, step, depth, ms, mn, r, setting=""):
+        rmse = float(np.sqrt(np.mean((r.display - ref.display) ** 2)))
+        rows.append(_row(**base, task="raytrace", method=method, step=step, max_depth=depth,
+                         setting=setting, ms_per_image=ms, ms_min=mn, image_rmse=rmse,
+                         rays_per_pixel=r.rays_traced / (width * height)))
+        log(f"  raytrace {method:5s} step={step!s:6s} depth={depth} {ms:9.2f} ms  display RMSE "
+            f"{rmse:.4f}  rays/px {r.rays_traced / (width * height):.2f}")
+        return ms
+
+    trace_min = {}
+    for dep in depths:
+        ms, mn, r = time_call(lambda: raytrace(None, cam, R, max_depth=dep, particles=pb,
+                                               scene_meshes=sm_none), device, repeats)
+        trace_row("exact", "", dep, ms, mn, r)
+        trace_min[dep] = mn
+    dmax = max(depths)
+    for st in steps:
+        ms, mn, r = time_call(lambda: raytrace(None, cam, R, max_depth=dmax, method="march",
+                                               step=st, particles=pb, scene_meshes=sm_none),
+                              device, repeats)
+        trace_row("march", st, dmax, ms, mn, r)
+    # skips
+    full = trace_min[dmax]
+
+    def skip_row(setting, ms, baseline, note):  # fastest of the repeats: least disturbed by load
+        rows.append(_row(**base, task="skip", setting=setting, ms_per_image=ms, baseline_ms=baseline,
+                         saving_pct=100.0 * (1.0 - ms / baseline), note=note))
+        log(f"  skip {setting:34s} {ms:9.2f} ms vs {baseline:9.2f} ms ({100 * (1 - ms / baseline):5.1f}% saved)")
+
+    skip_row("normals_target_vs_raytrace", ex_min, full,
+             f"raycast exact (no secondary rays, no environment) vs raytrace depth {dmax}")
+    _, ms, _ = time_call(lambda: raytrace(None, cam, R, max_depth=dmax, refraction=False,
+                                          particles=pb, scene_meshes=sm_none), device, repeats)
+    skip_row("refraction_off_vs_on", ms, full, f"raytrace depth {dmax}, refraction=False vs True")
+    # a mesh that no ray hits (far below the view): the image is unchanged, mesh queries still run
+    lo = np.array([-50.0, -40.0, -50.0])
+    far_mesh = _box_mesh(lo, lo + np.array([100.0, 0.01, 100.0]))
+    sm_far = SceneMeshes([far_mesh], device)
+    _, ms_mesh, _ = time_call(lambda: raytrace(None, cam, R, max_depth=dmax, particles=pb,
+                                               scene_meshes=sm_far), device, repeats)
+    skip_row("no_meshes_vs_unhit_mesh", full, ms_mesh,
+             "raytrace without meshes vs with a mesh no ray hits (same image, mesh queries run)")
+    away = Camera.look_at(eye=cam.eye, target=2 * np.asarray(cam.eye) - np.asarray(cam.target),
+                          fov_y=cam.fov_y, width=width, height=height, near=cam.near, far=cam.far)
+    _, ms_e, _ = time_call(lambda: raycast(None, away, R, particles=pb), device, repeats)
+    frac = len(covered) / (width * height)
+    skip_row("empty_view_raycast", ms_e, ex_min,
+             f"raycast exact, camera turned away (0 pixels covered) vs the view ({100 * frac:.0f}% covered)")
+    _, ms_e, _ = time_call(lambda: raytrace(None, away, R, max_depth=dmax, particles=pb,
+                                            scene_meshes=sm_none), device, repeats)
+    skip_row("empty_view_raytrace", ms_e, full, "raytrace, camera turned away (environment only)")
+    return rows
+
+
+def _coverage(p, R, cam: Camera) -> np.ndarray:
+    """(H,W) bool: pixels inside some particle's projected support sphere (conservative)."""
+    pr = cam.project(p)
+    f = cam.focal_pixels()
+    ok = pr[:, 2] > cam.near
+    cover = np.zeros((cam.height, cam.width), bool)
+    for col, row, z in pr[ok]:
+        rad = f * R / max(z - R, 1e-6) + 1.0
+        r0, r1 = int(max(row - rad, 0)), int(min(row + rad + 1, cam.height))
+        c0, c1 = int(max(col - rad, 0)), int(min(col + rad + 1, cam.width))
+        if r0 < r1 and c0 < c1:
+            cover[r0:r1, c0:c1] = True
+    return cover
+
+
+def _box_mesh(lo, hi):
+    import trimesh
+
+    box = trimesh.creation.box(bounds=np.stack([lo, hi]))
+    return box
+
+
+# --- app entry ---------------------------------------------------------------------------------
+
+def write_csv_atomic(path: Path, rows: list[dict]) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
+def available_devices(requested) -> list[str]:
+    out = []
+    for d in requested:
+        if str(d).startswith("cuda") and wp.get_cuda_device_count() == 0:
+            continue
+        out.append(str(d))
+    return out
+
+
+def run(cfg) -> Path:
+    """Run the suite described by conf/suite/render.yaml; returns the output directory."""
+    from fluidgan.benchmarks.render_report import plot, write_readme
+
+    out = Path(cfg.experiments_dir) / f"render_{cfg.tag}"
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict] = []
+    devices = available_devices(cfg.devices)
+    for dev in devices:
+        sizes = cfg.sizes.cuda if dev.startswith("cuda") else cfg.sizes.cpu
+        for sc in sizes.scenes:
+            print(f"[render bench] {dev} {sc.kind} N~{sc.particles} {sizes.width}x{sizes.height}")
+            rows += measure_scene(dev, sc.kind, int(sc.particles), int(sizes.width),
+                                  int(sizes.height), list(cfg.steps), list(cfg.depths),
+                                  int(cfg.repeats), int(cfg.reference_pixels), int(cfg.seed))
+            write_csv_atomic(out / "results.csv", rows)
+    plot(rows, out / "results.png")
+    write_readme(out / "README.md", rows, devices, cfg)
+    return out

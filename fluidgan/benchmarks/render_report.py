@@ -1,0 +1,136 @@
+# Plot and README of the render benchmark (results rows of fluidgan.benchmarks.render): time per
+# image against error, per device and scene, and what each skip saves.
+from __future__ import annotations
+
+import os
+import platform
+import tempfile
+from pathlib import Path
+
+
+def _f(v):
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    """Two panels: ray cast ms/image vs median depth error (R), ray trace ms/image vs display RMSE."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
+    keys = sorted({(r["device"], r["scene"], r["particles"]) for r in rows})
+    for dev, scene, n in keys:
+        sel = [r for r in rows if (r["device"], r["scene"], r["particles"]) == (dev, scene, n)]
+        cast = [r for r in sel if r["task"] == "raycast"]
+        lab = f"{dev} {scene} N={n}"
+        x = [_f(r["ms_per_image"]) for r in cast]
+        y = [max(_f(r["depth_err_median_R"]), 1e-9) for r in cast]
+        ax[0].plot(x, y, "o-", label=lab)
+        for r, xi, yi in zip(cast, x, y):
+            ax[0].annotate("exact" if r["method"] == "exact" else f"h={r['step']}", (xi, yi),
+                           fontsize=7)
+        tr = [r for r in sel if r["task"] == "raytrace"]
+        x = [_f(r["ms_per_image"]) for r in tr]
+        y = [max(_f(r["image_rmse"]), 1e-6) for r in tr]
+        ax[1].plot(x, y, "s", label=lab)
+        for r, xi, yi in zip(tr, x, y):
+            tag = f"d={r['max_depth']}" if r["method"] == "exact" else f"march {r['step']}"
+            ax[1].annotate(tag, (xi, yi), fontsize=7)
+    ax[0].set(xscale="log", yscale="log", xlabel="ms / image", ylabel="median depth error (R)",
+              title="ray cast vs float64 exact reference")
+    ax[1].set(xscale="log", yscale="log", xlabel="ms / image", ylabel="display sRGB RMSE",
+              title="ray trace vs exact, depth 8, no pruning")
+    for a in ax:
+        a.grid(True, which="both", alpha=0.3)
+        a.legend(fontsize=7)
+    fig.tight_layout()
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png")
+    os.close(fd)
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def _table(rows, cols) -> str:
+    def fmt(v):
+        x = _f(v)
+        if v == "" or v is None:
+            return ""
+        if x != x:
+            return str(v)
+        return f"{x:.3g}"
+
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(fmt(r[c]) if c not in ("device", "scene", "method", "setting")
+                                else str(r[c]) for c in cols) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def write_readme(path: Path, rows: list[dict], devices, cfg) -> None:
+    """README.md with machine, devices, sizes, command, tables and the conclusion drawn from rows."""
+    cast = [r for r in rows if r["task"] == "raycast"]
+    trace = [r for r in rows if r["task"] == "raytrace"]
+    skip = [r for r in rows if r["task"] == "skip"]
+    concl = []
+    for dev in devices:
+        for scene in sorted({r["scene"] for r in cast if r["device"] == dev}):
+            c = [r for r in cast if r["device"] == dev and r["scene"] == scene]
+            ex = next(r for r in c if r["method"] == "exact")
+            good = [r for r in c if r["method"] == "march"
+                    and _f(r["missed_pct"]) + _f(r["spurious_pct"]) <= _f(ex["missed_pct"]) + _f(ex["spurious_pct"]) + 0.1
+                    and _f(r["depth_err_p99_R"]) <= 1e-3]
+            line = (f"- {dev}, {scene}: exact {_f(ex['ms_per_image']):.3g} ms/image, median depth error "
+                    f"{_f(ex['depth_err_median_R']):.2g} R, p99 normal error "
+                    f"{_f(ex['normal_err_p99_deg']):.2g} deg, missed+spurious "
+                    f"{_f(ex['missed_pct']) + _f(ex['spurious_pct']):.2g} %.")
+            if good:
+                g = max(good, key=lambda r: _f(r["step"]))
+                line += (f" The coarsest march step as good (p99 depth <= 1e-3 R, no extra misses) is "
+                         f"{g['step']} R at {_f(g['ms_per_image']):.3g} ms "
+                         f"({_f(g['ms_per_image']) / _f(ex['ms_per_image']):.2g}x exact).")
+            else:
+                line += " No march step tried matches it (misses or depth error above 1e-3 R)."
+            concl.append(line)
+    for r in skip:
+        concl.append(f"- skip {r['setting']} ({r['device']}, {r['scene']}): "
+                     f"{_f(r['saving_pct']):.0f}% of {_f(r['baseline_ms']):.3g} ms saved")
+    text = f"""# Render benchmark: time per image against error
+
+Command: `{cfg.command}`
+
+Machine: {platform.node()} ({platform.processor() or platform.machine()}, {os.cpu_count()} CPU cores,
+Python {platform.python_version()}); devices: {', '.join(devices)}.
+Sizes: {', '.join(f"{d}: {r['width']}x{r['height']}" for d, r in {r['device']: r for r in rows}.items())};
+scenes {sorted({(r['scene'], r['particles']) for r in rows})}; march steps {list(cfg.steps)} R; ray
+trace depths {list(cfg.depths)}; {cfg.repeats} timed repeats after one warm-up (median reported);
+float64 reference on {cfg.reference_pixels} sampled covered pixels.
+
+Reference: ray cast errors are against a float64 exact caster (numpy: per ray, the degree-6
+polynomial of every segment between support-interval end points, numpy roots); ray trace display
+RMSE is against the exact method at depth 8 without pruning. ms/image excludes the BVH build
+(rows `bvh_build`) and includes the host copies of the result.
+
+## Conclusion
+{chr(10).join(concl)}
+
+## Ray cast
+{_table(cast, ['device', 'scene', 'method', 'step', 'ms_per_image', 'depth_err_median_R', 'depth_err_p99_R', 'normal_err_median_deg', 'normal_err_p99_deg', 'missed_pct', 'spurious_pct', 'image_rmse'])}
+
+## Ray trace
+{_table(trace, ['device', 'scene', 'method', 'step', 'max_depth', 'ms_per_image', 'image_rmse', 'rays_per_pixel'])}
+
+## Skips
+{_table(skip, ['device', 'scene', 'setting', 'ms_per_image', 'baseline_ms', 'saving_pct'])}
+
+Files: results.csv (all rows), results.png (left: ray cast ms vs median depth error; right: ray
+trace ms vs display RMSE).
+"""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".md")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
