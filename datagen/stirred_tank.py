@@ -21,11 +21,13 @@ class StirredTank(SimulatedScene):
     num_frames           int              30                      frames per sequence
     warmup               float            0.0                     seconds simulated before the first frame
     fill_range           (float, float)   (0.25, 0.35)            pool depth, fraction of the tank height
-    paddle_size          (float,)*3       (0.06, 0.3, 0.2)        paddle box extents (m): thickness along its
+    paddle_size          (float,)*3       (0.06, 0.4, 0.2)        paddle box extents (m): thickness along its
                                                                   motion, height, radial width
     mesh                 str | None       None                    closed mesh file (trimesh) used instead of
                                                                   the box, centred on its bounding box
-    clearance            float            0.04                    gap between paddle bottom and floor (m)
+    clearance            float            0.1                     gap between paddle bottom and floor (m);
+                                                                  keep >= 2 spacings (a thinner gap squeezes
+                                                                  fluid between two boundaries)
     orbit_range          (float, float)   (0.35, 0.5)             orbit radius of the paddle centre, fraction
                                                                   of the tank's smaller half-width
     revolutions_range    (float, float)   (0.3, 0.6)              revolutions per second
@@ -44,8 +46,8 @@ class StirredTank(SimulatedScene):
 
     def __init__(self, domain=((0.0, 0.0, 0.0), (0.8, 0.6, 0.8)), spacing: float = 0.04,
                  fps: float = 30.0, num_frames: int = 30, warmup: float = 0.0,
-                 fill_range=(0.25, 0.35), paddle_size=(0.06, 0.3, 0.2), mesh: str | None = None,
-                 clearance: float = 0.04, orbit_range=(0.35, 0.5), revolutions_range=(0.3, 0.6),
+                 fill_range=(0.25, 0.35), paddle_size=(0.06, 0.4, 0.2), mesh: str | None = None,
+                 clearance: float = 0.1, orbit_range=(0.35, 0.5), revolutions_range=(0.3, 0.6),
                  spin_up: float = 0.3, keyframes_per_turn: int = 24, support_radius: float | None = None, settings=None):
         super().__init__(domain, spacing, fps, num_frames, warmup, support_radius, settings)
         self.fill_range = as_range(fill_range, "fill_range", 0.0, 1.0)
@@ -57,6 +59,10 @@ class StirredTank(SimulatedScene):
             raise ValueError(f"spin_up must be >= 0 s, got {spin_up}")
         if self.clearance < 0:
             raise ValueError(f"clearance must be >= 0 m, got {clearance}")
+        if 0 < self.clearance < 2 * self.spacing:
+            raise ValueError(f"clearance {clearance} m is under two particle spacings ({2 * self.spacing} m): "
+                             f"fluid squeezed between paddle and floor starts over-dense and jets out; "
+                             f"use 0 or >= {2 * self.spacing} m")
         if int(keyframes_per_turn) != keyframes_per_turn or keyframes_per_turn < 4:
             raise ValueError(f"keyframes_per_turn must be an integer >= 4, got {keyframes_per_turn!r}")
         self.keyframes_per_turn = int(keyframes_per_turn)

@@ -160,3 +160,5 @@ def test_config_defaults_pass_solver_setup(name):
     gen = generator_from_config(cfg, num_frames=1)
     (frame,) = gen.frames(seed=0)
     assert 500 <= frame.num_particles <= 3000 and frame.time == 0.0
+    # the initial layout is not over-compressed anywhere (e.g. fluid squeezed under the paddle)
+    assert frame.densities.max() / 1000.0 - 1.0 < 0.05

@@ -42,7 +42,7 @@ def test_paddle_orbit_and_orientation():
     offset = trans[:, [0, 2]] - 0.4
     radius = np.linalg.norm(offset, axis=1)
     assert np.ptp(radius) < 1e-12 and 0.35 * 0.4 <= radius[0] <= 0.5 * 0.4
-    np.testing.assert_allclose(trans[:, 1], 0.04 + 0.15)   # clearance + half the paddle height
+    np.testing.assert_allclose(trans[:, 1], 0.1 + 0.2)     # clearance + half the paddle height
     np.testing.assert_allclose(np.linalg.norm(rots, axis=1), 1.0)
     # independent check: the paddle's local x axis (its thin side) is tangent to the circle.
     # rotate e_x with the quaternion sandwich q v q*; the tangent at polar angle phi is (-sin, 0, cos)
@@ -116,6 +116,7 @@ def test_drop_layout_clearances():
     (DamBreak, dict(height_range=(0.01, 0.02)), "under two particle spacings"),
     (StirredTank, dict(keyframes_per_turn=2), "keyframes_per_turn must be an integer >= 4"),
     (StirredTank, dict(clearance=-0.01), "clearance must be >= 0"),
+    (StirredTank, dict(clearance=0.05), "under two particle spacings"),
     (Drops, dict(num_drops=0), "num_drops must be an integer >= 1"),
     (Drops, dict(radius_range=(0.01, 0.05)), "under one particle spacing"),
     (Drops, dict(radius_range=(0.1, 0.4)), "does not fit the box"),

@@ -6,9 +6,9 @@ fps: 30.0
 num_frames: 30
 warmup: 0.0
 fill_range: [0.25, 0.35]
-paddle_size: [0.06, 0.3, 0.2]
+paddle_size: [0.06, 0.4, 0.2]
 mesh: null
-clearance: 0.04
+clearance: 0.1
 orbit_range: [0.35, 0.5]
 revolutions_range: [0.3, 0.6]
 spin_up: 0.3
