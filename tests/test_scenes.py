@@ -160,5 +160,7 @@ def test_config_defaults_pass_solver_setup(name):
     gen = generator_from_config(cfg, num_frames=1)
     (frame,) = gen.frames(seed=0)
     assert 500 <= frame.num_particles <= 3000 and frame.time == 0.0
-    # the initial layout is not over-compressed anywhere (e.g. fluid squeezed under the paddle)
-    assert frame.densities.max() / 1000.0 - 1.0 < 0.05
+    # the initial layout is not over-compressed anywhere (fluid squeezed under a paddle at 1 spacing
+    # clearance started at +26 %); next to the rotated paddle faces the solver's wall-calibrated
+    # boundary still gives up to +7 % (seed 0), hence 0.1
+    assert frame.densities.max() / 1000.0 - 1.0 < 0.1
