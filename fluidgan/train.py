@@ -78,6 +78,16 @@ def monitored_value(output_dir: Path, trainer, monitor: str, mode: str) -> float
     return None if value is None else float(value)
 
 
+def _last_checkpoint(ckpt) -> str | None:
+    """last.ckpt of a ModelCheckpoint (after ddp_spawn the main process only knows its folder)."""
+    if ckpt is None:
+        return None
+    if getattr(ckpt, "last_model_path", ""):
+        return ckpt.last_model_path
+    path = Path(ckpt.dirpath or "") / f"{ckpt.CHECKPOINT_NAME_LAST}{ckpt.FILE_EXTENSION}"
+    return str(path) if ckpt.dirpath and path.is_file() else None
+
+
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Build everything from `cfg` and fit. Returns {"monitor", "value", "output_dir", "best_ckpt",
     "last_ckpt", "global_step"}. Raises ConfigError / hydra InstantiationException on bad configs,
@@ -105,7 +115,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     value = monitored_value(output_dir, trainer, cfg.monitor, cfg.monitor_mode)
     result = {"monitor": cfg.monitor, "value": value, "output_dir": str(output_dir),
               "best_ckpt": getattr(ckpt, "best_model_path", None) or None,
-              "last_ckpt": getattr(ckpt, "last_model_path", None) or None,
+              "last_ckpt": _last_checkpoint(ckpt),
               "global_step": trainer.global_step}
     print(f"[fluidgan.train] {cfg.monitor} = {value}  (outputs in {output_dir})")
     return result

@@ -229,8 +229,9 @@ def test_ddp_spawn_two_processes_cpu(tmp_path, monkeypatch):
 
     monkeypatch.setattr("hydra.utils.instantiate", with_probe)
     result = train(cfg)
-    # 8 samples / 2 ranks / batch 2 = 2 batches per rank, D + G each
-    assert result["global_step"] == 4
+    # 8 samples / 2 ranks / batch 2 = 2 batches per rank, D + G each (the spawned ranks' step count
+    # is not sent back to the main process: read it from rank 0's checkpoint)
+    assert torch.load(result["last_ckpt"], weights_only=False)["global_step"] == 4
     p0, p1 = (torch.load(tmp_path / f"params_rank{r}.pt") for r in (0, 1))
     assert torch.equal(p0, p1)  # gradients were all-reduced for both optimizers
     assert (tmp_path / "metrics.json").is_file() and result["value"] is not None
