@@ -40,9 +40,22 @@ def _sync(device: str) -> None:
         wp.synchronize_device(device)
 
 
+def steady_rate(loader, min_seconds: float = 1.0, max_passes: int = 50) -> tuple[int, float, int]:
+    """(samples, seconds, passes) of full passes over `loader` after one untimed warm-up pass
+    (worker start-up), repeated until `min_seconds` have elapsed."""
+    for _ in loader:
+        pass
+    n, passes, t0 = 0, 0, time.perf_counter()
+    while passes < max_passes and (passes == 0 or time.perf_counter() - t0 < min_seconds):
+        n += sum(b["A"].shape[0] for b in loader)
+        passes += 1
+    return n, time.perf_counter() - t0, passes
+
+
 def bench_device(scene: Any, settings: PairSettings, device: str, num_sequences: int,
                  frames_per_sequence: int, cameras_per_frame: int, workers: list[int],
-                 cache_root: Path, renderers=None, batch_size: int = 4) -> list[dict]:
+                 cache_root: Path, renderers=None, batch_size: int = 4,
+                 min_seconds: float = 1.0) -> list[dict]:
     """All measurements of one device. The cache is built by the on-the-fly pass (same samples)."""
     import torch
 
@@ -92,12 +105,12 @@ def bench_device(scene: Any, settings: PairSettings, device: str, num_sequences:
         for nw in workers:
             ds = CachedPairs(keys, PairCache(cache.path, cache.config), verify=verify)
             loader = torch.utils.data.DataLoader(ds, batch_size=batch_size, num_workers=nw, shuffle=True,
-                                                 collate_fn=collate_pairs)
-            t0 = time.perf_counter()
-            n = sum(b["A"].shape[0] for b in loader)
-            rows.append(_row(mode="cached", num_workers=nw, verify=verify, samples=n,
-                             seconds=time.perf_counter() - t0, unit="pairs",
-                             bytes_per_sample=int(size), note="sha256 on read" if verify else "", **base))
+                                                 collate_fn=collate_pairs, persistent_workers=nw > 0)
+            n, seconds, passes = steady_rate(loader, min_seconds)
+            note = f"steady state over {passes} passes after a warm-up pass"
+            rows.append(_row(mode="cached", num_workers=nw, verify=verify, samples=n, seconds=seconds,
+                             unit="pairs", bytes_per_sample=int(size),
+                             note=("sha256 on read; " if verify else "") + note, **base))
     return rows
 
 
@@ -147,7 +160,28 @@ def write_outputs(rows: list[dict], out: Path, command: str, sizes: str) -> None
     for r in rows:
         lines.append(f"| {r['device']} | {r['mode']} | {r['num_workers']} | {r['verify']} | "
                      f"{r['per_second']} | {r['unit']} | {r['note']} |")
+    lines += ["", "## Conclusion", ""] + conclusions(rows)
     (out / "README.md").write_text("\n".join(lines) + "\n")
+
+
+def conclusions(rows: list[dict]) -> list[str]:
+    """Plain statements computed from the rows: cached vs on-the-fly, data vs training step rate."""
+    out = []
+    best = lambda mode, dev: max((float(r["per_second"]) for r in rows  # noqa: E731
+                                  if r["mode"] == mode and r["device"] == dev and r["per_second"] != ""),
+                                 default=None)
+    for dev in dict.fromkeys(r["device"] for r in rows if r["device"]):
+        cached, fly, sim = best("cached", dev), best("on_the_fly", dev), best("simulate", dev)
+        if cached and fly:
+            out.append(f"- {dev}: the cache serves {cached:.1f} pairs/s, {cached / fly:.0f}x the "
+                       f"{fly:.2f} pairs/s of on-the-fly generation (simulation {sim:.2f} frames/s).")
+        for mode in ("train_step", "train_step_cached"):
+            step = best(mode, dev)
+            if step and cached:
+                verdict = "not the bottleneck" if cached > 2 * step else "a possible bottleneck"
+                out.append(f"- {dev}: training runs {step:.2f} steps/s ({mode}); cached loading at "
+                           f"{cached:.1f} pairs/s is {verdict} (batch 1).")
+    return out or ["- no comparable rows"]
 
 
 def run(cfg) -> Path:
