@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from datagen.simulated import SimulatedScene, as_range
+from fluidgan.data.generator import records_config
 
 
 class DamBreak(SimulatedScene):
@@ -32,6 +33,7 @@ class DamBreak(SimulatedScene):
 
     name = "dam_break"
 
+    @records_config
     def __init__(self, domain=((0.0, 0.0, 0.0), (1.0, 0.8, 0.4)), spacing: float = 0.04,
                  fps: float = 30.0, num_frames: int = 30, warmup: float = 0.0,
                  width_range=(0.3, 0.5), height_range=(0.4, 0.7), depth_range=(1.0, 1.0),

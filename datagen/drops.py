@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from datagen.simulated import SimulatedScene, as_range
+from fluidgan.data.generator import records_config
 
 
 class Drops(SimulatedScene):
@@ -35,6 +36,7 @@ class Drops(SimulatedScene):
 
     name = "drops"
 
+    @records_config
     def __init__(self, domain=((0.0, 0.0, 0.0), (0.6, 0.9, 0.6)), spacing: float = 0.04,
                  fps: float = 30.0, num_frames: int = 30, warmup: float = 0.0, num_drops: int = 2,
                  radius_range=(0.07, 0.1), height_range=(0.55, 0.85), fill_range=(0.15, 0.25),

@@ -10,6 +10,7 @@ from typing import Iterator
 
 import numpy as np
 
+from fluidgan.data.generator import records_config
 from fluidgan.sim.frame import Frame
 
 SUPPORTED_SUFFIXES = (".ply", ".npz", ".vtk", ".vtu")
@@ -167,6 +168,7 @@ class ParticleFiles:
 
     name = "particle_files"
 
+    @records_config
     def __init__(self, path: str, spacing: float | None = None, support_radius: float | None = None,
                  domain=None, fps: float = 30.0, num_frames: int | None = None,
                  allow_varying_count: bool = False):

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from datagen.simulated import SimulatedScene, as_range, positive
+from fluidgan.data.generator import records_config
 
 
 class StirredTank(SimulatedScene):
@@ -44,6 +45,7 @@ class StirredTank(SimulatedScene):
 
     name = "stirred_tank"
 
+    @records_config
     def __init__(self, domain=((0.0, 0.0, 0.0), (0.8, 0.6, 0.8)), spacing: float = 0.04,
                  fps: float = 30.0, num_frames: int = 30, warmup: float = 0.0,
                  fill_range=(0.25, 0.35), paddle_size=(0.06, 0.4, 0.2), mesh: str | None = None,

@@ -144,3 +144,28 @@ def test_show_one_generator_docstring():
     assert "allow_varying_count" in res.stdout and "Replays per-frame particle files" in res.stdout
     res = run_python(["-m", "fluidgan.plugins", "nope"], os.environ.get("PYTHONPATH", ""))
     assert res.returncode == 2 and "no scene generator named 'nope'" in res.stdout
+
+
+def test_generators_record_the_config_that_rebuilds_them(tmp_path):
+    from datagen.dam_break import DamBreak
+
+    gen = create_generator("dam_break", spacing=0.05, width_range=(0.2, 0.3))
+    assert gen.config["_target_"] == "datagen.dam_break.DamBreak"
+    assert gen.config["spacing"] == 0.05 and gen.config["num_frames"] == 30     # defaults filled in
+    again = generator_from_config(gen.config)
+    assert isinstance(again, DamBreak) and again.config == gen.config
+    np.testing.assert_array_equal(again.block(np.random.default_rng(4))[1], gen.block(np.random.default_rng(4))[1])
+
+    class Taller(DamBreak):                                   # a subclass that records its own config
+        from fluidgan.data.generator import records_config
+
+        @records_config
+        def __init__(self, extra: int = 3, **kw):
+            super().__init__(**kw)
+
+    t = Taller(extra=5, spacing=0.05)
+    assert t.config["_target_"].endswith("Taller") and t.config["extra"] == 5 and t.config["spacing"] == 0.05
+    assert "kw" not in t.config
+    np.savez(tmp_path / "f0.npz", positions=np.zeros((3, 3)))
+    files = create_generator("particle_files", path=str(tmp_path), spacing=0.1)
+    assert files.config["path"] == str(tmp_path) and files.config["spacing"] == 0.1

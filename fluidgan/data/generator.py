@@ -49,6 +49,35 @@ class GeneratorEntry:
     distribution: str
 
 
+def records_config(init):
+    """Decorator for a generator's __init__: stores `self.config`, the Hydra mapping that rebuilds
+    the instance (`{"_target_": "module.Class", **every constructor argument, defaults filled}`),
+    so caches can be addressed by what built a scene (fluidgan.generate.scene_config reads it)."""
+    import functools
+    import inspect
+
+    sig = inspect.signature(init)
+
+    @functools.wraps(init)
+    def wrapper(self, *args, **kwargs):
+        bound = sig.bind(self, *args, **kwargs)
+        bound.apply_defaults()
+        params = {}
+        for name, value in list(bound.arguments.items())[1:]:
+            kind = sig.parameters[name].kind
+            if kind is inspect.Parameter.VAR_KEYWORD:
+                params.update(value)                       # **kw: its keys are constructor arguments
+            elif kind is inspect.Parameter.VAR_POSITIONAL:
+                raise TypeError(f"records_config cannot record *{name}; use keyword parameters")
+            else:
+                params[name] = value
+        init(self, *args, **kwargs)
+        cls = type(self)   # set after init: a decorated subclass __init__ finishes last and wins
+        self.config = {"_target_": f"{cls.__module__}.{cls.__qualname__}", **params}
+
+    return wrapper
+
+
 def registered_generators() -> list[GeneratorEntry]:
     """Every entry point in the group, sorted by name. Two distributions declaring the same name
     raise ValueError naming both, instead of one silently shadowing the other."""
