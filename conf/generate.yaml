@@ -7,8 +7,8 @@ defaults:
 
 seed: 0                   # base seed: sequence s has seed  seed + first_sequence + s
 first_sequence: 0
-num_sequences: 4
-frames_per_sequence: 10
+num_sequences: 36        # = data/fluid.yaml's 33 train + 3 validation sequences
+frames_per_sequence: null # null: the scene's num_frames
 cameras_per_frame: 2
 resolution: 512           # int or [width, height]
 input:

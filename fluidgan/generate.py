@@ -225,7 +225,7 @@ def run(cfg) -> dict[str, int]:
                          frame_cache_dir=Path(cfg["cache_dir"]) / "frames", device=cfg["device"])
     factory = PairFactory(source, settings, cache.hash, renderers, cfg["device"])
     first = int(cfg["seed"]) + int(cfg.get("first_sequence", 0))
-    keys = sample_keys(range(first, first + int(cfg["num_sequences"])), int(cfg["frames_per_sequence"]),
+    keys = sample_keys(range(first, first + int(cfg["num_sequences"])), source.num_frames,
                        int(cfg["cameras_per_frame"]))
     mine = [keys[i] for i in shard_range(len(keys), int(cfg["shard"]), int(cfg["num_shards"]))]
     stats = fill_cache(cache, factory, mine, writer=f"shard-{cfg['shard']:04d}-of-{cfg['num_shards']:04d}",

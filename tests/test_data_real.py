@@ -98,3 +98,18 @@ def test_real_raytrace_pair_keeps_hdr_and_is_deterministic(tmp_path):
     c = PairCache(tmp_path, cache_config(SCENE, s))
     c.write("k", a)
     assert c.read("k").equal(a)
+
+
+def test_generate_defaults_fill_the_cache_data_fluid_reads():
+    # the two apps' default configs must address the same cache directory
+    from fluidgan.data.datamodule import FluidPairDataModule
+
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        gen = compose("generate")
+        train = compose("train", overrides=["data=fluid", "paths.root_dir=.", "paths.output_dir=.",
+                                            "paths.cache_dir=cache"])
+    s = PairSettings.from_config(gen.target, gen.resolution, gen.input, gen.camera)
+    dm = instantiate(train.data)
+    assert cache_config(gen.scene, s) == cache_config(dm.scene, dm.settings)
+    n_gen = gen.num_sequences * 30 * gen.cameras_per_frame  # dam_break: 30 frames per sequence
+    assert n_gen == len(dm.train_keys) + len(dm.val_keys) and 1900 <= len(dm.train_keys) <= 2100

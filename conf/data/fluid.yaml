@@ -1,6 +1,6 @@
-# Paper-scale fluid pairs (fluidgan/data/datamodule.py): 512x512, 20 sequences x 50 frames x 2 cameras
-# = 2000 training pairs (+2 validation sequences), read from the cache that prepare_data (or
-#   python -m fluidgan.generate) fills.  Other scene / target:  scene@data.scene=stirred_tank
+# Paper-scale fluid pairs (fluidgan/data/datamodule.py): 512x512, 33 sequences x 30 frames x 2 cameras
+# = 1980 training pairs (+3 validation sequences), read from the cache that prepare_data (or
+#   python -m fluidgan.generate with its defaults: the same cache) fills.  Other scene / target:  scene@data.scene=stirred_tank
 #   target@data.target=raytrace  (overrides of single keys: data.scene.spacing=0.02)
 defaults:
   - /scene@scene: dam_break
@@ -12,9 +12,9 @@ _recursive_: false        # the scene config is hashed into the cache address, n
 resolution: 512
 mode: cached              # cached | on_the_fly
 paired: true              # false: CycleGAN (B from another frame and camera)
-num_sequences: 20
-val_sequences: 2
-frames_per_sequence: 50
+num_sequences: 33
+val_sequences: 3
+frames_per_sequence: null  # null: the scene's num_frames (dam_break: 30)
 cameras_per_frame: 2
 seed: 0
 batch_size: 1
