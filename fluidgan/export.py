@@ -191,3 +191,45 @@ def export_generator(generator: torch.nn.Module, example: torch.Tensor, out_dir:
     tmp.write_text(json.dumps(meta, indent=2))
     os.replace(tmp, out / f"{name}.export.json")
     return checks
+
+
+def export_checkpoint(ckpt: str | os.PathLike, out_dir: str | os.PathLike, resolution=256,
+                      formats=("torchscript", "onnx"), atol: float = DEFAULT_ATOL,
+                      seed: int = 0) -> list[ExportCheck]:
+    """Export the A-to-B generator of a Pix2Pix/CycleGAN checkpoint (fluidgan.checkpoints) at
+    `resolution` (int or [width, height]) and check each file against the eager generator on a
+    seeded random input in [-1,1] (fp32, CPU). Files: <out_dir>/generator.{pt,onnx,export.json}."""
+    from fluidgan.checkpoints import load_generator
+
+    loaded = load_generator(ckpt, map_location="cpu")
+    w, h = (resolution, resolution) if isinstance(resolution, int) else map(int, resolution)
+    g = torch.Generator().manual_seed(int(seed))
+    example = torch.rand(1, 3, int(h), int(w), generator=g) * 2 - 1
+    checks = export_generator(loaded.generator, example, out_dir, formats, atol)
+    meta_path = Path(out_dir) / "generator.export.json"
+    meta = json.loads(meta_path.read_text())
+    meta.update(checkpoint=str(ckpt), model=loaded.model, target=loaded.target,
+                generator=loaded.generator_config)
+    tmp = _tmp_path(meta_path)
+    tmp.write_text(json.dumps(meta, indent=2))
+    os.replace(tmp, meta_path)
+    return checks
+
+
+def _main() -> None:
+    import hydra
+
+    @hydra.main(config_path="../conf", config_name="export", version_base="1.3")
+    def run(cfg) -> None:
+        if not cfg.ckpt:
+            raise ValueError("ckpt is required: python -m fluidgan.export ckpt=path/to/last.ckpt")
+        res = cfg.resolution if isinstance(cfg.resolution, int) else list(cfg.resolution)
+        for c in export_checkpoint(cfg.ckpt, cfg.out, res, list(cfg.formats), float(cfg.atol)):
+            print(f"[fluidgan.export] {c.format}: {c.path}  max |exported - eager| = "
+                  f"{c.max_abs_error:.3g} ({c.evaluator})")
+
+    run()
+
+
+if __name__ == "__main__":
+    _main()

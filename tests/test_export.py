@@ -64,3 +64,16 @@ def test_bad_input_named():
         export_torchscript(_net(), torch.rand(1, 3, 16, 16, dtype=torch.float64), "/tmp/never.pt")
     with pytest.raises(ValueError, match="unknown export format"):
         export_generator(_net(), torch.rand(1, 3, 16, 16), "/tmp/never_dir", formats=("tflite",))
+
+
+def test_export_checkpoint_both_module_kinds(tmp_path):
+    from test_compare_fixtures import make_tiny_checkpoint
+
+    from fluidgan.export import export_checkpoint
+
+    for kind in ("pix2pix", "cyclegan"):
+        make_tiny_checkpoint(tmp_path / f"{kind}.ckpt", kind, "raytrace")
+        checks = export_checkpoint(tmp_path / f"{kind}.ckpt", tmp_path / kind, resolution=32)
+        assert all(c.max_abs_error <= 1e-4 for c in checks), checks
+        meta = json.loads((tmp_path / kind / "generator.export.json").read_text())
+        assert meta["model"] == kind and len(meta["checks"]) == 2

@@ -1,0 +1,13 @@
+# Generator export (fluidgan/export.py): python -m fluidgan.export ckpt=<run>/checkpoints/last.ckpt [resolution=512]
+# Writes generator.pt (TorchScript), generator.onnx and generator.export.json (numeric checks) under out.
+ckpt: ???
+resolution: 256             # the ONNX graph has this static input size (int or [width, height])
+formats: [torchscript, onnx]
+atol: 1.0e-4                # max |exported - eager| allowed in fp32
+out: outputs/export/${now:%Y-%m-%d_%H-%M-%S}
+
+hydra:
+  run:
+    dir: ${out}
+  job:
+    chdir: false
