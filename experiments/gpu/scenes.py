@@ -2,7 +2,7 @@
 # particle-count conservation, finiteness and wall time go to CSV/JSON (plots where matplotlib exists).
 """Run the built-in simulated scenes for `--seconds` and record what the simulate app records.
 
-    python experiments/gpu/scenes.py --out runs/gpu_scenes                  # cuda:0, 3 s per scene
+    python experiments/gpu/scenes.py --out runs/gpu_scenes                  # cuda:0, 3 s per scene, <= 40 s wall each
     python experiments/gpu/scenes.py --out /tmp/scenes --smoke --device cpu # tiny CPU run (~1 min)
 
 Writes DIR/<scene>/stats.csv (the columns of fluidgan.simulate.STATS_COLUMNS), DIR/summary.json
@@ -26,8 +26,8 @@ from fluidgan.simulate import frame_stats, plot_stats, write_csv_atomic
 
 # Scene sizes: "full" for the GPU (tens of thousands of particles), "smoke" for a CPU check.
 SIZES = {
-    "full": {"dam_break": dict(spacing=0.015), "stirred_tank": dict(spacing=0.015),
-             "drops": dict(spacing=0.015, num_drops=3)},
+    "full": {"dam_break": dict(spacing=0.02), "stirred_tank": dict(spacing=0.02),
+             "drops": dict(spacing=0.02, num_drops=3)},
     "smoke": {"dam_break": dict(spacing=0.05, domain=((0, 0, 0), (0.5, 0.4, 0.25))),
               "stirred_tank": dict(spacing=0.05, domain=((0, 0, 0), (0.6, 0.4, 0.6)),
                                    paddle_size=(0.06, 0.25, 0.12)),
@@ -36,7 +36,7 @@ SIZES = {
 
 
 def run_scene(name: str, params: dict, seconds: float, fps: float, device: str, seed: int,
-              out: pathlib.Path) -> dict:
+              out: pathlib.Path, max_wall: float) -> dict:
     gen = create_generator(name, fps=fps, num_frames=int(round(seconds * fps)), **params)
     d = out / name
     d.mkdir(parents=True, exist_ok=True)
@@ -48,6 +48,9 @@ def run_scene(name: str, params: dict, seconds: float, fps: float, device: str, 
             rows.append(frame_stats(frame, now - tick))
             tick = now
             write_csv_atomic(d / "stats.csv", rows)
+            if now - start > max_wall:
+                error = f"stopped at the wall-time cap of {max_wall} s"
+                break
     except Exception as err:  # record, then continue with the other scenes
         error = f"{type(err).__name__}: {err}"
         traceback.print_exc()
@@ -82,12 +85,18 @@ def main() -> None:
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--smoke", action="store_true", help="tiny scenes (CPU check)")
+    ap.add_argument("--spacing", type=float, default=None, help="override the particle spacing (m)")
+    ap.add_argument("--max-wall", type=float, default=40.0, help="wall-time cap per scene (s)")
     ap.add_argument("--scenes", nargs="*", default=["dam_break", "stirred_tank", "drops"])
     args = ap.parse_args()
     seconds = args.seconds if args.seconds is not None else (0.2 if args.smoke else 3.0)
-    sizes = SIZES["smoke" if args.smoke else "full"]
+    sizes = {k: dict(v) for k, v in SIZES["smoke" if args.smoke else "full"].items()}
+    if args.spacing is not None:
+        for v in sizes.values():
+            v["spacing"] = args.spacing
     args.out.mkdir(parents=True, exist_ok=True)
-    results = [run_scene(n, sizes[n], seconds, args.fps, args.device, args.seed, args.out) for n in args.scenes]
+    results = [run_scene(n, sizes[n], seconds, args.fps, args.device, args.seed, args.out, args.max_wall)
+               for n in args.scenes]
     (args.out / "summary.json").write_text(json.dumps(results, indent=2))
     with open(args.out / "summary.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(results[0]))
