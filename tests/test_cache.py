@@ -144,3 +144,26 @@ def test_instance_without_config_cannot_address_a_cache():
 
     with pytest.raises(ValueError, match="cannot address a cache"):
         cache_config(Bare(), SETTINGS)
+
+
+def test_dataset_repairs_or_refuses_a_corrupt_sample(tmp_path):
+    import torch
+
+    from fluidgan.data.datasets import CachedPairs
+
+    c, f = _cache(tmp_path), _factory()
+    keys = [(1, 0, 0), (1, 1, 0)]
+    for k in keys:
+        c.write(sample_key(*k), f.render(k))
+    good = CachedPairs(keys, c)[1]
+    path = c.sample_path(sample_key(1, 1, 0))
+    raw = bytearray(path.read_bytes())
+    raw[-30] ^= 0x04
+    path.write_bytes(bytes(raw))
+    with pytest.raises(CorruptSample, match="sha256"):
+        CachedPairs(keys, c)[1]  # no factory: reported, never served
+    ds = CachedPairs(keys, c, factory=f)
+    item = ds[1]
+    assert ds.repaired == [sample_key(1, 1, 0)]
+    assert torch.equal(item["A"], good["A"]) and torch.equal(item["B"], good["B"])
+    assert c.verify() == {}  # the file was rewritten with the manifest's bytes

@@ -216,3 +216,14 @@ def test_simulation_runs_once_per_sequence(tmp_path):
     dm2.setup("fit")
     _batches(dm2.train_dataloader())
     assert dm2.source.simulated == 0
+
+
+def test_datamodule_test_dataloaders_are_the_named_sets(tmp_path):
+    dm = _dm(tmp_path, "on_the_fly", testsets=["consecutive", "zoom"], testset_frames=3, batch_size=3)
+    loaders = dm.test_dataloader()
+    assert len(loaders) == 2
+    for name, loader in zip(["consecutive", "zoom"], loaders):
+        (b,) = list(loader)
+        assert b["A"].shape == (3, 3, 32, 32)
+        assert [m["A"]["testset"] for m in b["meta"]] == [name] * 3
+        assert [m["A"]["frame"] for m in b["meta"]] == [0, 1, 2]
