@@ -2,7 +2,7 @@
 # particle-count conservation, finiteness and wall time go to CSV/JSON (plots where matplotlib exists).
 """Run the built-in simulated scenes for `--seconds` and record what the simulate app records.
 
-    python experiments/gpu/scenes.py --out runs/gpu_scenes                  # cuda:0, 3 s per scene, <= 40 s wall each
+    python experiments/gpu/scenes.py --out runs/gpu_scenes                  # cuda:0, 3 s per scene, <= 30 s wall each
     python experiments/gpu/scenes.py --out /tmp/scenes --smoke --device cpu # tiny CPU run (~1 min)
 
 Writes DIR/<scene>/stats.csv (the columns of fluidgan.simulate.STATS_COLUMNS), DIR/summary.json
@@ -86,7 +86,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--smoke", action="store_true", help="tiny scenes (CPU check)")
     ap.add_argument("--spacing", type=float, default=None, help="override the particle spacing (m)")
-    ap.add_argument("--max-wall", type=float, default=40.0, help="wall-time cap per scene (s)")
+    ap.add_argument("--max-wall", type=float, default=30.0, help="wall-time cap per scene (s)")
     ap.add_argument("--scenes", nargs="*", default=["dam_break", "stirred_tank", "drops"])
     args = ap.parse_args()
     seconds = args.seconds if args.seconds is not None else (0.2 if args.smoke else 3.0)
