@@ -76,20 +76,30 @@ def test_bad_settings():
 
 
 @pytest.mark.parametrize("kind,target", [("pix2pix", "normals"), ("cyclegan", "raytrace")])
-def test_from_checkpoint_equals_module_forward(tmp_path, kind, target):
+def test_from_checkpoint_equals_training_data_path(tmp_path, kind, target):
+    """The training-time path through the data pipeline's own functions: render_input (the impostor
+    as the dataset renders it) -> to_tensors (the dataset item, A in [-1,1]) -> the LightningModule's
+    translate -> [0,1] as in validation -> shading for a normals network."""
     from test_compare_fixtures import make_tiny_checkpoint
+
+    from fluidgan.data.datasets import to_tensors
+    from fluidgan.data.pairs import Pair, PairSettings, render_input
+    from fluidgan.sim.frame import Frame
 
     module = make_tiny_checkpoint(tmp_path / "m.ckpt", kind, target)
     pos, cam = _scene()
+    frame = Frame(positions=pos, spacing=R / 2, support_radius=R, time=0.0, index=0,
+                  domain=((0, 0, 0), (1, 1, 1)))
+    settings = PairSettings(target=target, width=32, height=32, discard_probability=0.4)
+    enc, mask = render_input(frame, cam, settings, impostor_seed=5)
+    item = to_tensors(Pair(enc, np.zeros_like(enc), mask, mask, {}))
+    with torch.no_grad():
+        ref = (module.translate(item["A"][None]).clamp(-1, 1) + 1) / 2
+    if target == "normals":
+        ref = shade(ref, None, cam)
     rr = RealtimeRenderer.from_checkpoint(tmp_path / "m.ckpt", device="cpu", precision="fp32",
                                           channels_last=False, support_radius=R, seed=5)
     assert rr.info.model == kind and rr.target == target
     assert rr.discard_probability == 0.4  # read from the run config in the checkpoint
-    img = render_impostors(pos, cam, support_radius=R, discard_probability=0.4, seed=5)
-    x = torch.from_numpy(img.encoded).permute(2, 0, 1)[None] * 2 - 1
-    with torch.no_grad():
-        ref = (module.translate(x) + 1) / 2  # the LightningModule's own A -> B path
-    if target == "normals":
-        ref = shade(ref, None, cam)
     got = rr.render(pos, cam)
     assert (got - ref[0].permute(1, 2, 0)).abs().max().item() <= 1e-6
