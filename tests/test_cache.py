@@ -167,3 +167,18 @@ def test_dataset_repairs_or_refuses_a_corrupt_sample(tmp_path):
     assert ds.repaired == [sample_key(1, 1, 0)]
     assert torch.equal(item["A"], good["A"]) and torch.equal(item["B"], good["B"])
     assert c.verify() == {}  # the file was rewritten with the manifest's bytes
+
+
+def test_repair_by_another_compressor_supersedes_the_manifest_entry(tmp_path):
+    # a repair on a machine whose zlib compresses differently gives other file bytes, same content
+    c, f = _cache(tmp_path), _factory()
+    key = sample_key(1, 0, 0)
+    pair = f.render((1, 0, 0))
+    e1 = c.write(key, pair)
+    c.sample_path(key).write_bytes(b"garbage")
+    other = PairCache(tmp_path, c.config, compresslevel=9)
+    e2 = other.write(key, pair)
+    assert e2["sha256"] != e1["sha256"] and e2["content"] == e1["content"]
+    fresh = PairCache(tmp_path, c.config)
+    assert fresh.manifest()[key]["sha256"] == e2["sha256"] and fresh.verify() == {}
+    assert fresh.read(key).equal(pair)

@@ -4,13 +4,18 @@
 
     <root>/<hash>/config.json              canonical config the hash was taken of (refused if different)
     <root>/<hash>/samples/<key>.npz        one sample: input, target, masks, [radiance], meta (JSON)
-    <root>/<hash>/manifest/<writer>.jsonl  one line per written sample: key, file, sha256, bytes
+    <root>/<hash>/manifest/<writer>.jsonl  one line per written sample: key, file, sha256 and bytes of
+                                           the file, content (sha256 of the uncompressed arrays)
 
 Sample format: an .npz (zip of .npy, DEFLATE) written by `encode_sample` with fixed zip timestamps,
 so equal arrays give equal bytes (the manifest checksum is a content hash) and float32 survives
 exactly (the cached sample equals the one rendered on the fly, bit for bit). One file per sample
 means one atomic rename per sample (a multi-file EXR sample could be half-written), and readers need
 numpy only, not OpenImageIO, inside DataLoader workers. Use `export_exr` to look at samples.
+Measured (experiments/data_format, 256x256 normals pair): 262 KiB, read 3.4 ms, exact; EXR float in
+4 files 299 KiB, exact; EXR half / 16-bit PNG are smaller but lossy. The manifest also keeps a
+`content` hash of the uncompressed arrays, so a repair by another zlib build (other file bytes, same
+arrays) is recognised as the same sample and supersedes the entry.
 
 Manifest: append-only logs, one per writer (generate shard), replayed on open. A sample is renamed
 into place before its line is appended with one write(); a kill -9 leaves at most a truncated last
@@ -85,18 +90,35 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
             os.remove(tmp)
 
 
-def encode_sample(pair: Pair, compresslevel: int = 1) -> bytes:
-    """Serialize a Pair to deterministic .npz bytes (same arrays and meta -> same bytes)."""
-    buf = io.BytesIO()
+def _members(pair: Pair) -> list[tuple[str, bytes]]:
+    """(name, .npy bytes) of every array and the JSON meta, sorted by name."""
     arrays = dict(pair.arrays())
     arrays["meta"] = np.frombuffer(canonical_json(pair.meta).encode(), dtype=np.uint8)
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as z:
-        for name in sorted(arrays):
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
+    out = []
+    for name in sorted(arrays):
+        b = io.BytesIO()
+        np.lib.format.write_array(b, np.ascontiguousarray(arrays[name]), allow_pickle=False)
+        out.append((f"{name}.npy", b.getvalue()))
+    return out
+
+
+def content_hash(pair: Pair) -> str:
+    """sha256 of the uncompressed members: equal for equal samples whatever zlib compressed them."""
+    h = hashlib.sha256()
+    for name, data in _members(pair):
+        h.update(name.encode() + b"\0" + len(data).to_bytes(8, "little") + data)
+    return h.hexdigest()
+
+
+def encode_sample(pair: Pair, compresslevel: int = 1) -> bytes:
+    """Serialize a Pair to deterministic .npz bytes (same arrays and meta -> same bytes, for one zlib
+    build; `content_hash` is the build-independent identity)."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        for name, data in _members(pair):
+            info = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
             info.external_attr = 0o644 << 16
-            with z.open(info, "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.ascontiguousarray(arrays[name]), allow_pickle=False)
+            z.writestr(info, data, compress_type=zipfile.ZIP_DEFLATED, compresslevel=compresslevel)
     return buf.getvalue()
 
 
@@ -117,7 +139,7 @@ def _replay(log: Path) -> tuple[list[dict], int]:
             continue
         try:
             e = json.loads(line)
-            if not {"key", "file", "sha256", "bytes"} <= set(e):
+            if not {"key", "file", "sha256", "bytes", "content"} <= set(e):
                 raise ValueError
         except ValueError:
             dropped += 1
@@ -136,7 +158,10 @@ class PairCache:
     disjoint keys under distinct `writer` names.
     """
 
-    def __init__(self, root, config: dict, create: bool = True):
+    def __init__(self, root, config: dict, create: bool = True, compresslevel: int = 1):
+        if not (0 <= compresslevel <= 9):
+            raise ValueError(f"compresslevel must be in 0..9, got {compresslevel}")
+        self.compresslevel = compresslevel
         self.config = json.loads(canonical_json(config))
         self.hash = config_hash(self.config)
         root = Path(root)
@@ -162,18 +187,22 @@ class PairCache:
 
     # --- manifest ---------------------------------------------------------------------------
     def manifest(self, refresh: bool = False) -> dict[str, dict]:
-        """key -> {key, file, sha256, bytes}: the replayed union of all manifest logs."""
+        """key -> {key, file, sha256, bytes, content[, seq]}: the replayed union of all manifest logs
+        (a line with a higher `seq` supersedes: the same content re-encoded by another zlib)."""
         if self._manifest is None or refresh:
             m, dropped, dup = {}, 0, 0
             for log in sorted((self.path / "manifest").glob("*.jsonl")):
                 entries, d = _replay(log)
                 dropped += d
                 for e in entries:
-                    if e["key"] in m:
+                    old = m.get(e["key"])
+                    if old is not None:
                         dup += 1
-                        if m[e["key"]]["sha256"] != e["sha256"]:
-                            raise CacheError(f"manifest logs disagree on {e['key']}: sha256 "
-                                             f"{m[e['key']]['sha256']} vs {e['sha256']} ({log.name})")
+                        if old["content"] != e["content"]:
+                            raise CacheError(f"manifest logs disagree on {e['key']}: content "
+                                             f"{old['content']} vs {e['content']} ({log.name})")
+                        if old["sha256"] != e["sha256"] and old.get("seq", 0) > e.get("seq", 0):
+                            continue  # a newer re-encoding (other zlib) already supersedes this line
                     m[e["key"]] = e
             self._manifest, self.dropped_lines, self.duplicate_entries = m, dropped, dup
         return self._manifest
@@ -191,15 +220,18 @@ class PairCache:
     def write(self, key: str, pair: Pair, writer: str = "main") -> dict:
         """Store `pair` under `key` atomically and append its manifest line (log `writer`.jsonl).
         A key already in the manifest must come out with the same checksum (determinism check)."""
-        data = encode_sample(pair)
+        data = encode_sample(pair, self.compresslevel)
         entry = {"key": key, "file": f"samples/{key}.npz", "sha256": hashlib.sha256(data).hexdigest(),
-                 "bytes": len(data)}
+                 "bytes": len(data), "content": content_hash(pair)}
         known = self.manifest().get(key)
-        if known is not None and known["sha256"] != entry["sha256"]:
+        if known is not None and known["content"] != entry["content"]:
             raise CacheError(f"re-rendered sample {key} differs from its manifest entry "
-                             f"(sha256 {entry['sha256']} vs {known['sha256']}): rendering is not "
-                             "deterministic or the config hash misses a setting")
+                             f"(content sha256 {entry['content']} vs {known['content']}): rendering is "
+                             "not deterministic or the config hash misses a setting")
         atomic_write_bytes(self.sample_path(key), data)
+        if known is not None and known["sha256"] != entry["sha256"]:
+            entry["seq"] = known.get("seq", 0) + 1  # same content, other compressor: supersede
+            known = None
         if known is None:
             line = (json.dumps(entry, sort_keys=True) + "\n").encode()
             log = self.path / "manifest" / f"{writer}.jsonl"
