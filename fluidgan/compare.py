@@ -108,6 +108,7 @@ class _Shader:
         self.environment = environment if environment is not None else Environment.default()
 
     def __call__(self, encoded, mask, cameras):
+        # the clamp only removes round-off of the sRGB curve at 1.0 (shade tone-maps into [0,1])
         return self._shade(encoded, mask, cameras, environment=self.environment,
                            settings=self.settings).clamp_(0.0, 1.0)
 
@@ -217,7 +218,8 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
         ssf_enc, ssf_mask = zip(*(ssf(depth[t:t + 1], inp_mask[t:t + 1], cams[t]) for t in range(len(cams))))
         ssf_enc, ssf_mask = torch.cat(ssf_enc), torch.cat(ssf_mask)
         with torch.no_grad():
-            outs = [from_network(x.network_only(to_network(inp))).clamp_(0.0, 1.0) for x in rr]
+            # clamp to [-1,1] before mapping, as the training modules' validation does
+            outs = [from_network(x.network_only(to_network(inp)).clamp_(-1.0, 1.0)) for x in rr]
         display = {"input": inp, "impostor": shader(inp, inp_mask, cams),
                    "screen_space": shader(ssf_enc, ssf_mask, cams)}
         for lab, lg, o in zip(labels, loaded, outs):
