@@ -227,3 +227,11 @@ def test_datamodule_test_dataloaders_are_the_named_sets(tmp_path):
         assert b["A"].shape == (3, 3, 32, 32)
         assert [m["A"]["testset"] for m in b["meta"]] == [name] * 3
         assert [m["A"]["frame"] for m in b["meta"]] == [0, 1, 2]
+
+
+def test_cuda_cached_workers_never_render(tmp_path):
+    _dm(tmp_path, "cached").prepare_data()
+    dm = _dm(tmp_path, "cached", device="cuda:0", num_workers=2, generate_missing=False)
+    dm.setup("fit")  # no CUDA needed: nothing is rendered, the cache is complete
+    assert dm.train_set.factory is None and dm.val_set.factory is None
+    assert _dm(tmp_path, "cached", num_workers=2).setup("fit") is None

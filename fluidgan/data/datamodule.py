@@ -118,8 +118,11 @@ class FluidPairDataModule(L.LightningDataModule):
                              f"{len(self.train_keys) + len(self.val_keys)} samples (first: {missing[0]}); "
                              "run python -m fluidgan.generate with the same settings or set "
                              "generate_missing=true")
-        self.train_set = CachedPairs(self.train_keys, self.cache, self.paired, f, self.seed, self.verify)
-        self.val_set = CachedPairs(self.val_keys, self.cache, self.paired, f, self.seed + 1, self.verify)
+        # a CUDA re-render cannot run in forked workers: there a corrupt sample is raised, not repaired
+        # (prepare_data has already checked every checksum in the main process)
+        repair = None if str(self.device).startswith("cuda") and self.num_workers > 0 else f
+        self.train_set = CachedPairs(self.train_keys, self.cache, self.paired, repair, self.seed, self.verify)
+        self.val_set = CachedPairs(self.val_keys, self.cache, self.paired, repair, self.seed + 1, self.verify)
 
     def _loader(self, ds, shuffle: bool) -> DataLoader:
         kw = dict(batch_size=self.batch_size, num_workers=self.num_workers, collate_fn=collate_pairs,
