@@ -4,9 +4,9 @@
 """python -m fluidgan.bench suite=render [suite.width=96] [suite.devices=[cpu,cuda:0]]
 
 Writes experiments/render_<tag>/results.csv (one row per measurement), results.png and README.md.
-Rows: task "raycast" (method exact / march step, errors against a float64 exact reference caster
-on sampled pixels), "raytrace" (max depth 1..4 and march steps; display-sRGB RMSE against the
-tightest setting: exact, depth 8, no pruning), "skip" (ms with and without each skip).
+Rows: task "raycast" (method exact / march step, with and without (setting no_refine) bisection of
+the bracketing step; errors against a float64 exact reference caster on sampled pixels), "raytrace" (max depth 1..4 and march steps; display-sRGB RMSE against the
+tightest setting: exact, depth 8, pruning below 1e-4), "skip" (ms with and without each skip).
 """
 from __future__ import annotations
 
@@ -59,17 +59,40 @@ def make_scene(kind: str, particles: int, width: int, height: int, seed: int = 0
     return p, R, cam, (p.min(0) - R, p.max(0) + R)
 
 
+def _clock(device: str):
+    """CPU kernels run on the calling thread: its CPU time is immune to other processes' load
+    (this machine is shared); CUDA work is timed by wall clock after a device synchronize."""
+    return time.process_time if str(device) == "cpu" else time.perf_counter
+
+
 def time_call(fn, device: str, repeats: int):
     """(median ms, min ms, last result) of fn() after one warm-up call (kernel compilation)."""
     out = fn()
     wp.synchronize_device(device)
+    clock = _clock(device)
     times = []
     for _ in range(max(repeats, 1)):
-        t0 = time.perf_counter()
+        t0 = clock()
         out = fn()
         wp.synchronize_device(device)
-        times.append(1e3 * (time.perf_counter() - t0))
+        times.append(1e3 * (clock() - t0))
     return float(np.median(times)), float(np.min(times)), out
+
+
+def time_pair(fa, fb, device: str, repeats: int):
+    """(min ms of fa, min ms of fb), calls interleaved a, b, a, b, ... after one warm-up each."""
+    ta, tb = [], []
+    clock = _clock(device)
+    for fn in (fa, fb):
+        fn()
+    for _ in range(repeats):
+        for fn, acc in ((fa, ta), (fb, tb)):
+            wp.synchronize_device(device)
+            t0 = clock()
+            fn()
+            wp.synchronize_device(device)
+            acc.append(1e3 * (clock() - t0))
+    return float(np.min(ta)), float(np.min(tb))
 
 
 def _encoded_rmse(depth, normal, mask, ref_depth, ref_normal, pixels, cam) -> float:
@@ -90,8 +113,11 @@ def _row(**kw) -> dict:
 # --- measurements ------------------------------------------------------------------------------
 
 def measure_scene(device: str, kind: str, particles: int, width: int, height: int, steps,
-                  depths, repeats: int, reference_pixels: int, seed: int = 0, log=print) -> list[dict]:
-    """All rows for one scene on one device (see the module docstring)."""
+                  depths, repeats: int, reference_pixels: int, seed: int = 0, log=print,
+                  skip_repeats: int = 3, reference_depth: int = 8,
+                  reference_min_throughput: float = 1e-4) -> list[dict]:
+    """All rows for one scene on one device (see the module docstring). The ray-trace reference is
+    the exact method at `reference_depth` with pruning below `reference_min_throughput`."""
     p, R, cam, bounds = make_scene(kind, particles, width, height, seed)
     base = dict(device=device, scene=kind, particles=len(p), width=width, height=height)
     rows = []
@@ -115,7 +141,7 @@ def measure_scene(device: str, kind: str, particles: int, width: int, height: in
                          ms_per_image=ms, ms_min=ms_min, **err,
                          image_rmse=_encoded_rmse(s.depth, s.normal, s.mask, ref_d, ref_n, pix, cam),
                          rays_per_pixel=1.0))
-        log(f"  raycast {method:5s} step={step!s:6s} {ms:9.2f} ms  depth err med "
+        log(f"  raycast {method:5s} step={step!s:6s} {setting:9s} {ms:9.2f} ms  depth err med "
             f"{err.get('depth_err_median_R', float('nan')):.2e} R  missed {err['missed_pct']:.2f}%")
 
     cast_row("exact", "", ex_ms, ex_min, ex)
@@ -123,9 +149,14 @@ def measure_scene(device: str, kind: str, particles: int, width: int, height: in
         ms, mn, s = time_call(lambda: raycast(None, cam, R, method="march", step=st, particles=pb),
                               device, repeats)
         cast_row("march", st, ms, mn, s)
+    for st in steps:  # the fixed step alone, no bisection of the bracketing step
+        ms, mn, s = time_call(lambda: raycast(None, cam, R, method="march", step=st,
+                                              refine_iterations=0, particles=pb), device, repeats)
+        cast_row("march", st, ms, mn, s, setting="no_refine")
     # ray tracing: reference = tightest setting
     sm_none = SceneMeshes([], device)
-    ref = raytrace(None, cam, R, max_depth=8, min_throughput=0.0, particles=pb, scene_meshes=sm_none)
+    ref = raytrace(None, cam, R, max_depth=reference_depth, min_throughput=reference_min_throughput,
+                   particles=pb, scene_meshes=sm_none)
 
     def trace_row(method, step, depth, ms, mn, r, setting=""):
         rmse = float(np.sqrt(np.mean((r.display - ref.display) ** 2)))
@@ -136,48 +167,49 @@ def measure_scene(device: str, kind: str, particles: int, width: int, height: in
             f"{rmse:.4f}  rays/px {r.rays_traced / (width * height):.2f}")
         return ms
 
-    trace_min = {}
     for dep in depths:
         ms, mn, r = time_call(lambda: raytrace(None, cam, R, max_depth=dep, particles=pb,
                                                scene_meshes=sm_none), device, repeats)
         trace_row("exact", "", dep, ms, mn, r)
-        trace_min[dep] = mn
     dmax = max(depths)
     for st in steps:
         ms, mn, r = time_call(lambda: raytrace(None, cam, R, max_depth=dmax, method="march",
                                                step=st, particles=pb, scene_meshes=sm_none),
                               device, repeats)
         trace_row("march", st, dmax, ms, mn, r)
-    # skips
-    full = trace_min[dmax]
+    # skips: each timed interleaved with its baseline (min of the repeats), so machine load hits both
+    reps = skip_repeats
 
-    def skip_row(setting, ms, baseline, note):  # fastest of the repeats: least disturbed by load
+    def trace(camera=cam, meshes=sm_none, **kw):
+        return lambda: raytrace(None, camera, R, max_depth=dmax, particles=pb, scene_meshes=meshes, **kw)
+
+    def skip_row(setting, fn, base_fn, note):
+        ms, baseline = time_pair(fn, base_fn, device, reps)
         rows.append(_row(**base, task="skip", setting=setting, ms_per_image=ms, baseline_ms=baseline,
                          saving_pct=100.0 * (1.0 - ms / baseline), note=note))
-        log(f"  skip {setting:34s} {ms:9.2f} ms vs {baseline:9.2f} ms ({100 * (1 - ms / baseline):5.1f}% saved)")
+        log(f"  skip {setting:30s} {ms:9.2f} ms vs {baseline:9.2f} ms ({100 * (1 - ms / baseline):5.1f}% saved)")
 
-    skip_row("normals_target_vs_raytrace", ex_min, full,
+    skip_row("normals_target_vs_raytrace", lambda: raycast(None, cam, R, particles=pb), trace(),
              f"raycast exact (no secondary rays, no environment) vs raytrace depth {dmax}")
-    _, ms, _ = time_call(lambda: raytrace(None, cam, R, max_depth=dmax, refraction=False,
-                                          particles=pb, scene_meshes=sm_none), device, repeats)
-    skip_row("refraction_off_vs_on", ms, full, f"raytrace depth {dmax}, refraction=False vs True")
-    # a mesh that no ray hits (far below the view): the image is unchanged, mesh queries still run
+    skip_row("refraction_off_vs_on", trace(refraction=False), trace(),
+             f"raytrace depth {dmax}, refraction=False vs True")
+    # a mesh that no ray hits (far below the view): same image, but mesh queries run
     lo = np.array([-50.0, -40.0, -50.0])
-    far_mesh = _box_mesh(lo, lo + np.array([100.0, 0.01, 100.0]))
-    sm_far = SceneMeshes([far_mesh], device)
-    _, ms_mesh, _ = time_call(lambda: raytrace(None, cam, R, max_depth=dmax, particles=pb,
-                                               scene_meshes=sm_far), device, repeats)
-    skip_row("no_meshes_vs_unhit_mesh", full, ms_mesh,
+    sm_far = SceneMeshes([_box_mesh(lo, lo + np.array([100.0, 0.01, 100.0]))], device)
+    skip_row("no_meshes_vs_unhit_mesh", trace(), trace(meshes=sm_far),
              "raytrace without meshes vs with a mesh no ray hits (same image, mesh queries run)")
+    floor = _box_mesh(np.array([-3.0, float(bounds[0][1]) - 0.02, -3.0]),
+                      np.array([4.0, float(bounds[0][1]) - 0.01, 4.0]))
+    skip_row("no_meshes_vs_floor", trace(), trace(meshes=SceneMeshes([floor], device)),
+             "raytrace without meshes vs with a floor under the fluid (images differ)")
     away = Camera.look_at(eye=cam.eye, target=2 * np.asarray(cam.eye) - np.asarray(cam.target),
                           fov_y=cam.fov_y, width=width, height=height, near=cam.near, far=cam.far)
-    _, ms_e, _ = time_call(lambda: raycast(None, away, R, particles=pb), device, repeats)
     frac = len(covered) / (width * height)
-    skip_row("empty_view_raycast", ms_e, ex_min,
+    skip_row("empty_view_raycast", lambda: raycast(None, away, R, particles=pb),
+             lambda: raycast(None, cam, R, particles=pb),
              f"raycast exact, camera turned away (0 pixels covered) vs the view ({100 * frac:.0f}% covered)")
-    _, ms_e, _ = time_call(lambda: raytrace(None, away, R, max_depth=dmax, particles=pb,
-                                            scene_meshes=sm_none), device, repeats)
-    skip_row("empty_view_raytrace", ms_e, full, "raytrace, camera turned away (environment only)")
+    skip_row("empty_view_raytrace", trace(camera=away), trace(),
+             "raytrace, camera turned away (environment only) vs the view")
     return rows
 
 

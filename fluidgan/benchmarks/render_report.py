@@ -16,42 +16,50 @@ def _f(v):
 
 
 def plot(rows: list[dict], path: Path) -> None:
-    """Two panels: ray cast ms/image vs median depth error (R), ray trace ms/image vs display RMSE."""
+    """Three panels against ms/image: ray cast missed+spurious %, ray cast p99 depth error (R) and
+    ray trace display RMSE."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, ax = plt.subplots(1, 3, figsize=(16, 4.8))
     keys = sorted({(r["device"], r["scene"], r["particles"]) for r in rows})
     for dev, scene, n in keys:
         sel = [r for r in rows if (r["device"], r["scene"], r["particles"]) == (dev, scene, n)]
-        cast = [r for r in sel if r["task"] == "raycast"]
         lab = f"{dev} {scene} N={n}"
-        x = [_f(r["ms_per_image"]) for r in cast]
-        y = [max(_f(r["depth_err_median_R"]), 1e-9) for r in cast]
-        ax[0].plot(x, y, "o-", label=lab)
-        for r, xi, yi in zip(cast, x, y):
-            ax[0].annotate("exact" if r["method"] == "exact" else f"h={r['step']}", (xi, yi),
-                           fontsize=7)
+        for setting, marker in (("", "o-"), ("no_refine", "x--")):
+            cast = [r for r in sel if r["task"] == "raycast" and r["setting"] == setting]
+            if not cast:
+                continue
+            x = [_f(r["ms_per_image"]) for r in cast]
+            for a, key, floor in ((ax[0], "missed_pct", 1e-3), (ax[1], "depth_err_p99_R", 1e-8)):
+                y = [max(_f(r[key]) if key != "missed_pct" else
+                         _f(r["missed_pct"]) + _f(r["spurious_pct"]), floor) for r in cast]
+                a.plot(x, y, marker, label=lab + (" (no bisection)" if setting else ""))
+                for r, xi, yi in zip(cast, x, y):
+                    a.annotate("exact" if r["method"] == "exact" else f"h={r['step']}", (xi, yi),
+                               fontsize=7)
         tr = [r for r in sel if r["task"] == "raytrace"]
         x = [_f(r["ms_per_image"]) for r in tr]
         y = [max(_f(r["image_rmse"]), 1e-6) for r in tr]
-        ax[1].plot(x, y, "s", label=lab)
+        ax[2].plot(x, y, "s", label=lab)
         for r, xi, yi in zip(tr, x, y):
             tag = f"d={r['max_depth']}" if r["method"] == "exact" else f"march {r['step']}"
-            ax[1].annotate(tag, (xi, yi), fontsize=7)
-    ax[0].set(xscale="log", yscale="log", xlabel="ms / image", ylabel="median depth error (R)",
-              title="ray cast vs float64 exact reference")
-    ax[1].set(xscale="log", yscale="log", xlabel="ms / image", ylabel="display sRGB RMSE",
-              title="ray trace vs exact, depth 8, no pruning")
+            ax[2].annotate(tag, (xi, yi), fontsize=7)
+    ax[0].set(xscale="log", yscale="log", xlabel="ms / image", ylabel="missed + spurious hits (%)",
+              title="ray cast coverage vs float64 exact (floor 1e-3 %)")
+    ax[1].set(xscale="log", yscale="log", xlabel="ms / image", ylabel="p99 depth error (R)",
+              title="ray cast depth vs float64 exact")
+    ax[2].set(xscale="log", yscale="log", xlabel="ms / image", ylabel="display sRGB RMSE",
+              title="ray trace vs exact, depth 8, pruning < 1e-4")
     for a in ax:
         a.grid(True, which="both", alpha=0.3)
         a.legend(fontsize=7)
     fig.tight_layout()
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png")
     os.close(fd)
-    fig.savefig(tmp, dpi=120)
+    fig.savefig(tmp, dpi=110)
     plt.close(fig)
     os.replace(tmp, path)
 
@@ -81,7 +89,7 @@ def write_readme(path: Path, rows: list[dict], devices, cfg) -> None:
         for scene in sorted({r["scene"] for r in cast if r["device"] == dev}):
             c = [r for r in cast if r["device"] == dev and r["scene"] == scene]
             ex = next(r for r in c if r["method"] == "exact")
-            good = [r for r in c if r["method"] == "march"
+            good = [r for r in c if r["method"] == "march" and r["setting"] == ""
                     and _f(r["missed_pct"]) + _f(r["spurious_pct"]) <= _f(ex["missed_pct"]) + _f(ex["spurious_pct"]) + 0.1
                     and _f(r["depth_err_p99_R"]) <= 1e-3]
             line = (f"- {dev}, {scene}: exact {_f(ex['ms_per_image']):.3g} ms/image, median depth error "
@@ -112,14 +120,18 @@ float64 reference on {cfg.reference_pixels} sampled covered pixels.
 
 Reference: ray cast errors are against a float64 exact caster (numpy: per ray, the degree-6
 polynomial of every segment between support-interval end points, numpy roots); ray trace display
-RMSE is against the exact method at depth 8 without pruning. ms/image excludes the BVH build
-(rows `bvh_build`) and includes the host copies of the result.
+RMSE is against the exact method at depth 8 with pruning below a throughput of 1e-4. ms/image excludes the BVH build
+(rows `bvh_build`) and includes the host copies of the result. On "cpu" the time is the process's
+CPU time (warp runs CPU kernels on the calling thread; the machine is shared, so wall time is noisy);
+on CUDA it is wall time after a device synchronize. Skip rows time the setting and its
+baseline interleaved (a, b, a, b, ...) and report the fastest of the repeats of each, so that load
+from other processes on the machine disturbs both alike.
 
 ## Conclusion
 {chr(10).join(concl)}
 
 ## Ray cast
-{_table(cast, ['device', 'scene', 'method', 'step', 'ms_per_image', 'depth_err_median_R', 'depth_err_p99_R', 'normal_err_median_deg', 'normal_err_p99_deg', 'missed_pct', 'spurious_pct', 'image_rmse'])}
+{_table(cast, ['device', 'scene', 'method', 'step', 'setting', 'ms_per_image', 'depth_err_median_R', 'depth_err_p99_R', 'normal_err_median_deg', 'normal_err_p99_deg', 'missed_pct', 'spurious_pct', 'image_rmse'])}
 
 ## Ray trace
 {_table(trace, ['device', 'scene', 'method', 'step', 'max_depth', 'ms_per_image', 'image_rmse', 'rays_per_pixel'])}
