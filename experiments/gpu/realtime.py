@@ -73,36 +73,51 @@ def camera(res: int):
                           height=res, near=0.05, far=5.0)
 
 
+def _guarded(row: dict, key: str, fn) -> None:
+    """row[key] = fn(); a failure is recorded in row["error"] and the other columns still run."""
+    try:
+        row[key] = fn()
+    except Exception as e:  # one failing stage must not lose the rest of the row
+        row["error"] = (row.get("error", "") + f" {key}: {type(e).__name__}: {str(e)[:160]}").strip()
+
+
 def measure(gen_name, cfg, precision, res, positions, R, device, repeats, env) -> dict:
     from fluidgan.checkpoints import build_generator
     from fluidgan.realtime import RealtimeRenderer, from_network, median_time, to_network
 
     torch.manual_seed(0)
     net = build_generator(cfg, 3, 3)
-    params = sum(p.numel() for p in net.parameters())
     cuda = device.startswith("cuda")
-    row = {"generator": gen_name, "precision": precision, "resolution": res, "parameters": params}
+    row = {"generator": gen_name, "precision": precision, "resolution": res,
+           "parameters": sum(p.numel() for p in net.parameters())}
     rr = RealtimeRenderer(net, "raytrace", device, precision, channels_last=True, cuda_graphs=cuda,
                           support_radius=R)
     cam = camera(res)
+    fewer = max(3, repeats // 2)
     row["net_ms"] = 1e3 * rr.time_network(res, res, repeats=repeats, warmup=3)
-    # graph (or eager) path against a plain eager pass in the same precision
-    x = torch.rand(1, 3, res, res, device=device) * 2 - 1
-    with torch.no_grad():
-        eager = rr.net(x.to(rr.dtype).contiguous(memory_format=torch.channels_last)).float()
-        row["graph_max_abs_diff"] = float((rr.network_only(x) - eager).abs().max())
-    row["impostor_ms"] = 1e3 * median_time(lambda: rr.impostor(positions, cam), rr.device,
-                                           max(3, repeats // 2), 1)
-    row["e2e_raytrace_ms"] = 1e3 * rr.time_render(positions, cam, repeats=max(3, repeats // 2), warmup=2)
+
+    def graph_diff():  # graph (or eager) path against a plain eager pass in the same precision
+        x = torch.rand(1, 3, res, res, device=device) * 2 - 1
+        with torch.no_grad():
+            eager = rr.net(x.to(rr.dtype).contiguous(memory_format=torch.channels_last)).float()
+            return float((rr.network_only(x) - eager).abs().max())
+
+    _guarded(row, "graph_max_abs_diff", graph_diff)
+    _guarded(row, "impostor_ms", lambda: 1e3 * median_time(lambda: rr.impostor(positions, cam),
+                                                           rr.device, fewer, 1))
+    _guarded(row, "e2e_raytrace_ms", lambda: 1e3 * rr.time_render(positions, cam, repeats=fewer, warmup=2))
     normals = RealtimeRenderer(net, "normals", device, precision, channels_last=True,
                                cuda_graphs=cuda, support_radius=R, environment=env)
-    out01 = from_network(rr.network_only(to_network(rr.impostor(positions, cam)[0])))
-    row["shading_ms"] = 1e3 * median_time(lambda: normals.postprocess(out01, cam), rr.device,
-                                          max(3, repeats // 2), 1)
-    row["e2e_normals_ms"] = 1e3 * normals.time_render(positions, cam, repeats=max(3, repeats // 2),
-                                                      warmup=2)
-    row["fps_e2e_normals"] = 1e3 / row["e2e_normals_ms"]
-    row["paper_ms_512"] = PAPER_MS
+
+    def shading():
+        out01 = from_network(rr.network_only(to_network(rr.impostor(positions, cam)[0])))
+        return 1e3 * median_time(lambda: normals.postprocess(out01, cam), rr.device, fewer, 1)
+
+    _guarded(row, "shading_ms", shading)
+    _guarded(row, "e2e_normals_ms", lambda: 1e3 * normals.time_render(positions, cam, repeats=fewer,
+                                                                      warmup=2))
+    if "e2e_normals_ms" in row:
+        row["fps_e2e_normals"] = 1e3 / row["e2e_normals_ms"]
     row["net_speedup_vs_paper"] = PAPER_MS / row["net_ms"] if res == 512 else ""
     del rr, normals, net
     if cuda:
@@ -223,7 +238,7 @@ def write(out: Path, rows, cols, meta, elapsed) -> None:
     clean = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()}
              for r in rows]
     atomic_write(out / "results.json", json.dumps({**meta, "elapsed_s": elapsed, "rows": clean}, indent=2))
-    ok = [r for r in rows if "error" not in r and r["resolution"] == 512]
+    ok = [r for r in rows if "e2e_normals_ms" in r and "net_ms" in r and r["resolution"] == 512]
     best = min(ok, key=lambda r: r["e2e_normals_ms"]) if ok else None
     ref = next((r for r in ok if r["generator"] == "resnet_9blocks" and r["precision"] == "fp32"), None)
     concl = []
