@@ -103,3 +103,27 @@ def test_from_checkpoint_equals_training_data_path(tmp_path, kind, target):
     assert rr.discard_probability == 0.4  # read from the run config in the checkpoint
     got = rr.render(pos, cam)
     assert (got - ref[0].permute(1, 2, 0)).abs().max().item() <= 1e-6
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+@pytest.mark.parametrize("precision,tol", [("fp32", 1e-3), ("bf16", 0.06), ("fp16", 0.01)])
+def test_cuda_graph_pipeline_matches_cpu(precision, tol):
+    """On CUDA: CUDA-graph replay equals an eager pass in the same precision, and the final image
+    is close to the CPU fp32 training path (TF32 left at PyTorch's default)."""
+    torch.manual_seed(0)
+    gen = ResnetGenerator(ngf=8, n_blocks=2)
+    pos, cam = _scene()
+    cam = cam.with_resolution(64, 64)
+    ref = _reference(gen, pos, cam, "raytrace")
+    rr = RealtimeRenderer(gen, "raytrace", device="cuda:0", precision=precision, channels_last=True,
+                          cuda_graphs=True, support_radius=R)
+    graph_tol = 1e-5 if precision == "fp32" else 1e-2  # same kernels expected; allow algo choice
+    for s in (1, 2):  # a second input replays the same graph with new data
+        x = torch.rand(2, 3, 64, 64, device="cuda:0", generator=torch.Generator("cuda").manual_seed(s)) * 2 - 1
+        with torch.no_grad():
+            eager = rr.net(x.to(rr.dtype).contiguous(memory_format=torch.channels_last)).float()
+        assert (rr.network_only(x) - eager).abs().max().item() <= graph_tol
+    assert len(rr._graphed.graphs) == 1, "expected one captured CUDA graph for one input shape"
+    got = rr.render(torch.from_numpy(pos).cuda(), cam).cpu()
+    assert (got - ref).abs().max().item() <= tol
