@@ -158,3 +158,20 @@ def test_bad_settings_raise_and_overflow_is_loud():
     dense = np.random.default_rng(0).uniform(-0.01, 0.01, (30, 3)).astype(np.float32)
     with pytest.raises(CandidateOverflowError, match="max_candidates=4"):
         raycast(dense, cam, 0.1, max_candidates=4)
+
+
+def test_render_bench_rows_on_a_tiny_scene():
+    """The benchmark's measurement loop end to end at a tiny size: exact agrees with the float64
+    reference caster, the un-bisected march error is about half a step, every skip is reported."""
+    from fluidgan.benchmarks.render import measure_scene
+
+    rows = measure_scene("cpu", "cluster", 27, 16, 16, steps=[0.2], depths=[1], repeats=1,
+                         reference_pixels=60, log=lambda *a: None, skip_repeats=1,
+                         reference_depth=2)
+    cast = {(r["method"], r["setting"]): r for r in rows if r["task"] == "raycast"}
+    assert cast[("exact", "")]["depth_err_p99_R"] < 1e-4
+    assert cast[("exact", "")]["missed_pct"] == 0 and cast[("exact", "")]["spurious_pct"] == 0
+    assert 0.01 < cast[("march", "no_refine")]["depth_err_median_R"] < 0.2
+    skips = {r["setting"] for r in rows if r["task"] == "skip"}
+    assert {"normals_target_vs_raytrace", "refraction_off_vs_on", "no_meshes_vs_unhit_mesh",
+            "empty_view_raycast", "empty_view_raytrace"} <= skips

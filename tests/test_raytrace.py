@@ -129,6 +129,13 @@ def test_empty_scene_reads_environment_and_mesh_is_lambert():
     up = np.array([0.0, 1.0, 0.0])
     expect = 0.6 * (0.5 * env.lookup(up) + (light / np.linalg.norm(light))[1] * np.array([2, 1.5, 1]))
     np.testing.assert_allclose(m.radiance[-1, 8], expect, rtol=1e-4)  # bottom row sees the floor
+    from fluidgan.sim.frame import MeshInstance
+
+    inst = MeshInstance("floor", np.asarray(floor.vertices, np.float32),
+                        np.asarray(floor.faces, np.int32), color=(0.2, 0.4, 0.8))
+    mi = raytrace(np.zeros((0, 3), np.float32), cam, 0.1, environment=env, meshes=[inst],
+                  light_direction=light, light_color=(2.0, 1.5, 1.0), ambient=0.5)
+    np.testing.assert_allclose(mi.radiance[-1, 8], expect / 0.6 * np.array([0.2, 0.4, 0.8]), rtol=1e-4)
 
 
 def test_refraction_off_and_depth_trade_rays():

@@ -307,8 +307,10 @@ def check_settings(iso_level, method, step, window, max_candidates):
         raise ValueError(f"max_candidates must be an int in [1, 4096], got {max_candidates!r}")
 
 
+@functools.lru_cache(maxsize=8)
 def camera_arrays(camera: Camera, device: str):
-    """(primary ray directions wp.array(vec3) of H*W, eye vec3, basis mat33) for kernels."""
+    """(primary ray directions wp.array(vec3) of H*W, eye vec3, basis mat33) for kernels; cached
+    per (camera, device) so repeated renders of one view skip the host work and the upload."""
     dirs = wp.array(camera.ray_directions(np.float32).reshape(-1, 3), dtype=wp.vec3, device=device)
     eye = wp.vec3(*camera.eye)
     basis = wp.mat33(*camera.basis().astype(np.float32).ravel())
