@@ -39,13 +39,16 @@ def test_image_pool_fills_then_swaps_half():
     first = torch.arange(5.0).view(5, 1, 1, 1)
     assert torch.equal(pool.query(first), first) and len(pool) == 5  # filling: returned as is
     n = 4000
-    new = torch.full((n, 1, 1, 1), -1.0)
+    new = -(1.0 + torch.arange(float(n))).view(n, 1, 1, 1)  # distinct values
     out = pool.query(new)
-    swapped = int((out != -1).sum())  # images that came from the pool
+    swapped = int((out != new).sum())  # images that came from the pool
     # Binomial(n, 1/2): mean 2000, sd ~31.6; 5 sd bounds
     assert abs(swapped - n / 2) < 5 * math.sqrt(n / 4)
     assert len(pool) == 5
-    assert set(out[out != -1].unique().tolist()) <= {0.0, 1.0, 2.0, 3.0, 4.0, -1.0}
+    # a pooled image is an earlier input: one of the first five or an earlier (smaller |value|) new one
+    earlier = out[out != new]
+    idx = (out != new).view(-1).nonzero().view(-1)
+    assert all(v in range(5) or -v - 1 < i for v, i in zip(earlier.tolist(), idx.tolist()))
     assert torch.equal(ImagePool(0).query(first), first)
     with pytest.raises(ValueError, match="pool_size"):
         ImagePool(-1)
