@@ -171,3 +171,15 @@ def test_bad_settings_raise():
         raytrace(p, cam, 0.1, ior=-1.0)
     with pytest.raises(ValueError, match="absorption"):
         raytrace(p, cam, 0.1, absorption=(1.0, -1.0, 0.0))
+
+
+def test_no_total_internal_reflection_in_a_sphere():
+    """Theory: inside a sphere the incidence angle at the exit equals the refraction angle at the
+    entry, always below the critical angle asin(1/1.33); so with no pruning every fluid hit spawns
+    exactly two rays and a hit pixel traces 1 + 2 max_depth rays. Outside rays never re-hit."""
+    cam = Camera.look_at(eye=(0.3, 0.25, 1.0), target=(0, 0, 0), width=32, height=32, fov_y=10.0)
+    for depth in (1, 3):
+        r = raytrace(np.zeros((1, 3), np.float32), cam, 0.1, max_depth=depth, min_throughput=0.0)
+        hits = int(r.mask.sum())
+        assert hits > 100
+        assert r.rays_traced == cam.width * cam.height + 2 * depth * hits
