@@ -106,8 +106,15 @@ def test_two_workers_cover_each_sample_exactly_once(tmp_path):
     seen = [(m["A"]["sequence_seed"], m["A"]["frame"], m["A"]["camera_index"])
             for b in loader for m in b["meta"]]
     assert Counter(seen) == Counter(keys)
-    # each worker's slice is contiguous in (sequence, frame, camera) order: worker 0 owns the first half
-    assert ds.shard_keys(0, 2) == keys[:9] and ds.shard_keys(1, 2) == keys[9:]
+    # each worker owns whole sequences: worker 0 sequence 0, worker 1 sequences 1 and 2
+    assert ds.shard_keys(0, 2) == keys[:6] and ds.shard_keys(1, 2) == keys[6:]
+
+
+def test_fewer_sequences_than_workers_split_the_samples():
+    keys = sample_keys([5], 3, 2)  # one sequence, 6 samples, 4 shards
+    ds = OnTheFlyPairs(keys, None)
+    parts = [ds.shard_keys(i, 4) for i in range(4)]
+    assert [len(p) for p in parts] == [1, 2, 1, 2] and sum(parts, []) == keys
 
 
 def test_shuffled_epochs_reorder_but_keep_the_sample_set():

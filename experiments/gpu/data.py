@@ -84,17 +84,20 @@ def train_rate(cache_dir: Path, scene: dict, res: int, device: str, steps: int, 
             self.t.append(time.perf_counter())
 
     rows = []
-    for name, loader in (("cached", dm.train_dataloader()),
-                         ("in_memory", torch.utils.data.DataLoader(_Listed(in_memory), batch_size=1,
-                                                                   shuffle=True, collate_fn=collate_pairs))):
+    memory_loader = torch.utils.data.DataLoader(_Listed(in_memory), batch_size=1, shuffle=True,
+                                                collate_fn=collate_pairs)
+    for name, loader, n in (("warm-up", memory_loader, 3), ("in_memory", memory_loader, steps),
+                            ("cached", dm.train_dataloader(), steps)):
         model = instantiate(cfg.model)
         clock = Clock()
         trainer = L.Trainer(accelerator="gpu" if device.startswith("cuda") else "cpu", devices=1,
-                            max_steps=steps, logger=False, enable_checkpointing=False,
+                            max_steps=n, logger=False, enable_checkpointing=False,
                             enable_progress_bar=False, enable_model_summary=False, limit_val_batches=0,
                             callbacks=[clock])
         trainer.fit(model, train_dataloaders=loader)
-        t = clock.t[len(clock.t) // 4:]  # skip warm-up (cuDNN autotune, allocator)
+        if name == "warm-up":  # kernels, cuDNN autotune and the allocator warm, not timed
+            continue
+        t = clock.t[len(clock.t) // 4:]  # skip each run's first steps
         rate = (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 else float("nan")
         rows.append({"device": device, "mode": f"train_step_{name}", "resolution": f"{res}x{res}",
                      "num_workers": num_workers if name == "cached" else 0, "samples": len(t) - 1,

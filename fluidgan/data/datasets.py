@@ -67,9 +67,10 @@ def worker_shard() -> tuple[int, int]:
 
 
 class OnTheFlyPairs(IterableDataset):
-    """Simulates and renders samples while iterating. With W workers (x R ranks) shard k takes the
-    contiguous slice `shard_range(len(keys), k, W*R)` of `keys`, so each sample is yielded exactly
-    once per epoch; a worker simulates only the sequences its slice touches, once each.
+    """Simulates and renders samples while iterating. With W workers (x R ranks) shard k takes a
+    contiguous slice of the sequences (of the samples when sequences are fewer than shards; see
+    `shard_keys`), so each sample is yielded exactly once per epoch; a worker simulates only the
+    sequences its slice touches, once each.
 
     keys: (sequence seed, frame, camera) in sequence order. factory: PairFactory. paired: A and B of
     one sample, else B is the target of `unpaired_partners` (another frame and camera). shuffle:
@@ -89,7 +90,15 @@ class OnTheFlyPairs(IterableDataset):
         self.epoch = int(epoch)
 
     def shard_keys(self, shard: int, num_shards: int) -> list[Key]:
-        mine = [self.keys[i] for i in shard_range(len(self.keys), shard, num_shards)]
+        """The keys shard `shard` of `num_shards` yields: whole sequences (a contiguous range of them)
+        when there are at least as many sequences as shards, so no sequence is simulated twice;
+        otherwise a contiguous range of samples."""
+        seqs = list(dict.fromkeys(k[0] for k in self.keys))
+        if len(seqs) >= num_shards:
+            own = {seqs[i] for i in shard_range(len(seqs), shard, num_shards)}
+            mine = [k for k in self.keys if k[0] in own]
+        else:
+            mine = [self.keys[i] for i in shard_range(len(self.keys), shard, num_shards)]
         if not self.shuffle:
             return mine
         rng = np.random.default_rng([self.seed, self.epoch, shard, 0x5F1])
