@@ -36,7 +36,7 @@ import torch
 from fluidgan import metrics
 from fluidgan.baselines import ScreenSpaceFilter
 from fluidgan.checkpoints import LoadedGenerator, load_generator
-from fluidgan.realtime import RealtimeRenderer, encode_on_device, from_network, median_time, to_network
+from fluidgan.realtime import RealtimeRenderer, from_network, median_time, to_network
 from fluidgan.render.camera import Camera
 from fluidgan.report import (format_markdown_report, git_revision, image_grid, markdown_table,
                              metric_plot, write_csv, write_json)
@@ -93,7 +93,7 @@ def _target_config(kind: str, loaded: Sequence[LoadedGenerator]) -> dict:
     return {"kind": kind}
 
 
-def _labels(paths: Sequence[str], loaded: Sequence[LoadedGenerator]) -> list[str]:
+def _labels(loaded: Sequence[LoadedGenerator]) -> list[str]:
     return [f"ckpt{i}_{lg.model}_{lg.target}" for i, lg in enumerate(loaded)]
 
 
@@ -182,7 +182,7 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
     out = Path(out)
     cache_dir = Path(cache_dir) if cache_dir is not None else out / "cache"
     loaded = [load_generator(p) for p in ckpts]
-    labels = _labels(ckpts, loaded)
+    labels = _labels(loaded)
     dp = discard_probability if discard_probability is not None else loaded[0].discard_probability
     kinds = sorted({lg.target for lg in loaded} | ({"normals"} if include_reference else set()))
     imp = {"discard_probability": float(dp)}
@@ -253,13 +253,18 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
                         "e2e_ms": 1e3 * x.time_render(frames[0].positions, cams[0], R,
                                                       repeats=latency_repeats, warmup=1)}
         latency[name] = lat
+        if include_reference:  # the reference renderer in its own space's table, with its time
+            for space, method in (("normals", "raycast"), ("shaded", "raycast_shaded"),
+                                  ("raytrace", "raytrace")):
+                if space in spaces:
+                    spaces[space][1][method] = spaces[space][0]
         for space, (target, methods) in spaces.items():
             series = {}
             for method, images in methods.items():
                 sc = score_sequence(images, target, with_flip)
                 series[method] = {k: v for k, v in sc.items() if k != "flicker"}
                 kind = ("checkpoint" if method in labels else
-                        "reference" if method.startswith("raycast") else "baseline")
+                        "reference" if method.startswith(("raycast", "raytrace")) else "baseline")
                 lat_m = lat.get(method, {})
                 rows.append({"testset": name, "space": space, "method": method, "kind": kind,
                              **summarize(sc), "net_ms": lat_m.get("net_ms", ""),

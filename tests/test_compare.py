@@ -14,7 +14,6 @@ from omegaconf import OmegaConf
 
 from fluidgan.compare import main_from_config, score_sequence, summarize
 from fluidgan.data.testsets import make_testset
-from fluidgan.realtime import RealtimeRenderer
 from test_compare_fixtures import make_tiny_checkpoint
 from test_data_fakes import FakeRenderers, FakeScene
 
@@ -45,15 +44,22 @@ def test_full_report_written(report):
         assert (out / name).is_file(), name
     with open(out / "results.csv") as f:
         rows = list(csv.DictReader(f))
-    # per test set: normals and shaded spaces (impostor, screen_space, pix2pix), raytrace space
-    # (impostor, screen_space, raycast_shaded reference, cyclegan)
-    assert len(rows) == 2 * (3 + 3 + 4)
+    # per test set: normals space (impostor, screen_space, pix2pix, raycast reference), shaded space
+    # (the same, shaded), raytrace space (impostor, screen_space, raycast_shaded, cyclegan, raytrace)
+    assert len(rows) == 2 * (4 + 4 + 5)
     assert {r["method"] for r in rows if r["space"] == "raytrace"} == \
-        {"impostor", "screen_space", "raycast_shaded", "ckpt1_cyclegan_raytrace"}
+        {"impostor", "screen_space", "raycast_shaded", "ckpt1_cyclegan_raytrace", "raytrace"}
     assert {r["method"] for r in rows if r["space"] == "shaded"} == \
-        {"impostor", "screen_space", "ckpt0_pix2pix_normals"}
+        {"impostor", "screen_space", "ckpt0_pix2pix_normals", "raycast_shaded"}
+    # the reference renderer scored against its own image: the identical-image values, and its time
     for r in rows:
-        assert 0 <= float(r["ssim"]) <= 1 and 0 <= float(r["flip"]) <= 1 and float(r["flicker"]) >= 0
+        if (r["space"], r["method"]) in {("normals", "raycast"), ("shaded", "raycast_shaded"),
+                                         ("raytrace", "raytrace")}:
+            assert r["kind"] == "reference" and float(r["psnr"]) == math.inf
+            assert float(r["flip"]) == 0.0 and float(r["flicker"]) == 0.0
+            assert float(r["ssim"]) == pytest.approx(1.0, abs=1e-6) and float(r["e2e_ms"]) > 0
+    for r in rows:
+        assert 0 <= float(r["ssim"]) <= 1 + 1e-6 and 0 <= float(r["flip"]) <= 1 and float(r["flicker"]) >= 0
         if r["kind"] == "checkpoint":
             assert float(r["net_ms"]) > 0 and float(r["e2e_ms"]) > 0
     js = json.loads((out / "results.json").read_text())
