@@ -54,8 +54,13 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True, type=pathlib.Path)
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--smoke", action="store_true", help="tiny sizes (CPU check)")
+    ap.add_argument("--particles", default="", help="comma-separated subset of the block sizes, "
+                    "e.g. 29791 (default: all of the size set)")
     args = ap.parse_args(argv)
-    cfg = SIZES["smoke" if args.smoke else "full"]
+    cfg = dict(SIZES["smoke" if args.smoke else "full"])
+    if args.particles:
+        keep = {int(x) for x in args.particles.split(",")}
+        cfg["scenes"] = [sc for sc in cfg["scenes"] if sc[1] in keep]
     args.out.mkdir(parents=True, exist_ok=True)
     wp.init()
     if args.device.startswith("cuda") and wp.get_cuda_device_count() == 0:

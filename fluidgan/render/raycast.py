@@ -16,7 +16,7 @@ from fluidgan.render.polyroot import NO_ROOT, bernstein_may_have_root, first_roo
 METHODS = ("exact", "march")
 DEFAULT_STEP = 0.05  # march step in units of R
 DEFAULT_WINDOW = 2.0  # exact method: ray window per candidate gather, in units of R
-DEFAULT_MAX_CANDIDATES = 128  # exact method: particle intervals held per ray window
+DEFAULT_MAX_CANDIDATES = 256  # exact method: particle intervals held per ray window (R <~ 3.9 h)
 
 
 class CandidateOverflowError(RuntimeError):
