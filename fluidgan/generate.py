@@ -4,6 +4,7 @@
 
     python -m fluidgan.generate scene=dam_break target=normals num_sequences=20 frames_per_sequence=50
     python -m fluidgan.generate -m scene=dam_break target=raytrace shard=0,1,2,3 num_shards=4
+    python -m fluidgan.generate testsets=[consecutive,zoom] testset_frames=60   # + held-out sets
 
 Sample (sequence s, frame f, camera c) has sequence seed `seed + first_sequence + s`; its camera and
 impostor seeds come from (sequence seed, f, c) only, so shards, workers and reruns agree. Shard i of n
@@ -232,6 +233,15 @@ def run(cfg) -> dict[str, int]:
                        progress=bool(cfg.get("progress", True)), verify=bool(cfg.get("verify", True)))
     print(f"cache {cache.path}: shard {cfg['shard']}/{cfg['num_shards']} samples {len(mine)} "
           f"written {stats['written']} repaired {stats['repaired']} skipped {stats['skipped']}")
+    if cfg.get("testsets") and int(cfg["shard"]) == 0:  # held-out sets: shard 0 writes them
+        from fluidgan.data.testsets import make_testset
+
+        for name in cfg["testsets"]:
+            pairs = make_testset(name, cfg["scene"], int(cfg["testset_frames"]), cfg["resolution"],
+                                 cfg["target"], input=cfg.get("input"), renderers=renderers,
+                                 device=cfg["device"], cache_dir=cfg["cache_dir"])
+            print(f"test set {name}: {len(pairs)} pairs cached")
+            stats[f"testset_{name}"] = len(pairs)
     return stats
 
 

@@ -135,3 +135,20 @@ def test_kill_between_rename_and_log_line_and_stale_temporaries_are_handled(tmp_
     c = _open(cfg)
     assert c.verify() == {} and set(_logged_keys(c).values()) == {1}
     assert not list((c.path / "samples").glob("*.tmp"))
+
+
+def test_generate_also_caches_the_held_out_sets(tmp_path):
+    from fluidgan.data.testsets import make_testset
+    from test_data_fakes import FakeRenderers, FakeScene
+
+    stats = run(_cfg(tmp_path, "num_sequences=1", "testsets=[consecutive,zoom]", "testset_frames=3"))
+    assert stats["testset_consecutive"] == stats["testset_zoom"] == 3
+    scene = {"_target_": "test_data_fakes.FakeScene", "num_particles": 80, "num_frames": 3}
+
+    class NoRender:
+        def __getattr__(self, name):
+            raise AssertionError("a cached test set must not be rendered again")
+
+    again = make_testset("zoom", scene, 3, 32, renderers=NoRender(), cache_dir=tmp_path)
+    fresh = make_testset("zoom", FakeScene(80, 3), 3, 32, renderers=FakeRenderers())
+    assert all(a.input.tobytes() == b.input.tobytes() for a, b in zip(again, fresh))
