@@ -148,6 +148,10 @@ def main() -> None:
         except Exception as e:  # the training stack is another issue's; report, do not hide the data rows
             print(f"train-step comparison failed: {type(e).__name__}: {e}", flush=True)
         pscene = dict(scene, spacing=max(scene["spacing"], 0.04))  # CPU side of parity stays small
+        if not args.smoke and time.perf_counter() - start < args.budget_s:
+            # CPU on-the-fly generation across DataLoader workers (each owns whole sequences)
+            rows += bench_device(pscene, PairSettings.from_config("normals", 128), "cpu", 4, 4, 1, [0, 4],
+                                 Path(tmp) / "cpu_workers", batch_size=4)
         for target in ("normals", "raytrace"):
             parities.append(parity(pscene, PairSettings.from_config(target, par_res), device))
     write_outputs(rows, out, " ".join(sys.argv), f"dam_break spacing {scene['spacing']} on {device}")
