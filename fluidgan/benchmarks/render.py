@@ -193,11 +193,16 @@ def measure_scene(device: str, kind: str, particles: int, width: int, height: in
              f"raycast exact (no secondary rays, no environment) vs raytrace depth {dmax}")
     skip_row("refraction_off_vs_on", trace(refraction=False), trace(),
              f"raytrace depth {dmax}, refraction=False vs True")
-    # a mesh that no ray hits (far below the view): same image, but mesh queries run
-    lo = np.array([-50.0, -40.0, -50.0])
-    sm_far = SceneMeshes([_box_mesh(lo, lo + np.array([100.0, 0.01, 100.0]))], device)
+    # a small dense mesh far off to the side: (almost) no ray hits it, but every ray queries it
+    import trimesh
+
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
+    ball.apply_translation((25.0, 20.0, -30.0))
+    sm_far = SceneMeshes([ball], device)
     skip_row("no_meshes_vs_unhit_mesh", trace(), trace(meshes=sm_far),
-             "raytrace without meshes vs with a mesh no ray hits (same image, mesh queries run)")
+             "raytrace without meshes vs with a 1280-face mesh far off the view (mesh queries run)")
+    diff = trace(meshes=sm_far)().display - trace()().display
+    rows[-1]["image_rmse"] = float(np.sqrt(np.mean(diff**2)))  # ~0: the images agree
     floor = _box_mesh(np.array([-3.0, float(bounds[0][1]) - 0.02, -3.0]),
                       np.array([4.0, float(bounds[0][1]) - 0.01, 4.0]))
     skip_row("no_meshes_vs_floor", trace(), trace(meshes=SceneMeshes([floor], device)),

@@ -105,8 +105,10 @@ def write_readme(path: Path, rows: list[dict], devices, cfg) -> None:
                 line += " No march step tried matches it (misses or depth error above 1e-3 R)."
             concl.append(line)
     for r in skip:
-        concl.append(f"- skip {r['setting']} ({r['device']}, {r['scene']}): "
-                     f"{_f(r['saving_pct']):.0f}% of {_f(r['baseline_ms']):.3g} ms saved")
+        sv = _f(r["saving_pct"])
+        concl.append(f"- skip {r['setting']} ({r['device']}, {r['scene']}): {sv:.0f}% of "
+                     f"{_f(r['baseline_ms']):.3g} ms saved"
+                     + (" (small: within the timing noise of this machine)" if abs(sv) < 10 else ""))
     text = f"""# Render benchmark: time per image against error
 
 Command: `{cfg.command}`
