@@ -1,12 +1,12 @@
 # Boundary particles (Akinci et al. 2012): deterministic samples on the domain walls and on mesh
-# triangles, and the planar-wall calibration of the boundary density and pressure weights.
+# triangles (optionally set back along the inward normal), and the planar-wall offset calibration.
 from __future__ import annotations
 
 import math
 
 import numpy as np
 
-from .kernels import kernel_grad_np, kernel_w_np
+from .kernels import kernel_w_np
 
 
 def sample_box_walls(lo, hi, step: float) -> np.ndarray:
@@ -63,27 +63,30 @@ def fluid_lattice_mass(spacing: float, rest_density: float, kind: str) -> float:
     return rest_density / float(kernel_w_np(np.linalg.norm(p, axis=1), 2 * spacing, kind).sum())
 
 
-def wall_calibration(spacing: float, sampling: float, kind: str) -> tuple[float, float]:
-    """(kappa_density, kappa_force) for psi = kappa * rho0 * V_b, V_b = 1 / sum_k W_bk.
+def wall_offset(sampling: float, kind: str) -> float:
+    """Distance (in units of spacing) by which the boundary-particle layer sits behind a wall.
 
-    Reference: a fluid lattice filling the half space z > 0 with its first layer at spacing/2 above a
-    planar wall sampled at pitch sampling*spacing. kappa_density makes that first layer's density
-    exactly rho0 (no compression at rest); kappa_force makes the wall's pressure force on it equal to
-    the force of the missing mirrored fluid half space, -sum_j m (2 p_i / rho_i^2) grad W."""
-    dx, support = 1.0, 2.0
-    g = np.arange(-4, 5) * dx
+    With psi = rho0 V_b, V_b = 1 / sum_k W_bk (Akinci et al. 2012) a planar wall holds a fluid lattice
+    at rest density when its first layer is d* spacings away (d* ~ 1.1 for support 2 spacing). The
+    fluid's first layer sits spacing/2 from the geometric wall, so the boundary particles go
+    d* - 1/2 spacings behind it: the fluid then starts at rho0 and fills the container exactly."""
+    support = 2.0
+    g = np.arange(-4, 5, dtype=np.float64)
     lat = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
     mass = 1.0 / kernel_w_np(np.linalg.norm(lat, axis=1), support, kind).sum()
-    step = sampling * dx
-    nb = int(math.ceil(2 * support / step))
-    gb = np.arange(-nb, nb + 1) * step
+    nb = int(math.ceil(2 * support / sampling))
+    gb = np.arange(-nb, nb + 1) * sampling
     wall = np.stack(np.meshgrid(gb, gb, [0.0], indexing="ij"), -1).reshape(-1, 3)
     vb = 1.0 / kernel_w_np(np.linalg.norm(wall, axis=1), support, kind).sum()
-    x = np.array([0.0, 0.0, 0.5 * dx])
-    fluid = lat + [0.0, 0.0, 0.5 * dx]
-    inside, missing = fluid[fluid[:, 2] > 0], fluid[fluid[:, 2] < 0]
-    rho_fluid = mass * kernel_w_np(np.linalg.norm(inside - x, axis=1), support, kind).sum()
-    rho_wall = vb * kernel_w_np(np.linalg.norm(wall - x, axis=1), support, kind).sum()
-    f_missing = 2.0 * mass * kernel_grad_np(x - missing, support, kind).sum(0)[2]
-    f_wall = vb * kernel_grad_np(x - wall, support, kind).sum(0)[2]
-    return float((1.0 - rho_fluid) / rho_wall), float(f_missing / f_wall)
+
+    def first_layer_density(d: float) -> float:  # fluid layers at d, d+1, ... above the wall, rho0 = 1
+        x = np.array([0.0, 0.0, d])
+        fluid = lat + [0.0, 0.0, d + 4.0]
+        rho_f = mass * kernel_w_np(np.linalg.norm(fluid - x, axis=1), support, kind).sum()
+        return rho_f + vb * kernel_w_np(np.linalg.norm(wall - x, axis=1), support, kind).sum()
+
+    lo, hi = 0.3, 2.0  # density decreases with d; bisection for first_layer_density(d) = 1
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if first_layer_density(mid) > 1.0 else (lo, mid)
+    return 0.5 * (lo + hi) - 0.5

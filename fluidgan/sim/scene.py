@@ -141,7 +141,7 @@ class Scene:
                 raise SceneError(f"Scene.fluids[{k}] ({type(f).__name__} {flo.tolist()}..{fhi.tolist()}) lies outside "
                                  f"the domain {self.domain}; move it inside or enlarge the domain")
 
-    def fluid_particles(self, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    def fluid_particles(self) -> tuple[np.ndarray, np.ndarray]:
         """Initial fluid particles on the domain-aligned lattice x = lo + spacing*(k + 1/2), so the
         first layer sits spacing/2 from each wall. Returns positions, velocities (N,3) float64."""
         self.validate()
@@ -167,9 +167,6 @@ class Scene:
         lin = (keys[:, 0] * (n_cells[1] + 1) + keys[:, 1]) * (n_cells[2] + 1) + keys[:, 2]
         _, first = np.unique(lin, return_index=True)  # sorted by lattice index; first fluid wins
         pos, vel = lo + dx * (keys[first] + 0.5), vels[first].copy()
-        if self.settings.jitter > 0:
-            rng = np.random.default_rng(seed)
-            pos = pos + rng.uniform(-1, 1, pos.shape) * self.settings.jitter * dx
         return pos, vel
 
     def fall_height(self, positions: np.ndarray) -> float:
@@ -180,3 +177,55 @@ class Scene:
         lo, hi = (np.asarray(b) for b in self.domain)
         floor = np.where(down < 0, lo, hi)
         return float(np.max((positions - floor) @ -down))
+
+
+def hydrostatic_positions(pos: np.ndarray, domain_lo: np.ndarray, spacing: float, rest_density: float,
+                          gravity: np.ndarray, tait_b: float, gamma: float) -> tuple[np.ndarray, list]:
+    """Compress floor-supported lattice columns to hydrostatic equilibrium (gravity along -y only).
+
+    A lattice column (same x, z) whose particles stack contiguously from the floor layer up gets layer
+    k the thickness spacing * rho0 / rho_k with rho_k = rho0 (1 + rho0 |g| depth_k / B)^(1/gamma), the
+    Tait density at its depth below the column top. Other particles (drops, fluid on meshes) keep
+    their lattice positions. Returns new positions (N,3) float64 and the columns as a list of
+    (particle indices bottom-up, layer thicknesses) for `relax_columns`."""
+    g = np.asarray(gravity, np.float64)
+    columns: list = []
+    if not (g[1] < 0 and g[0] == 0 and g[2] == 0):
+        return pos, columns
+    dx = spacing
+    idx = np.round((pos - domain_lo) / dx - 0.5).astype(np.int64)
+    out = pos.copy()
+    order = np.lexsort((idx[:, 1], idx[:, 2], idx[:, 0]))  # by column (x, z), then height
+    cols = idx[order][:, [0, 2]]
+    starts = np.flatnonzero(np.r_[True, np.any(np.diff(cols, axis=0) != 0, axis=1)])
+    ends = np.r_[starts[1:], len(order)]
+    for a, b in zip(starts, ends):
+        members = order[a:b]
+        layers = idx[members, 1]
+        run = int(np.argmax(np.diff(np.r_[layers, -10]) != 1)) + 1  # contiguous run from the bottom
+        if layers[0] != 0:
+            continue
+        depth = (run - np.arange(run) - 0.5) * dx  # centre depth below the column top (m)
+        rho = rest_density * (1.0 + rest_density * (-g[1]) * depth / tait_b) ** (1.0 / gamma)
+        thick = dx * rest_density / rho
+        out[members[:run], 1] = domain_lo[1] + np.cumsum(thick) - 0.5 * thick
+        columns.append((members[:run], thick))
+    return out, columns
+
+
+def relax_columns(pos: np.ndarray, columns: list, rho_sph: np.ndarray, domain_lo: np.ndarray, rest_density: float,
+                  gravity_y: float, tait_b: float, gamma: float, keep_top: int = 2) -> np.ndarray:
+    """One fixed-point pass towards SPH hydrostatic equilibrium: each column layer's thickness is scaled
+    by rho_sph / rho_target so the summation density (walls included) meets the Tait density at its
+    depth; the `keep_top` free-surface layers (under-dense by construction) are left as they are."""
+    out = pos.copy()
+    for members, thick in columns:
+        n = len(thick)
+        depth = np.cumsum(thick[::-1])[::-1] - 0.5 * thick
+        target = rest_density * (1.0 + rest_density * (-gravity_y) * depth / tait_b) ** (1.0 / gamma)
+        ratio = np.ones(n)
+        body = slice(0, max(0, n - keep_top))
+        ratio[body] = np.clip(rho_sph[members[body]] / target[body], 0.98, 1.02)
+        thick *= ratio
+        out[members, 1] = domain_lo[1] + np.cumsum(thick) - 0.5 * thick
+    return out

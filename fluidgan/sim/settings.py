@@ -19,7 +19,8 @@ class SolverSettings:
         halving stiffness halves the substeps and roughly quadruples the density error.
     cfl: Courant number lambda in dt <= cfl * h / (c + v_max) (h = spacing = support / 2).
     viscosity: Monaghan artificial-viscosity alpha (dimensionless, fluid-fluid and fluid-boundary).
-    xsph: XSPH velocity-smoothing epsilon (dimensionless, 0 disables).
+    xsph: XSPH viscosity epsilon (dimensionless, 0 disables): each substep v_i += eps sum_j
+        m/rho_ij (v_j - v_i) W_ij, which damps particle-scale rattling.
     gravity: (gx, gy, gz) m/s^2.
     kernel: "cubic" (cubic B-spline) or "wendland" (Wendland C2); support radius = 2 * spacing.
     max_speed: m/s; a fluid particle faster than this raises SimulationDiverged (None -> c).
@@ -27,6 +28,8 @@ class SolverSettings:
     boundary_sampling: boundary-particle spacing on walls and meshes as a fraction of spacing.
     mesh_margin: closed meshes and domain walls keep fluid particles at least this fraction of
         spacing away (geometric non-penetration backstop behind the pressure response).
+    hydrostatic_init: start floor-supported fluid columns compressed to hydrostatic equilibrium (gravity
+        along -y), so a resting column does not ring acoustically; False starts from the plain lattice.
     jitter: initial random displacement as a fraction of spacing (uses the seed; 0 = lattice).
     """
 
@@ -36,14 +39,15 @@ class SolverSettings:
     stiffness: float = 10.0
     cfl: float = 0.4
     viscosity: float = 0.05
-    xsph: float = 0.0
+    xsph: float = 0.02
     gravity: tuple[float, float, float] = (0.0, -9.81, 0.0)
     kernel: str = "cubic"
     max_speed: float | None = None
     min_dt: float | None = None
-    boundary_sampling: float = 0.5
+    boundary_sampling: float = 0.75
     mesh_margin: float = 0.25
     jitter: float = 0.0
+    hydrostatic_init: bool = True
 
     def __post_init__(self):
         positive = dict(rest_density=self.rest_density, gamma=self.gamma, stiffness=self.stiffness,

@@ -27,7 +27,8 @@ def frame_stats(solver: Solver, rho: np.ndarray, vel: np.ndarray) -> dict:
 def make_frame(solver: Solver, index: int) -> Frame:
     """Snapshot the solver state as a host Frame (explicit device -> numpy copies)."""
     solver._compute_density()
-    pos, vel, rho = solver.x.numpy(), solver.v.numpy(), solver.rho.numpy()
+    # .numpy() of a CPU warp array is a view of solver memory: copy so frames stay valid
+    pos, vel, rho = (np.array(a.numpy(), copy=True) for a in (solver.x, solver.v, solver.rho))
     scene, t = solver.scene, solver.time
     meshes = []
     for m in scene.meshes:
@@ -43,8 +44,8 @@ def simulate(scene: Scene, duration: float = 1.0, fps: float = 30.0, device: str
     """Simulate `scene` for `duration` s and yield Frames at t = k / fps, k = 0 .. floor(duration*fps)
     (frame 0 is the initial state). Frames hold numpy arrays (positions (N,3) float32 m, velocities
     (N,3) float32 m/s, densities (N,) float32 kg/m^3); `device` is a warp device ("cpu", "cuda:0").
-    The same seed on CPU gives bit-identical frames. Raises SceneError for bad input before the
-    first step and SimulationDiverged (naming step, time, particle, setting) for a blow-up."""
+    The same seed on CPU gives bit-identical frames. Raises SceneError for bad input at the call
+    (before the first step; the iterator is returned after setup) and, while iterating, SimulationDiverged (naming step, time, particle, setting) for a blow-up."""
     if not (np.isfinite(duration) and duration > 0):
         raise SceneError(f"duration must be a positive number of seconds, got {duration!r}")
     if not (np.isfinite(fps) and fps > 0):
@@ -52,7 +53,11 @@ def simulate(scene: Scene, duration: float = 1.0, fps: float = 30.0, device: str
     if not isinstance(scene, Scene):
         raise SceneError(f"simulate() needs a fluidgan.sim.Scene, got {type(scene).__name__}")
     num = int(np.floor(duration * fps + 1e-9))
-    solver = Solver(scene, device=device, seed=seed, duration=duration)
+    solver = Solver(scene, device=device, seed=seed, duration=duration)  # all scene checks happen here
+    return _frames(solver, num, fps, seed)
+
+
+def _frames(solver: Solver, num: int, fps: float, seed: int) -> Iterator[Frame]:
     frame = make_frame(solver, 0)
     frame.seed = seed
     yield frame

@@ -9,17 +9,24 @@ import warp as wp
 
 from . import sph
 from .animation import vertex_velocities
-from .boundary import fluid_lattice_mass, sample_box_walls, sample_mesh_surface, wall_calibration
+from .boundary import fluid_lattice_mass, sample_box_walls, sample_mesh_surface, wall_offset
 from .errors import SceneError, SimulationDiverged
 from .kernels import KERNEL_IDS
-from .scene import Scene
+from .scene import Scene, hydrostatic_positions, relax_columns
 
+HYDROSTATIC_PASSES = 6  # fixed-point passes of the initial column compression against SPH densities
 GRID_CAP = 256  # hash-grid cells per axis; beyond this cells alias (still correct, only slower)
 
 
 def _grid(extent: np.ndarray, cell: float, device) -> wp.HashGrid:
     dims = [int(min(GRID_CAP, max(1, math.ceil(e / cell) + 2))) for e in extent]
     return wp.HashGrid(*dims, device=device)
+
+
+def _face_index(faces: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """Index of the face whose vertex triple equals each row of ids (S,3)."""
+    lookup = {tuple(f): k for k, f in enumerate(np.asarray(faces).tolist())}
+    return np.array([lookup[tuple(r)] for r in np.asarray(ids).tolist()], np.int64)
 
 
 class Solver:
@@ -37,23 +44,28 @@ class Solver:
         self.kind = KERNEL_IDS[s.kernel]
         lo, hi = (np.asarray(b, np.float64) for b in scene.domain)
         self.lo, self.hi = lo, hi
-        pos, vel = scene.fluid_particles(seed)
+        pos, vel = scene.fluid_particles()
         self.mass = fluid_lattice_mass(dx, s.rest_density, s.kernel)
-        kd, kf = wall_calibration(dx, s.boundary_sampling, s.kernel)
-        self.psi_density, self.psi_force = kd * s.rest_density, kf * s.rest_density
+        self.psi_density = self.psi_force = s.rest_density  # psi_b = rho0 V_b (Akinci et al. 2012)
+        self.setback = wall_offset(s.boundary_sampling, s.kernel) * dx  # boundary layer behind the wall (m)
 
         # boundary particles: static walls first, then one block per mesh
         step = s.boundary_sampling * dx
-        walls = sample_box_walls(lo, hi, step)
+        walls = sample_box_walls(lo - self.setback, hi + self.setback, step)
         self.meshes = list(scene.meshes)
         self.mesh_samples, blocks, offset = [], [walls], len(walls)
         self.wp_meshes = []
         for m in self.meshes:
             ids, w = sample_mesh_surface(m.rest_vertices, m.faces, step)
             verts = m.vertices_at(0.0)
+            setback = self.setback if m.closed else 0.0
             self.mesh_samples.append((offset, wp.array(ids, dtype=wp.vec3i, device=device),
-                                      wp.array(w, dtype=wp.vec3, device=device), len(ids)))
-            blocks.append(np.einsum("sk,skd->sd", w.astype(np.float64), verts[ids]))
+                                      wp.array(w, dtype=wp.vec3, device=device), len(ids), setback))
+            tri = verts[m.faces]
+            normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+            face_of = _face_index(m.faces, ids)
+            blocks.append(np.einsum("sk,skd->sd", w.astype(np.float64), verts[ids]) - setback * normals[face_of])
             offset += len(ids)
             self.wp_meshes.append(wp.Mesh(points=wp.array(verts, dtype=wp.vec3, device=device),
                                           indices=wp.array(m.faces.ravel(), dtype=wp.int32, device=device),
@@ -75,6 +87,11 @@ class Solver:
         self.tait_b = s.rest_density * self.sound ** 2 / s.gamma
         self.max_speed = float(s.max_speed) if s.max_speed is not None else self.sound
         self.dt_nominal = s.cfl * self.h / self.sound
+        columns = []
+        if s.hydrostatic_init:
+            pos, columns = hydrostatic_positions(pos, lo, dx, s.rest_density, g, self.tait_b, s.gamma)
+        if s.jitter > 0:
+            pos = pos + np.random.default_rng(seed).uniform(-1, 1, pos.shape) * s.jitter * dx
         self.min_dt = float(s.min_dt) if s.min_dt is not None else 1e-3 * self.dt_nominal
 
         f32 = dict(device=device)
@@ -87,6 +104,7 @@ class Solver:
         self.xb = wp.array(xb.astype(np.float32), dtype=wp.vec3, **f32)
         self.vb = wp.zeros(self.nb, dtype=wp.vec3, **f32)
         self.vol = wp.zeros(self.nb, dtype=float, **f32)
+        self.pb = wp.zeros(self.nb, dtype=float, **f32)
         self.reduce = wp.zeros(4, dtype=float, **f32)
         extent = hi - lo + 4 * self.support
         self.fgrid = _grid(extent, self.support, device)
@@ -99,6 +117,10 @@ class Solver:
         self.time, self.substep = 0.0, 0
         self.v_max = float(np.max(np.linalg.norm(vel, axis=1))) if len(vel) else 0.0
         self.frame_dts: list[float] = []
+        for _ in range(HYDROSTATIC_PASSES if columns else 0):
+            self._compute_density()
+            pos = relax_columns(pos, columns, self.rho.numpy(), lo, s.rest_density, g[1], self.tait_b, s.gamma)
+            self.x.assign(pos.astype(np.float32))
         self._compute_density()
 
     # ---- setup helpers -------------------------------------------------------------------------
@@ -129,7 +151,7 @@ class Solver:
 
     def _pose_meshes(self, t: float, dt: float):
         """Move mesh vertices, boundary samples and warp meshes to time t (velocities over [t, t+dt])."""
-        for m, wm, (offset, ids, w, count) in zip(self.meshes, self.wp_meshes, self.mesh_samples):
+        for m, wm, (offset, ids, w, count, setback) in zip(self.meshes, self.wp_meshes, self.mesh_samples):
             if not m.moving:
                 continue
             verts = m.vertices_at(t)
@@ -137,7 +159,7 @@ class Solver:
             wm.points.assign(verts.astype(np.float32))
             wm.velocities.assign(vel.astype(np.float32))
             wm.refit()
-            wp.launch(sph.place_samples, dim=count, inputs=[wm.points, wm.velocities, ids, w, offset, self.xb, self.vb],
+            wp.launch(sph.place_samples, dim=count, inputs=[wm.points, wm.velocities, ids, w, setback, offset, self.xb, self.vb],
                       device=self.device)
         self._update_boundary_volumes()
 
@@ -157,11 +179,14 @@ class Solver:
         """One adaptive substep, never past t_end."""
         s, dev = self.settings, self.device
         self._compute_density()
+        gravity = wp.vec3(*map(float, s.gravity))
+        wp.launch(sph.boundary_pressure, dim=self.nb, inputs=[self.fgrid.id, self.x, self.rho, self.p, self.xb,
+                                                               self.support, self.kind, gravity, self.pb], device=dev)
         wp.launch(sph.reset_reduce, dim=1, inputs=[self.reduce, 1], device=dev)
         wp.launch(sph.accelerations, dim=self.n,
                   inputs=[self.fgrid.id, self.x, self.v, self.rho, self.p, self.bgrid.id, self.xb, self.vb, self.vol,
-                          self.nb, self.mass, self.psi_force, self.support, self.kind, s.viscosity, self.sound, s.xsph,
-                          wp.vec3(*map(float, s.gravity)), self.acc, self.dv, self.reduce], device=dev)
+                          self.pb, self.nb, self.mass, self.psi_force, s.rest_density, self.support, self.kind,
+                          s.viscosity, self.sound, s.xsph, gravity, self.acc, self.dv, self.reduce], device=dev)
         red = self.reduce.numpy()  # the one host sync per substep
         if self.substep > 0:
             if red[2] < sph.BIG:

@@ -45,15 +45,41 @@ def density_pressure(fgrid: wp.uint64, x: wp.array(dtype=wp.vec3), bgrid: wp.uin
 
 
 @wp.kernel
+def boundary_pressure(fgrid: wp.uint64, x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
+                      p: wp.array(dtype=float), xb: wp.array(dtype=wp.vec3), support: float, kind: int,
+                      gravity: wp.vec3, pb: wp.array(dtype=float)):
+    """Boundary pressure extrapolated from the fluid (Adami et al. 2012, eq. 27), clamped at 0:
+    p_b = (sum_f p_f W_bf + g . sum_f rho_f (x_b - x_f) W_bf) / sum_f W_bf; 0 without fluid neighbours.
+    It carries the hydrostatic gradient into the wall so wall-adjacent fluid is supported."""
+    b = wp.tid()
+    xi = xb[b]
+    sw = float(0.0)
+    sp = float(0.0)
+    j = int(0)
+    q = wp.hash_grid_query(fgrid, xi, support)
+    while wp.hash_grid_query_next(q, j):
+        d = xi - x[j]
+        w = kernel_w(wp.length(d), support, kind)
+        sw += w
+        sp += (p[j] + rho[j] * wp.dot(gravity, d)) * w
+    val = float(0.0)
+    if sw > 0.0:
+        val = wp.max(sp / sw, 0.0)
+    pb[b] = val
+
+
+@wp.kernel
 def accelerations(fgrid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                   rho: wp.array(dtype=float), p: wp.array(dtype=float),
                   bgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), vb: wp.array(dtype=wp.vec3),
-                  vol: wp.array(dtype=float), nb: int, mass: float, psi_force: float, support: float, kind: int,
-                  alpha: float, sound: float, xsph: float, gravity: wp.vec3,
+                  vol: wp.array(dtype=float), pb: wp.array(dtype=float), nb: int, mass: float, psi_force: float,
+                  rest_density: float, support: float, kind: int, alpha: float, sound: float, xsph: float, gravity: wp.vec3,
                   acc: wp.array(dtype=wp.vec3), dv_xsph: wp.array(dtype=wp.vec3), reduce: wp.array(dtype=float)):
-    """a_i = g - sum_j m (p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij) grad W_ij - sum_b psi_b (p_i/rho_i^2 + Pi_ib) grad W_ib
+    """a_i = g - sum_j m (p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij) grad W_ij
+              - sum_b psi_b (p_i/rho_i^2 + p_b/rho0^2 + Pi_ib) grad W_ib
     with Monaghan's artificial viscosity Pi (approaching pairs only; boundaries use their own velocity).
-    XSPH: dv_i = eps sum_j m/rho_ij (v_j - v_i) W_ij. reduce[1] <- max |a_i|."""
+    XSPH viscosity (Monaghan 1989; Schechter & Bridson 2012): dv_i = eps sum_j m/rho_ij (v_j - v_i) W_ij,
+    added to the velocity once per substep. reduce[1] <- max |a_i|."""
     i = wp.tid()
     xi = x[i]
     vi = v[i]
@@ -89,7 +115,8 @@ def accelerations(fgrid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtyp
                 visc = float(0.0)
                 if vd < 0.0:
                     visc = -(alpha * h * sound / rhoi) * vd / (r * r + eps_h2)
-                a -= psi_force * vol[j] * (pri + visc) * kernel_grad(d, r, support, kind)
+                prb = pb[j] / (rest_density * rest_density)
+                a -= psi_force * vol[j] * (pri + prb + visc) * kernel_grad(d, r, support, kind)
     acc[i] = a
     dv_xsph[i] = xsph * dv
     wp.atomic_max(reduce, 1, wp.length(a))
@@ -115,11 +142,11 @@ def finite3(a: wp.vec3) -> bool:
 def integrate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3),
               dv_xsph: wp.array(dtype=wp.vec3), dt: float, lo: wp.vec3, hi: wp.vec3, margin: float,
               max_speed: float, reduce: wp.array(dtype=float)):
-    """Symplectic Euler: v += dt a; x += dt (v + dv_xsph). Domain walls: stay >= margin inside and lose
+    """Symplectic Euler with XSPH velocity smoothing: v += dt a + dv_xsph; x += dt v. Domain walls: stay >= margin inside and lose
     the wall-ward velocity. reduce[0] <- max |v|; reduce[2]/[3] <- lowest non-finite / too-fast index."""
     i = wp.tid()
-    vn = v[i] + dt * acc[i]
-    xn = x[i] + dt * (vn + dv_xsph[i])
+    vn = v[i] + dt * acc[i] + dv_xsph[i]
+    xn = x[i] + dt * vn
     for k in range(3):
         if xn[k] < lo[k] + margin:
             xn[k] = lo[k] + margin
@@ -188,10 +215,16 @@ def mark_overlap(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), closed: int, clear
 
 @wp.kernel
 def place_samples(verts: wp.array(dtype=wp.vec3), vverts: wp.array(dtype=wp.vec3), ids: wp.array(dtype=wp.vec3i),
-                  weights: wp.array(dtype=wp.vec3), offset: int, xb: wp.array(dtype=wp.vec3), vb: wp.array(dtype=wp.vec3)):
-    """Boundary samples of an animated mesh: barycentric blend of the current vertices / velocities."""
+                  weights: wp.array(dtype=wp.vec3), setback: float, offset: int, xb: wp.array(dtype=wp.vec3),
+                  vb: wp.array(dtype=wp.vec3)):
+    """Boundary samples of an animated mesh: barycentric blend of the current vertices / velocities,
+    moved `setback` (m) along the inward face normal (outward = counter-clockwise winding)."""
     s = wp.tid()
     f = ids[s]
     w = weights[s]
-    xb[offset + s] = w[0] * verts[f[0]] + w[1] * verts[f[1]] + w[2] * verts[f[2]]
+    a = verts[f[0]]
+    b = verts[f[1]]
+    c = verts[f[2]]
+    n = wp.normalize(wp.cross(b - a, c - a))
+    xb[offset + s] = w[0] * a + w[1] * b + w[2] * c - setback * n
     vb[offset + s] = w[0] * vverts[f[0]] + w[1] * vverts[f[1]] + w[2] * vverts[f[2]]
