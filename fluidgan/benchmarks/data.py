@@ -155,7 +155,8 @@ def write_outputs(rows: list[dict], out: Path, command: str, sizes: str) -> None
         pass
     lines = [f"# Data loading throughput ({sizes})", "", f"Command: `{command}`", "",
              f"Machine: {platform.node()} {platform.processor() or platform.machine()}, "
-             f"{os.cpu_count()} CPU cores visible.", "",
+             f"{os.cpu_count()} CPU cores visible, load average {os.getloadavg()[0]:.1f} at the end "
+             "(a load above the core count makes the worker rows meaningless).", "",
              "| device | mode | workers | sha256 | per second | unit | note |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['device']} | {r['mode']} | {r['num_workers']} | {r['verify']} | "
