@@ -31,11 +31,11 @@ def _reference(gen, pos, cam, target, seed=0):
     return y[0].permute(1, 2, 0)
 
 
-@pytest.mark.parametrize("channels_last,tol", [(False, 1e-6), (True, 1e-5)])
+@pytest.mark.parametrize("channels_last,tol", [(False, 0.0), (True, 1e-5)])
 @pytest.mark.parametrize("target", ["raytrace", "normals"])
 @pytest.mark.parametrize("kind", ["resnet", "unet"])
 def test_matches_training_path_fp32(target, kind, channels_last, tol):
-    # NCHW runs the very same kernels as training (1e-6 is float32 round-off headroom); NHWC picks
+    # NCHW runs the very same kernels as training: bit-identical; NHWC picks
     # other convolution kernels whose float32 sums round differently, and the specular lobe
     # (exponent 200) of the shading amplifies that round-off a few times
     torch.manual_seed(0)
@@ -102,7 +102,7 @@ def test_from_checkpoint_equals_training_data_path(tmp_path, kind, target):
     assert rr.info.model == kind and rr.target == target
     assert rr.discard_probability == 0.4  # read from the run config in the checkpoint
     got = rr.render(pos, cam)
-    assert (got - ref[0].permute(1, 2, 0)).abs().max().item() <= 1e-6
+    assert torch.equal(got, ref[0].permute(1, 2, 0))  # bit-identical in fp32 NCHW
 
 
 @pytest.mark.gpu
