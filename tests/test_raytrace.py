@@ -183,3 +183,41 @@ def test_no_total_internal_reflection_in_a_sphere():
         hits = int(r.mask.sum())
         assert hits > 100
         assert r.rays_traced == cam.width * cam.height + 2 * depth * hits
+
+
+def test_total_internal_reflection_seen_from_inside_a_sphere():
+    """Camera inside a sphere of fluid (radius r = R/2), off centre: each ray leaves through the
+    surface at incidence theta; theory: TIR (no refracted ray) exactly where sin(theta) > 1/1.33.
+    Uniform environment, absorption sigma: a TIR pixel gets exp(-sigma (t1 + t2)) (the reflected
+    ray crosses the sphere again, t2, then reads the environment at the depth limit), any other
+    exp(-sigma t1) (F exp(-sigma t2) + 1 - F) with F the Fresnel reflectance."""
+    R, r = 1.0, 0.5
+    eye = np.array([0.44, 0.05, 0.0])  # |eye| = 0.89 r: incidence up to asin(0.89) > critical
+    cam = Camera.look_at(eye=eye, target=eye + np.array([0.0, 0.0, -1.0]), width=40, height=40,
+                         fov_y=100.0, near=1e-3, far=10.0)
+    sigma = 0.7
+    res = raytrace(np.zeros((1, 3), np.float32), cam, R, environment=_uniform_env(1.0),
+                   absorption=sigma, max_depth=1, min_throughput=0.0)
+    d = cam.ray_directions(np.float64).reshape(-1, 3)
+
+    def chord(o, d):  # distance to the sphere from a point inside it
+        b = (o * d).sum(-1)
+        return -b + np.sqrt(b * b - ((o * o).sum(-1) - r * r))
+
+    t1 = chord(eye, d)
+    x = eye + t1[:, None] * d
+    n = x / r
+    cos_t = (d * n).sum(-1)
+    tir = 1.0 - cos_t**2 > 1.0 / N**2
+    assert 50 < tir.sum() < len(d) - 50  # both regimes present
+    refl = d - 2 * cos_t[:, None] * n
+    t2 = chord(x, refl)
+    F = fresnel_dielectric(np.clip(cos_t, 0, 1), N, 1.0)
+    expect = np.exp(-sigma * t1) * (F * np.exp(-sigma * t2) + 1.0 - F)
+    near_critical = np.abs(np.sqrt(1.0 - cos_t**2) - 1.0 / N) < 2e-3
+    got = res.radiance.reshape(-1, 3)[:, 1]
+    np.testing.assert_allclose(got[~near_critical], expect[~near_critical], rtol=1e-4)
+    assert np.all(F[tir] == 1.0)
+    # rays: primary + reflected for every pixel, + refracted where no TIR
+    assert abs(res.rays_traced - (2 * len(d) + int((~tir).sum()))) <= int(near_critical.sum())
+    assert res.mask.all()

@@ -11,7 +11,7 @@ import warp as wp
 from fluidgan.render.camera import Camera
 from fluidgan.render.encoding import encode_normals_depth
 from fluidgan.render.environment import Environment, env_lookup
-from fluidgan.render.field import ParticleBvh
+from fluidgan.render.field import ParticleBvh, field_at
 from fluidgan.render.fresnel import fresnel_dielectric_wp, refract_dir
 from fluidgan.render.polyroot import NO_ROOT
 from fluidgan.render.raycast import (DEFAULT_MAX_CANDIDATES, DEFAULT_STEP, DEFAULT_WINDOW,
@@ -126,6 +126,9 @@ def trace_kernel(cap: int):
         flag = int(0)
         inv_r2 = 1.0 / (s.radius * s.radius)
         eps = 1.0e-3 * s.radius
+        if s.has_fluid == 1:  # a camera under the fluid surface: its rays start inside
+            if field_at(bvh, positions, eye + (near / dz) * d0, inv_r2) >= s.iso:
+                st_in[0] = 1
         depth[tid] = wp.inf
         normal[tid] = wp.vec3(0.0)
         hit[tid] = 0
@@ -282,7 +285,8 @@ def raytrace(positions, camera: Camera, support_radius: float, environment: Envi
     light inside the fluid is attenuated by exp(-absorption * distance) (absorption per metre,
     scalar or (r,g,b)). A path stops after `max_depth` fluid interactions (it then continues
     straight into the environment) or when its throughput drops below `min_throughput` (pruned).
-    Escaping rays read `environment` (default Environment.default(), built once). `meshes` (MeshInstance or
+    A camera whose near-plane point lies inside the fluid starts its rays inside (absorbed until
+    they leave; `mask`/`depth`/`normal` then describe that exit surface). Escaping rays read `environment` (default Environment.default(), built once). `meshes` (MeshInstance or
     trimesh, world space) are opaque Lambert surfaces lit by `light_direction`/`light_color` plus
     `ambient` x environment in the normal direction; without meshes no mesh query runs.
     refraction=False makes the fluid opaque: Fresnel reflection over a diffuse `fluid_color`.
