@@ -5,7 +5,8 @@
 
 Writes experiments/render_<tag>/results.csv (one row per measurement), results.png and README.md.
 Rows: task "raycast" (method exact / march step, with and without (setting no_refine) bisection of
-the bracketing step; errors against a float64 exact reference caster on sampled pixels), "raytrace" (max depth 1..4 and march steps; display-sRGB RMSE against the
+the bracketing step; errors against a float64 exact reference caster on sampled pixels),
+"raytrace" (max depth 1..4 and march steps; display-sRGB RMSE against the
 tightest setting: exact, depth 8, pruning below 1e-4), "skip" (ms with and without each skip).
 """
 from __future__ import annotations
@@ -187,7 +188,8 @@ def measure_scene(device: str, kind: str, particles: int, width: int, height: in
         ms, baseline = time_pair(fn, base_fn, device, reps)
         rows.append(_row(**base, task="skip", setting=setting, ms_per_image=ms, baseline_ms=baseline,
                          saving_pct=100.0 * (1.0 - ms / baseline), note=note))
-        log(f"  skip {setting:30s} {ms:9.2f} ms vs {baseline:9.2f} ms ({100 * (1 - ms / baseline):5.1f}% saved)")
+        log(f"  skip {setting:30s} {ms:9.2f} ms vs {baseline:9.2f} ms "
+            f"({100 * (1 - ms / baseline):5.1f}% saved)")
 
     skip_row("normals_target_vs_raytrace", lambda: raycast(None, cam, R, particles=pb), trace(),
              f"raycast exact (no secondary rays, no environment) vs raytrace depth {dmax}")

@@ -15,6 +15,17 @@ def _f(v):
         return float("nan")
 
 
+CAST_COLS = ["device", "scene", "method", "step", "setting", "ms_per_image", "depth_err_median_R",
+             "depth_err_p99_R", "normal_err_median_deg", "normal_err_p99_deg", "missed_pct",
+             "spurious_pct", "image_rmse"]
+TRACE_COLS = ["device", "scene", "method", "step", "max_depth", "ms_per_image", "image_rmse",
+              "rays_per_pixel"]
+
+
+def _miss(r) -> float:
+    return _f(r["missed_pct"]) + _f(r["spurious_pct"])
+
+
 def plot(rows: list[dict], path: Path) -> None:
     """Three panels against ms/image: ray cast missed+spurious %, ray cast p99 depth error (R) and
     ray trace display RMSE."""
@@ -90,7 +101,7 @@ def write_readme(path: Path, rows: list[dict], devices, cfg) -> None:
             c = [r for r in cast if r["device"] == dev and r["scene"] == scene]
             ex = next(r for r in c if r["method"] == "exact")
             good = [r for r in c if r["method"] == "march" and r["setting"] == ""
-                    and _f(r["missed_pct"]) + _f(r["spurious_pct"]) <= _f(ex["missed_pct"]) + _f(ex["spurious_pct"]) + 0.1
+                    and _miss(r) <= _miss(ex) + 0.1
                     and _f(r["depth_err_p99_R"]) <= 1e-3]
             line = (f"- {dev}, {scene}: exact {_f(ex['ms_per_image']):.3g} ms/image, median depth error "
                     f"{_f(ex['depth_err_median_R']):.2g} R, p99 normal error "
@@ -122,8 +133,8 @@ float64 reference on {cfg.reference_pixels} sampled covered pixels.
 
 Reference: ray cast errors are against a float64 exact caster (numpy: per ray, the degree-6
 polynomial of every segment between support-interval end points, numpy roots); ray trace display
-RMSE is against the exact method at depth 8 with pruning below a throughput of 1e-4. ms/image excludes the BVH build
-(rows `bvh_build`) and includes the host copies of the result. On "cpu" the time is the process's
+RMSE is against the exact method at depth 8 with pruning below a throughput of 1e-4. ms/image
+excludes the BVH build (rows `bvh_build`) and includes the host copies of the result. On "cpu" the time is the process's
 CPU time (warp runs CPU kernels on the calling thread; the machine is shared, so wall time is noisy);
 on CUDA it is wall time after a device synchronize. Skip rows time the setting and its
 baseline interleaved (a, b, a, b, ...) and report the fastest of the repeats of each, so that load
@@ -133,10 +144,10 @@ from other processes on the machine disturbs both alike.
 {chr(10).join(concl)}
 
 ## Ray cast
-{_table(cast, ['device', 'scene', 'method', 'step', 'setting', 'ms_per_image', 'depth_err_median_R', 'depth_err_p99_R', 'normal_err_median_deg', 'normal_err_p99_deg', 'missed_pct', 'spurious_pct', 'image_rmse'])}
+{_table(cast, CAST_COLS)}
 
 ## Ray trace
-{_table(trace, ['device', 'scene', 'method', 'step', 'max_depth', 'ms_per_image', 'image_rmse', 'rays_per_pixel'])}
+{_table(trace, TRACE_COLS)}
 
 ## Skips
 {_table(skip, ['device', 'scene', 'setting', 'ms_per_image', 'baseline_ms', 'saving_pct'])}

@@ -330,7 +330,8 @@ def raycast(positions, camera: Camera, support_radius: float, iso_level: float =
     window, max_candidates: the exact method gathers the particle intervals overlapping a ray window
     of `window` R at a time into a buffer of `max_candidates`; a window too dense is halved up to 6
     times, and if it still overflows, CandidateOverflowError names how many rays were affected.
-    particles: a prebuilt ParticleBvh (reuse across cameras); otherwise one is built on `device`.
+    particles: a prebuilt ParticleBvh (reuse across cameras); otherwise one is built on `device`
+    ("cpu" or "cuda:N", where the kernels run; a given `particles` brings its own device).
     Returns SurfaceImage (numpy, host): depth (H,W) float32 linear depth along -z (m, +inf on miss,
     hits limited to [near, far]), normal (H,W,3) camera-space unit normals, mask (H,W) bool.
     """

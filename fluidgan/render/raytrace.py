@@ -270,7 +270,7 @@ def _vec3_setting(name, value, nonneg=True):
 
 
 def raytrace(positions, camera: Camera, support_radius: float, environment: Environment | None = None,
-             iso_level: float = 0.5, ior: float = 1.33, absorption=(0.45, 0.09, 0.06),
+             iso_level: float = 0.5, ior: float = 1.33, absorption=(0.35, 0.06, 0.01),
              max_depth: int = 4, min_throughput: float = 1e-3, meshes=(), refraction: bool = True,
              device: str = "cpu", method: str = "exact", step: float | None = None,
              window: float = DEFAULT_WINDOW, max_candidates: int = DEFAULT_MAX_CANDIDATES,
@@ -283,15 +283,19 @@ def raytrace(positions, camera: Camera, support_radius: float, environment: Envi
     At each fluid hit the ray splits into reflection and refraction weighted by the exact dielectric
     Fresnel reflectance (index `ior` inside, 1 outside; total internal reflection gives R = 1);
     light inside the fluid is attenuated by exp(-absorption * distance) (absorption per metre,
-    scalar or (r,g,b)). A path stops after `max_depth` fluid interactions (it then continues
-    straight into the environment) or when its throughput drops below `min_throughput` (pruned).
+    scalar or (r,g,b); the default is roughly pure water at 650/550/450 nm). A path stops after
+    `max_depth` fluid interactions (it then continues straight into the environment) or when its
+    throughput drops below `min_throughput` (pruned).
     A camera whose near-plane point lies inside the fluid starts its rays inside (absorbed until
-    they leave; `mask`/`depth`/`normal` then describe that exit surface). Escaping rays read `environment` (default Environment.default(), built once). `meshes` (MeshInstance or
+    they leave; `mask`/`depth`/`normal` then describe that exit surface). Escaping rays read
+    `environment` (default Environment.default(), built once). `meshes` (MeshInstance or
     trimesh, world space) are opaque Lambert surfaces lit by `light_direction`/`light_color` plus
     `ambient` x environment in the normal direction; without meshes no mesh query runs.
     refraction=False makes the fluid opaque: Fresnel reflection over a diffuse `fluid_color`.
     method/step/window/max_candidates: the fluid intersection, as in `raycast`.
-    Returns RaytraceResult with host numpy fields; `display` is tone-mapped with ACES + sRGB.
+    device: warp device ("cpu" or "cuda:N") the kernels run on (ignored when `particles` is given:
+    its device is used). Returns RaytraceResult with host numpy fields; `display` is tone-mapped
+    with ACES + sRGB (`exposure` scales the radiance first).
     """
     check_settings(iso_level, method, step, window, max_candidates)
     if not (isinstance(max_depth, (int, np.integer)) and 0 <= max_depth <= MAX_DEPTH_LIMIT):
