@@ -158,6 +158,8 @@ def test_bad_settings_raise_and_overflow_is_loud():
     dense = np.random.default_rng(0).uniform(-0.01, 0.01, (30, 3)).astype(np.float32)
     with pytest.raises(CandidateOverflowError, match="max_candidates=4"):
         raycast(dense, cam, 0.1, max_candidates=4)
+    with pytest.raises(FloatingPointError, match="float32 resolution"):  # never spins
+        raycast(p, cam, 0.1, window=1e-9)
 
 
 def test_render_bench_rows_on_a_tiny_scene():

@@ -102,7 +102,9 @@ def first_hit_exact(bvh: wp.uint64, positions: wp.array(dtype=wp.vec3), o: wp.ve
                     window: float, c_tc: wp.array(dtype=float), c_rr: wp.array(dtype=float),
                     c_in: wp.array(dtype=float), c_out: wp.array(dtype=float), cap: int):
     """First t in [t_min, t_max) where F(o + t d) - T changes sign (entering the fluid when
-    inside == 0, leaving it when inside == 1). Returns (t or NO_ROOT, overflow flag)."""
+    inside == 0, leaving it when inside == 1). Returns (t or NO_ROOT, flag): flag 1 = more than
+    `cap` candidates in a window even after halving it, 2 = window below the float32 resolution
+    of t (so the walk cannot advance)."""
     inv_r = 1.0 / radius
     t_lo = t_min
     if inside == 0:
@@ -111,6 +113,8 @@ def first_hit_exact(bvh: wp.uint64, positions: wp.array(dtype=wp.vec3), o: wp.ve
     while t_lo < t_max:
         w_len = window * radius
         t_hi = wp.min(t_lo + w_len, t_max)
+        if t_hi <= t_lo:  # R below the float32 resolution of t here: report, never spin
+            return float(NO_ROOT), 2
         n = gather_window(bvh, positions, o, d, t_lo, t_hi, radius, c_tc, c_rr, c_in, c_out, cap)
         halvings = int(0)
         while n > cap and halvings < 6:  # too dense: shorter window
@@ -192,6 +196,8 @@ def first_hit_march(bvh: wp.uint64, positions: wp.array(dtype=wp.vec3), o: wp.ve
     dt = step * radius
     while t < t_max:
         t1 = wp.min(t + dt, t_max)
+        if t1 <= t:  # step below the float32 resolution of t
+            return float(NO_ROOT)
         f1 = field_at(bvh, positions, o + t1 * d, inv_r2)
         g1 = f1 - iso
         if (g1 < 0.0) != (g < 0.0):
@@ -307,6 +313,22 @@ def check_settings(iso_level, method, step, window, max_candidates):
         raise ValueError(f"max_candidates must be an int in [1, 4096], got {max_candidates!r}")
 
 
+def check_flags(flags: np.ndarray, max_candidates: int, window: float, radius: float,
+                camera: Camera) -> None:
+    """Raise for rays the exact method could not finish (flags from first_hit_exact)."""
+    n_over, n_res = int((flags == 1).sum()), int((flags == 2).sum())
+    if n_over:
+        raise CandidateOverflowError(
+            f"{n_over} of {flags.size} pixels had a ray meeting more than max_candidates="
+            f"{max_candidates} particle intervals in a window of {window / 64:.4g} R (after 6 "
+            f"halvings); raise max_candidates or use method='march'")
+    if n_res:
+        raise FloatingPointError(
+            f"{n_res} of {flags.size} pixels: the ray window ({window:g} x R = {window * radius:g} m)"
+            f" is below the float32 resolution of ray distances up to far={camera.far:g} m; use a "
+            f"larger window, a closer camera or a larger scale")
+
+
 @functools.lru_cache(maxsize=8)
 def camera_arrays(camera: Camera, device: str):
     """(primary ray directions wp.array(vec3) of H*W, eye vec3, basis mat33) for kernels; cached
@@ -351,12 +373,7 @@ def raycast(positions, camera: Camera, support_radius: float, iso_level: float =
             wp.launch(exact_kernel(int(max_candidates)), dim=H * W,
                       inputs=common + [float(window)], outputs=[depth, normal, hit, overflow],
                       device=device)
-            n_over = int(overflow.numpy().sum())
-            if n_over:
-                raise CandidateOverflowError(
-                    f"{n_over} of {H * W} rays met more than max_candidates={max_candidates} particle "
-                    f"intervals in a window of {window / 64:.4g} R (after 6 halvings); raise "
-                    f"max_candidates or use method='march'")
+            check_flags(overflow.numpy(), max_candidates, window, pb.support_radius, camera)
         else:
             wp.launch(raycast_march, dim=H * W,
                       inputs=common + [float(step or DEFAULT_STEP), int(refine_iterations)],

@@ -15,7 +15,7 @@ from fluidgan.render.field import ParticleBvh, field_at
 from fluidgan.render.fresnel import fresnel_dielectric_wp, refract_dir
 from fluidgan.render.polyroot import NO_ROOT
 from fluidgan.render.raycast import (DEFAULT_MAX_CANDIDATES, DEFAULT_STEP, DEFAULT_WINDOW,
-                                     CandidateOverflowError, camera_arrays, check_settings,
+                                     camera_arrays, check_flags, check_settings,
                                      first_hit_exact, first_hit_march, surface_normal)
 from fluidgan.render.tonemap import tonemap
 
@@ -343,10 +343,7 @@ def raytrace(positions, camera: Camera, support_radius: float, environment: Envi
               inputs=[pb.id, pb.positions, dirs, eye, basis, camera.near, camera.far,
                       env.to_warp(device), sm.face_color, s],
               outputs=list(out.values()), device=device)
-    n_over = int(out["overflow"].numpy().sum())
-    if n_over:
-        raise CandidateOverflowError(f"{n_over} of {n} pixels had a ray with more than "
-                                     f"max_candidates={max_candidates} particle intervals per window")
+    check_flags(out["overflow"].numpy(), max_candidates, window, pb.support_radius, camera)
     radiance = out["radiance"].numpy().reshape(H, W, 3).astype(np.float32)
     if not np.all(np.isfinite(radiance)):
         raise FloatingPointError(f"ray tracer produced {int((~np.isfinite(radiance)).sum())} "
