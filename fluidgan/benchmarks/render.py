@@ -278,6 +278,9 @@ def run(cfg) -> Path:
                                   int(sizes.height), list(cfg.steps), list(cfg.depths),
                                   int(cfg.repeats), int(cfg.reference_pixels), int(cfg.seed))
             write_csv_atomic(out / "results.csv", rows)
-    plot(rows, out / "results.png")
+    try:
+        plot(rows, out / "results.png")
+    except ImportError as err:  # matplotlib is optional on GPU hosts; the CSV and README remain
+        print(f"[render bench] no plot: {err}")
     write_readme(out / "README.md", rows, devices, cfg)
     return out
