@@ -16,6 +16,7 @@ from fluidgan.render.polyroot import NO_ROOT, bernstein_may_have_root, first_roo
 METHODS = ("exact", "march")
 DEFAULT_STEP = 0.05  # march step in units of R
 DEFAULT_WINDOW = 2.0  # exact method: ray window per candidate gather, in units of R
+BLOCK = wp.constant(0.25)  # exact method: length (in R) of the blocks whose field bounds skip segments
 DEFAULT_MAX_CANDIDATES = 256  # exact method: particle intervals held per ray window (R <~ 3.9 h)
 
 
@@ -97,6 +98,25 @@ def polish_root(t: float, a: float, b: float, n: int, inv_r: float, iso: float,
 
 
 @wp.func
+def block_bounds(a: float, e: float, n: int, inv_r: float, c_tc: wp.array(dtype=float),
+                 c_rr: wp.array(dtype=float), c_in: wp.array(dtype=float),
+                 c_out: wp.array(dtype=float)):
+    """Upper and lower bounds of F on [a, e]: each kernel at its nearest point (upper), and at its
+    farthest point for kernels whose support covers all of [a, e] (lower; others count 0)."""
+    f_hi = float(0.0)
+    f_lo = float(0.0)
+    for k in range(n):
+        if c_in[k] < e and c_out[k] > a:
+            tn = wp.clamp(c_tc[k], wp.max(a, c_in[k]), wp.min(e, c_out[k]))
+            un = (tn - c_tc[k]) * inv_r
+            f_hi += wyvill_q_wp(c_rr[k] + un * un)
+            if c_in[k] <= a and c_out[k] >= e:
+                uf = wp.max(wp.abs(a - c_tc[k]), wp.abs(e - c_tc[k])) * inv_r
+                f_lo += wyvill_q_wp(c_rr[k] + uf * uf)
+    return f_hi, f_lo
+
+
+@wp.func
 def first_hit_exact(bvh: wp.uint64, positions: wp.array(dtype=wp.vec3), o: wp.vec3, d: wp.vec3,
                     t_min: float, t_max: float, inside: int, radius: float, iso: float,
                     window: float, c_tc: wp.array(dtype=float), c_rr: wp.array(dtype=float),
@@ -131,7 +151,16 @@ def first_hit_exact(bvh: wp.uint64, positions: wp.array(dtype=wp.vec3), o: wp.ve
             first = 0
             continue
         a = t_lo
+        block_end = t_lo
         while a < t_hi:
+            if first == 0 and a >= block_end:
+                # one O(n) bound test over a block of BLOCK R can skip the many segments inside
+                e = wp.min(a + BLOCK * radius, t_hi)
+                f_hi, f_lo = block_bounds(a, e, n, inv_r, c_tc, c_rr, c_in, c_out)
+                if (inside == 0 and f_hi < iso) or (inside == 1 and f_lo >= iso):
+                    a = e
+                    continue
+                block_end = e
             b = t_hi  # next interval end point after a
             for k in range(n):
                 if c_in[k] > a and c_in[k] < b:
