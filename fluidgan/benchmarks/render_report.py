@@ -115,6 +115,19 @@ def write_readme(path: Path, rows: list[dict], devices, cfg) -> None:
             else:
                 line += " No march step tried matches it (misses or depth error above 1e-3 R)."
             concl.append(line)
+    for dev in devices:
+        for scene in sorted({r["scene"] for r in trace if r["device"] == dev}):
+            t = [r for r in trace if r["device"] == dev and r["scene"] == scene]
+            ex = sorted((r for r in t if r["method"] == "exact"), key=lambda r: int(r["max_depth"]))
+            mh = [r for r in t if r["method"] == "march"]
+            line = (f"- {dev}, {scene} ray trace (exact): " + ", ".join(
+                f"depth {r['max_depth']} {_f(r['ms_per_image']):.3g} ms (RMSE {_f(r['image_rmse']):.3f})"
+                for r in ex) + ".")
+            if mh:
+                line += " March at the deepest setting: " + ", ".join(
+                    f"step {r['step']} {_f(r['ms_per_image']):.3g} ms (RMSE {_f(r['image_rmse']):.3f})"
+                    for r in mh) + "."
+            concl.append(line)
     for r in skip:
         sv = _f(r["saving_pct"])
         concl.append(f"- skip {r['setting']} ({r['device']}, {r['scene']}): {sv:.0f}% of "
