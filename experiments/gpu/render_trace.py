@@ -91,7 +91,7 @@ def main(argv=None) -> int:
         plot(rows, args.out / "results.png")
     except ImportError:
         pass
-    print(f"\n{'scene':>6} {'N':>7} {'task':>9} {'method':>6} {'step':>5} {'depth':>5} {'ms':>9} "
+    print(f"\n{'scene':>6} {'N':>7} {'task':>9} {'method':>6} {'setting':>26} {'step':>5} {'depth':>5} {'ms':>9} "
           f"{'depth_med_R':>11} {'normal_p99':>10} {'miss%':>6} {'rmse':>7} {'saved%':>6}")
     for r in rows:
         if r["task"] == "bvh_build":
@@ -100,7 +100,7 @@ def main(argv=None) -> int:
         def f(k, fmt):
             return format(float(r[k]), fmt) if r[k] != "" else ""
 
-        print(f"{r['scene']:>6} {r['particles']:>7} {r['task']:>9} {r['method'] or r['setting'][:6]:>6} "
+        print(f"{r['scene']:>6} {r['particles']:>7} {r['task']:>9} {r['method']:>6} {r['setting'][:26]:>26} "
               f"{r['step']!s:>5} {r['max_depth']!s:>5} {f('ms_per_image', '9.2f'):>9} "
               f"{f('depth_err_median_R', '11.2e'):>11} {f('normal_err_p99_deg', '10.3f'):>10} "
               f"{f('missed_pct', '6.2f'):>6} {f('image_rmse', '7.4f'):>7} {f('saving_pct', '6.1f'):>6}")
