@@ -30,6 +30,9 @@ class SolverSettings:
         spacing away (geometric non-penetration backstop behind the pressure response).
     hydrostatic_init: start floor-supported fluid columns compressed to hydrostatic equilibrium (gravity
         along -y), so a resting column does not ring acoustically; False starts from the plain lattice.
+    settle: damped relaxation of those floor-supported columns before t = 0, in acoustic periods 4 H / c
+        (0 disables); it removes the remaining imbalance of the discrete operators so a resting column
+        starts in the solver's own equilibrium. Other fluid stays as placed; simulated time starts at 0.
     jitter: initial random displacement as a fraction of spacing (uses the seed; 0 = lattice).
     """
 
@@ -48,6 +51,7 @@ class SolverSettings:
     mesh_margin: float = 0.25
     jitter: float = 0.0
     hydrostatic_init: bool = True
+    settle: float = 3.0
 
     def __post_init__(self):
         positive = dict(rest_density=self.rest_density, gamma=self.gamma, stiffness=self.stiffness,
@@ -59,7 +63,7 @@ class SolverSettings:
             val = getattr(self, name)
             if val is not None and not (val > 0):
                 raise ValueError(f"SolverSettings.{name} must be > 0 or None, got {val!r}")
-        for name in ("viscosity", "xsph", "mesh_margin", "jitter"):
+        for name in ("viscosity", "xsph", "mesh_margin", "jitter", "settle"):
             if not (getattr(self, name) >= 0):
                 raise ValueError(f"SolverSettings.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.kernel not in KERNELS:

@@ -58,19 +58,25 @@ class Solver:
         for m in self.meshes:
             ids, w = sample_mesh_surface(m.rest_vertices, m.faces, step)
             verts = m.vertices_at(0.0)
+            wm = wp.Mesh(points=wp.array(verts, dtype=wp.vec3, device=device),
+                         indices=wp.array(m.faces.ravel(), dtype=wp.int32, device=device),
+                         velocities=wp.zeros(len(verts), dtype=wp.vec3, device=device), support_winding_number=True)
+            self.wp_meshes.append(wm)
             setback = self.setback if m.closed else 0.0
-            self.mesh_samples.append((offset, wp.array(ids, dtype=wp.vec3i, device=device),
-                                      wp.array(w, dtype=wp.vec3, device=device), len(ids), setback))
             tri = verts[m.faces]
             normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
             normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-            face_of = _face_index(m.faces, ids)
-            blocks.append(np.einsum("sk,skd->sd", w.astype(np.float64), verts[ids]) - setback * normals[face_of])
+            pts = np.einsum("sk,skd->sd", w.astype(np.float64), verts[ids]) - setback * normals[_face_index(m.faces, ids)]
+            if setback > 0:  # at convex edges a set-back sample can end up under a neighbouring face: drop it
+                hit = wp.zeros(len(pts), dtype=wp.int32, device=device)
+                wp.launch(sph.near_surface, dim=len(pts), inputs=[wm.id, wp.array(pts.astype(np.float32), dtype=wp.vec3,
+                          device=device), 0.9 * setback, hit], device=device)
+                keep = hit.numpy() == 0
+                ids, w, pts = ids[keep], w[keep], pts[keep]
+            self.mesh_samples.append((offset, wp.array(ids, dtype=wp.vec3i, device=device),
+                                      wp.array(w, dtype=wp.vec3, device=device), len(ids), setback))
+            blocks.append(pts)
             offset += len(ids)
-            self.wp_meshes.append(wp.Mesh(points=wp.array(verts, dtype=wp.vec3, device=device),
-                                          indices=wp.array(m.faces.ravel(), dtype=wp.int32, device=device),
-                                          velocities=wp.zeros(len(verts), dtype=wp.vec3, device=device),
-                                          support_winding_number=True))
         xb = np.concatenate(blocks)
         self.nb = len(xb)
         self.moving = any(m.moving for m in self.meshes)
@@ -105,7 +111,7 @@ class Solver:
         self.vb = wp.zeros(self.nb, dtype=wp.vec3, **f32)
         self.vol = wp.zeros(self.nb, dtype=float, **f32)
         self.pb = wp.zeros(self.nb, dtype=float, **f32)
-        self.reduce = wp.zeros(4, dtype=float, **f32)
+        self.reduce = wp.zeros(5, dtype=float, **f32)
         extent = hi - lo + 4 * self.support
         self.fgrid = _grid(extent, self.support, device)
         bext = np.maximum(extent, xb.max(0) - xb.min(0) + 4 * self.support)
@@ -121,6 +127,9 @@ class Solver:
             self._compute_density()
             pos = relax_columns(pos, columns, self.rho.numpy(), lo, s.rest_density, g[1], self.tait_b, s.gamma)
             self.x.assign(pos.astype(np.float32))
+        if columns and s.settle > 0:
+            self._settle(columns, scene.fall_height(pos))
+        self.v.assign(vel.astype(np.float32))
         self._compute_density()
 
     # ---- setup helpers -------------------------------------------------------------------------
@@ -143,6 +152,37 @@ class Solver:
         if not keep.any():
             raise SceneError("the scene is empty: every fluid particle lies inside a mesh")
         return pos[keep], vel[keep]
+
+    def _settle(self, columns, height: float):
+        """Damped relaxation of the floor-supported columns into the discrete SPH equilibrium before t=0
+        (settings.settle acoustic periods 4H/c, damping ~critical for the column's fundamental mode);
+        all other particles stay where they are. Simulated time does not advance."""
+        s, dev = self.settings, self.device
+        movable = np.zeros(self.n, np.int32)
+        for members, _ in columns:
+            movable[members] = 1
+        movable = wp.array(movable, dtype=wp.int32, device=dev)
+        dt = self.dt_nominal
+        period = 4.0 * max(height, self.spacing) / self.sound
+        damping = max(0.0, 1.0 - 2.0 * (2.0 * math.pi / period) * dt)
+        self.v.zero_()
+        gravity = wp.vec3(*map(float, s.gravity))
+        for _ in range(int(math.ceil(s.settle * period / dt))):
+            self._compute_density()
+            self._accelerations(gravity)
+            wp.launch(sph.settle_integrate, dim=self.n,
+                      inputs=[self.x, self.v, self.acc, movable, float(dt), damping, wp.vec3(*self.lo),
+                              wp.vec3(*self.hi), s.mesh_margin * self.spacing], device=dev)
+
+    def _accelerations(self, gravity):
+        s, dev = self.settings, self.device
+        wp.launch(sph.boundary_pressure, dim=self.nb, inputs=[self.fgrid.id, self.x, self.rho, self.p, self.xb,
+                                                               self.support, self.kind, gravity, self.pb], device=dev)
+        wp.launch(sph.reset_reduce, dim=1, inputs=[self.reduce, 1], device=dev)
+        wp.launch(sph.accelerations, dim=self.n,
+                  inputs=[self.fgrid.id, self.x, self.v, self.rho, self.p, self.bgrid.id, self.xb, self.vb, self.vol,
+                          self.pb, self.nb, self.mass, self.psi_force, s.rest_density, self.support, self.kind,
+                          s.viscosity, self.sound, s.xsph, gravity, self.acc, self.dv, self.reduce], device=dev)
 
     def _update_boundary_volumes(self):
         self.bgrid.build(self.xb, self.support)
@@ -179,18 +219,11 @@ class Solver:
         """One adaptive substep, never past t_end."""
         s, dev = self.settings, self.device
         self._compute_density()
-        gravity = wp.vec3(*map(float, s.gravity))
-        wp.launch(sph.boundary_pressure, dim=self.nb, inputs=[self.fgrid.id, self.x, self.rho, self.p, self.xb,
-                                                               self.support, self.kind, gravity, self.pb], device=dev)
-        wp.launch(sph.reset_reduce, dim=1, inputs=[self.reduce, 1], device=dev)
-        wp.launch(sph.accelerations, dim=self.n,
-                  inputs=[self.fgrid.id, self.x, self.v, self.rho, self.p, self.bgrid.id, self.xb, self.vb, self.vol,
-                          self.pb, self.nb, self.mass, self.psi_force, s.rest_density, self.support, self.kind,
-                          s.viscosity, self.sound, s.xsph, gravity, self.acc, self.dv, self.reduce], device=dev)
+        self._accelerations(wp.vec3(*map(float, s.gravity)))
         red = self.reduce.numpy()  # the one host sync per substep
         if self.substep > 0:
             if red[2] < sph.BIG:
-                self._diverged("non-finite position or velocity", red[2], "cfl",
+                self._diverged("non-finite position or velocity", red[4] if red[4] < sph.BIG else red[2], "cfl",
                                "lower cfl or raise stiffness/viscosity")
             if red[3] < sph.BIG:
                 self._diverged(f"speed above max_speed = {self.max_speed:.4g} m/s", red[3], "max_speed",

@@ -129,6 +129,7 @@ def reset_reduce(reduce: wp.array(dtype=float), which: int):
         reduce[0] = 0.0
         reduce[2] = BIG
         reduce[3] = BIG
+        reduce[4] = BIG
     else:
         reduce[1] = 0.0
 
@@ -143,8 +144,11 @@ def integrate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), acc: wp.ar
               dv_xsph: wp.array(dtype=wp.vec3), dt: float, lo: wp.vec3, hi: wp.vec3, margin: float,
               max_speed: float, reduce: wp.array(dtype=float)):
     """Symplectic Euler with XSPH velocity smoothing: v += dt a + dv_xsph; x += dt v. Domain walls: stay >= margin inside and lose
-    the wall-ward velocity. reduce[0] <- max |v|; reduce[2]/[3] <- lowest non-finite / too-fast index."""
+    the wall-ward velocity. reduce[0] <- max |v|; reduce[2]/[3] <- lowest non-finite / too-fast index;
+    reduce[4] <- lowest index whose incoming state was already non-finite."""
     i = wp.tid()
+    if not (finite3(x[i]) and finite3(v[i])):
+        wp.atomic_min(reduce, 4, float(i))  # already non-finite when the step began: where it started
     vn = v[i] + dt * acc[i] + dv_xsph[i]
     xn = x[i] + dt * vn
     for k in range(3):
@@ -214,6 +218,15 @@ def mark_overlap(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), closed: int, clear
 
 
 @wp.kernel
+def near_surface(mesh: wp.uint64, pts: wp.array(dtype=wp.vec3), max_dist: float, hit: wp.array(dtype=wp.int32)):
+    """hit[i] = 1 if pts[i] is nearer than max_dist to the mesh surface."""
+    i = wp.tid()
+    res = wp.mesh_query_point_no_sign(mesh, pts[i], max_dist)
+    if res.result:
+        hit[i] = 1
+
+
+@wp.kernel
 def place_samples(verts: wp.array(dtype=wp.vec3), vverts: wp.array(dtype=wp.vec3), ids: wp.array(dtype=wp.vec3i),
                   weights: wp.array(dtype=wp.vec3), setback: float, offset: int, xb: wp.array(dtype=wp.vec3),
                   vb: wp.array(dtype=wp.vec3)):
@@ -228,3 +241,20 @@ def place_samples(verts: wp.array(dtype=wp.vec3), vverts: wp.array(dtype=wp.vec3
     n = wp.normalize(wp.cross(b - a, c - a))
     xb[offset + s] = w[0] * a + w[1] * b + w[2] * c - setback * n
     vb[offset + s] = w[0] * vverts[f[0]] + w[1] * vverts[f[1]] + w[2] * vverts[f[2]]
+
+
+@wp.kernel
+def settle_integrate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3),
+                     movable: wp.array(dtype=wp.int32), dt: float, damping: float, lo: wp.vec3, hi: wp.vec3,
+                     margin: float):
+    """Damped relaxation step of the initial state: v = damping (v + dt a) for movable particles (0 for
+    the others), x += dt v, inside the domain walls."""
+    i = wp.tid()
+    vn = wp.vec3(0.0, 0.0, 0.0)
+    if movable[i] != 0:
+        vn = damping * (v[i] + dt * acc[i])
+    xn = x[i] + dt * vn
+    for k in range(3):
+        xn[k] = wp.clamp(xn[k], lo[k] + margin, hi[k] - margin)
+    x[i] = xn
+    v[i] = vn
