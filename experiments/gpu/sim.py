@@ -19,22 +19,22 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
 
 
-def dam_break(particles: int, stiffness: float = 10.0):
+def dam_break(particles: int, settle: float = 3.0):
     from fluidgan.sim import FluidBox, Scene, SolverSettings
 
     spacing = (0.2 * 0.3 * 0.15 / particles) ** (1.0 / 3.0)
     return Scene(domain=((0, 0, 0), (0.6, 0.4, 0.15)), fluids=[FluidBox((0, 0, 0), (0.2, 0.3, 0.15))],
-                 spacing=spacing, settings=SolverSettings(stiffness=stiffness))
+                 spacing=spacing, settings=SolverSettings(settle=settle))
 
 
-def run(particles, device, duration, fps):
+def run(particles, device, duration, fps, settle=3.0):
     import warp as wp
 
     from fluidgan.sim.simulate import _frames
     from fluidgan.sim.solver import Solver
 
     t_setup = time.perf_counter()
-    solver = Solver(dam_break(particles), device=device, duration=duration)
+    solver = Solver(dam_break(particles, settle), device=device, duration=duration)
     wp.synchronize_device(device)
     t0 = time.perf_counter()
     frames = list(_frames(solver, int(round(duration * fps)), fps, 0))
@@ -79,7 +79,7 @@ def main():
 
     rows = []
     for n, duration in sizes:
-        solver, frames, wall, setup = run(n, gpu, duration, 1.0 / duration)
+        solver, frames, wall, setup = run(n, gpu, duration, 1.0 / duration, settle=0.0)  # no settling: setup cost
         rows.append(dict(device=gpu, particles=solver.n, boundary_particles=solver.nb, duration=duration,
                          substeps=solver.substep, wall_s=round(wall, 3), setup_s=round(setup, 2),
                          particle_steps_per_s=round(solver.n * solver.substep / wall, 1),

@@ -115,8 +115,19 @@ def _readme(rows, cfg, path: Path) -> None:
         lines.append(f"| {r['device']} | {r['particles']} | {r['stiffness']:g} | {r['speed_of_sound']:.1f} | {r['substeps']} | "
                      f"{1e3 * r['dt_mean']:.3f} | {r['particle_steps_per_s']:.3g} | {100 * r['density_error_mean']:.2f} % | "
                      f"{100 * r['density_error_max']:.2f} % |")
-    lines += ["", "Conclusion: halving the stiffness halves the substeps (dt ~ h / c) and raises the density",
-              "error roughly four-fold ((v/c)^2); see the table for the measured factors.", ""]
+    lines += ["", "Stiffness trade-off (same device and size, lowest vs highest stiffness):", ""]
+    ks = sorted({r["stiffness"] for r in rows})
+    for dev in sorted({r["device"] for r in rows}):
+        for n in sorted({r["particles"] for r in rows if r["device"] == dev}):
+            by_k = {r["stiffness"]: r for r in rows if r["device"] == dev and r["particles"] == n}
+            if len(ks) > 1 and ks[0] in by_k and ks[-1] in by_k:
+                lo_k, hi_k = by_k[ks[0]], by_k[ks[-1]]
+                lines.append(f"- {dev}, {n} particles: stiffness {ks[0]:g} -> {ks[-1]:g} multiplies the substeps by "
+                             f"{hi_k['substeps'] / lo_k['substeps']:.2f} and the max density error by "
+                             f"{hi_k['density_error_max'] / max(lo_k['density_error_max'], 1e-12):.2f} "
+                             f"({100 * lo_k['density_error_max']:.2f} % -> {100 * hi_k['density_error_max']:.2f} %).")
+    lines += ["", "Conclusion: the step scales like 1/c (dt = cfl h / (c + v)), the compression like (v/c)^2;",
+              "pick the lowest stiffness whose density error the scene tolerates (about 1 % for water).", ""]
     path.write_text("\n".join(lines))
 
 
