@@ -14,9 +14,9 @@ task_name: quickstart
 data:
   resolution: 64
   mode: cached            # rendered once by prepare_data into paths.cache_dir, then read each epoch
-  num_sequences: 2
+  num_sequences: 4
   val_sequences: 1
-  frames_per_sequence: 8
+  frames_per_sequence: 12
   cameras_per_frame: 2
   batch_size: 4
   num_workers: 0
@@ -24,7 +24,7 @@ data:
   testsets: []
   scene:
     spacing: 0.05
-    num_frames: 8
+    num_frames: 12
 model:
   target: normals
   generator:
@@ -32,7 +32,7 @@ model:
     ngf: 16
   discriminator:
     ndf: 16
-  n_epochs: 4
-  n_epochs_decay: 4
+  n_epochs: 12
+  n_epochs_decay: 12
 trainer:
   log_every_n_steps: 4
