@@ -19,7 +19,8 @@ from fluidgan.callbacks import atomic_write_text
 
 def collect(sweep_dir: str | Path) -> list[dict[str, Any]]:
     """One row per job folder of `sweep_dir` holding .hydra/overrides.yaml: {"job", "overrides",
-    "monitor", "best", "last", "epochs", "status"}; status is "ok", or "no metrics" where the job
+    "varied" (the overrides not shared by all jobs), "common", "monitor", "best", "last", "epochs",
+    "status"}; status is "ok", or "no metrics" where the job
     wrote no metrics.json (it failed or never validated)."""
     rows = []
     for overrides_file in sorted(Path(sweep_dir).glob("**/.hydra/overrides.yaml")):
@@ -35,6 +36,10 @@ def collect(sweep_dir: str | Path) -> list[dict[str, Any]]:
                        epochs=len(m.get("epochs", [])), status="ok")
         rows.append(row)
     rows.sort(key=lambda r: (len(r["job"]), r["job"]))
+    common = set.intersection(*(set(r["overrides"].split()) for r in rows)) if len(rows) > 1 else set()
+    for r in rows:  # what this job changes; the overrides shared by all jobs go to the table header
+        r["varied"] = " ".join(o for o in r["overrides"].split() if o not in common)
+        r["common"] = " ".join(o for o in r["overrides"].split() if o in common)
     return rows
 
 
@@ -46,18 +51,20 @@ def write_summary(sweep_dir: str | Path, rows: list[dict[str, Any]], mode: str =
     """Write summary.csv and summary.md (best job first by `mode` of "best") into `sweep_dir`;
     returns the markdown table."""
     sweep_dir = Path(sweep_dir)
-    keys = ["job", "overrides", "monitor", "best", "last", "epochs", "status"]
+    keys = ["job", "varied", "monitor", "best", "last", "epochs", "status", "overrides"]
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=keys)
+    w = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore")
     w.writeheader()
     w.writerows(rows)
     atomic_write_text(sweep_dir / "summary.csv", buf.getvalue())
     sign = -1.0 if mode == "max" else 1.0
     ranked = sorted(rows, key=lambda r: (r["best"] is None, sign * (r["best"] or 0.0)))
     monitor = next((r["monitor"] for r in rows if r["monitor"]), "metric")
+    common = rows[0].get("common", "") if rows else ""
     lines = [f"# Sweep summary: {monitor} ({mode}), {len(rows)} jobs", "",
+             f"Overrides of every job: `{common or '(none)'}`", "",
              "| job | overrides | best | last | epochs | status |", "|---|---|---|---|---|---|"]
-    lines += [f"| {r['job']} | {r['overrides'] or '(none)'} | {_fmt(r['best'])} | {_fmt(r['last'])} | "
+    lines += [f"| {r['job']} | {r.get('varied') or '(none)'} | {_fmt(r['best'])} | {_fmt(r['last'])} | "
               f"{r['epochs']} | {r['status']} |" for r in ranked]
     table = "\n".join(lines) + "\n"
     atomic_write_text(sweep_dir / "summary.md", table)

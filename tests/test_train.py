@@ -2,6 +2,7 @@
 # resume continues step count / optimizer / scheduler, 2-job multirun summary, 2-process ddp_spawn (gloo).
 from __future__ import annotations
 
+import csv
 import json
 import os
 import subprocess
@@ -197,10 +198,27 @@ def test_two_job_multirun_writes_summary(tmp_path):
         m = json.loads((sweep / job / "metrics.json").read_text())
         assert m["monitor"] == "val/psnr" and m["best"] is not None
         assert (sweep / job / "checkpoints" / "last.ckpt").is_file()
-    rows = (sweep / "summary.csv").read_text().strip().splitlines()
-    assert len(rows) == 3 and "model.lambda_l1=10" in rows[1] + rows[2]
+    rows = list(csv.DictReader(open(sweep / "summary.csv")))
+    assert sorted(r["varied"] for r in rows) == ["model.lambda_l1=10", "model.lambda_l1=100"]
+    best = {json.loads((sweep / j / "metrics.json").read_text())["best"] for j in ("0", "1")}
+    assert {float(r["best"]) for r in rows} == pytest.approx(best)
     table = (sweep / "summary.md").read_text()
-    assert table.count("| ok |") == 2 and "model.lambda_l1=100" in table and "val/psnr" in r.stdout
+    assert table.count("| ok |") == 2 and "model.lambda_l1=100 |" in table and "val/psnr" in r.stdout
+
+
+@pytest.mark.slow
+def test_optuna_study_two_trials(tmp_path):
+    sweep = tmp_path / "study"
+    args = ["hparams_search=optuna", *tiny(None), "trainer=cpu", "logger=none", "model.n_epochs=1",
+            "model.n_epochs_decay=0", "trainer.enable_progress_bar=false", "hydra.sweeper.n_trials=2",
+            "hydra.sweeper.sampler.n_startup_trials=2", f"hydra.sweep.dir={sweep}"]
+    r = _run_app(args, tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    import yaml
+    result = yaml.safe_load((sweep / "optimization_results.yaml").read_text())
+    bests = [json.loads((sweep / j / "metrics.json").read_text())["best"] for j in ("0", "1")]
+    assert result["best_value"] == pytest.approx(max(bests))
+    assert set(result["best_params"]) == {"loss.lr", "model.lambda_l1"}
 
 
 class _ParamChecksum(L.Callback):
