@@ -200,8 +200,8 @@ def test_two_job_multirun_writes_summary(tmp_path):
         assert (sweep / job / "checkpoints" / "last.ckpt").is_file()
     rows = list(csv.DictReader(open(sweep / "summary.csv")))
     assert sorted(r["varied"] for r in rows) == ["model.lambda_l1=10", "model.lambda_l1=100"]
-    best = {json.loads((sweep / j / "metrics.json").read_text())["best"] for j in ("0", "1")}
-    assert {float(r["best"]) for r in rows} == pytest.approx(best)
+    best = {r["job"]: json.loads((sweep / r["job"] / "metrics.json").read_text())["best"] for r in rows}
+    assert all(float(r["best"]) == pytest.approx(best[r["job"]]) for r in rows)
     table = (sweep / "summary.md").read_text()
     assert table.count("| ok |") == 2 and "model.lambda_l1=100 |" in table and "val/psnr" in r.stdout
 
