@@ -15,9 +15,16 @@ a wall, starts at rest density; closed meshes also keep particles outside by win
 Neighbours come from wp.HashGrid with cell = support (up to 256 cells per axis).
 
 Stiffness. c = stiffness * v_ref (v_ref = max(sqrt(2 g H_fall), initial speeds, mesh speeds)) unless
-SolverSettings.speed_of_sound is given. The density error scales like (v/c)^2 ~ 1/stiffness^2 and the
-step like h / c ~ 1/stiffness: stiffness 10 keeps compression near 1 %; stiffness 5 halves the substeps
-for about 4x the density error (measured numbers: experiments/sim_*/README.md).
+SolverSettings.speed_of_sound is given. The step scales like h / c ~ 1/stiffness and the density
+error like (v/c)^2 ~ 1/stiffness^2. Measured on a 0.4 s dam break (experiments/sim_cpu, 7714
+particles): stiffness 5 -> 10 takes 1.83x the substeps (1386 -> 2536) and lowers the mean
+compression 4x (0.50 % -> 0.13 %) and the peak at the wall impact from 12.4 % to 2.2 %. Use 10
+(default) for water-like results, 5 for previews; above 10 only for violent impacts.
+
+Initial state. Fluid sits on a lattice spacing/2 from the walls; floor-supported columns start
+compressed to hydrostatic equilibrium and are settled (SolverSettings.settle) into the discrete
+equilibrium before t = 0, so a resting column stays at rest (slow test: 5120 particles, 2 s, max
+speed 1.3 % of sqrt(gH), bottom pressure within 1.5 % of rho g H).
 
 Guards. SceneError before the first step (empty scene, fluid outside the domain, mesh overlap beyond
 Scene.overlap_tolerance, open mesh with closed=True, non-positive spacing/duration/fps);
