@@ -138,3 +138,19 @@ def test_bf16_mixed_500_steps_stay_finite():
     t.fit(model, SyntheticPairDataModule(resolution=32, num_train=200, batch_size=2))
     assert model.iteration == 500  # the NonFiniteLoss guard checked every term of every step
     assert all(torch.isfinite(p).all() for p in model.parameters())
+
+
+@pytest.mark.slow
+def test_compiled_generator_matches_eager_and_keeps_checkpoint_keys():
+    torch.manual_seed(0)
+    eager = make()
+    compiled = make(compile_generator=True)
+    compiled.load_state_dict(eager.state_dict())
+    assert list(compiled.state_dict()) == list(eager.state_dict())  # no "_orig_mod." prefixes
+    x = torch.rand(2, 3, 32, 32) * 2 - 1
+    eager.eval(), compiled.eval()
+    with torch.no_grad():
+        torch.testing.assert_close(compiled.translate(x), eager.translate(x), rtol=1e-4, atol=1e-5)
+    t = trainer(limit_train_batches=2)
+    t.fit(compiled.train(), SyntheticPairDataModule(resolution=32))
+    assert t.global_step == 4
