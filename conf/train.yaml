@@ -2,7 +2,7 @@
 # Experiments are NOT in this defaults list, so `+experiment=quickstart` appends one.
 defaults:
   - _self_
-  - data: synthetic
+  - data: fluid             # paper-scale pairs (conf/data/fluid.yaml); data=synthetic for procedural ones
   - model: pix2pix
   - loss: vanilla
   - trainer: default

@@ -97,9 +97,10 @@ def make_module(model: str, resolution: int, ngf: int, compile_generator: bool, 
 
 
 def train_run(model: str, resolution: int, precision: str, compiled: bool, steps: int, warmup: int,
-              accel: str, ngf: int, clip: float | None = None) -> dict:
+              accel: str, ngf: int, clip: float | None = None, channels_last: bool = False) -> dict:
     torch.manual_seed(0)
-    module = make_module(model, resolution, ngf, compiled, gradient_clip_val=clip)
+    module = make_module(model, resolution, ngf, compiled, gradient_clip_val=clip,
+                         channels_last=channels_last)
     timer = StepTimer(sync=accel == "gpu")
     trainer = L.Trainer(accelerator=accel, devices=1, precision=precision, max_epochs=1,
                         limit_train_batches=warmup + steps, limit_val_batches=0, logger=False,
@@ -114,7 +115,7 @@ def train_run(model: str, resolution: int, precision: str, compiled: bool, steps
     timed = sorted(timer.times[warmup:])
     median = timed[len(timed) // 2] if timed else float("nan")
     row = {"kind": "train", "model": model, "resolution": resolution, "precision": precision,
-           "compiled": compiled, "steps": len(timer.times), "steps_per_s": 1.0 / median if timed else float("nan"),
+           "compiled": compiled, "channels_last": channels_last, "steps": len(timer.times), "steps_per_s": 1.0 / median if timed else float("nan"),
            "ms_per_step": 1e3 * median, "wall_s": time.perf_counter() - t0, "status": status,
            "iterations": module.iteration}
     if clip is not None:
@@ -186,6 +187,9 @@ def main() -> None:
                 plan.append((8, functools.partial(train_run, model, res, prec, False, steps, warmup, accel, ngf)))
     for model in ("cyclegan", "pix2pix"):
         plan.append((25, functools.partial(train_run, model, fin_res, fp16, False, fin_steps, 0, accel, ngf, 1.0)))
+    for model in ("cyclegan", "pix2pix"):
+        plan.append((8, functools.partial(train_run, model, sizes[-1], "bf16-mixed", False, steps, warmup,
+                                          accel, ngf, channels_last=True)))
     if not (args.no_compile or args.smoke):  # compiling on CPU needs a C++ toolchain and minutes
         for res in reversed(sizes):
             for model in ("cyclegan", "pix2pix"):
@@ -213,14 +217,15 @@ def main() -> None:
         json.dump({"info": info, "rows": rows}, f, indent=2)
     os.replace(args.out / "results.json.tmp", args.out / "results.json")
     print(f"\n{info}")
-    print(f"{'kind':6} {'model':9} {'res':>4} {'precision':11} {'comp':5} {'rate':>16} status")
+    print(f"{'kind':6} {'model':9} {'res':>4} {'precision':11} {'comp':5} {'c_last':6} {'rate':>16} status")
     for r in rows:
         rate = (f"{r['steps_per_s']:.2f} steps/s" if "steps_per_s" in r else
                 f"{r['ms_per_frame']:.2f} ms/frame" if "ms_per_frame" in r else "")
         extra = (f" clip-bound {r['clipped_at_bound']:.2f} max|g| {r['grad_norm_max']:.3g} it {r['iterations']}"
                  if "clip" in r else "")
         print(f"{r.get('kind', ''):6} {r.get('model', ''):9} {r.get('resolution', ''):>4} "
-              f"{str(r.get('precision', '')):11} {str(r.get('compiled', '')):5} {rate:>16} {r['status']}{extra}")
+              f"{str(r.get('precision', '')):11} {str(r.get('compiled', '')):5} "
+              f"{str(r.get('channels_last', '')):6} {rate:>16} {r['status']}{extra}")
 
 
 if __name__ == "__main__":
