@@ -140,6 +140,8 @@ class _StateProbe(L.Callback):
         self.start = {"global_step": trainer.global_step, "iteration": pl_module.iteration,
                       "adam_steps": [float(next(iter(o.optimizer.state.values()))["step"])
                                      if o.optimizer.state else 0.0 for o in opts],
+                      "exp_avg": [next(iter(o.optimizer.state.values()))["exp_avg"].clone()
+                                  if o.optimizer.state else None for o in opts],
                       "last_epoch": [s.last_epoch for s in pl_module.lr_schedulers()]}
 
     def on_train_epoch_start(self, trainer, pl_module):
@@ -150,8 +152,13 @@ def test_resume_continues_steps_optimizer_and_scheduler(tmp_path, monkeypatch):
     base = tiny(None) + ["trainer=cpu", "logger=none", "model.n_epochs=2", "model.n_epochs_decay=2",
                          "trainer.enable_progress_bar=false", "data.num_train=4"]
     # first run: 2 of the 4 epochs
-    cfg = compose_cfg(base + ["trainer.max_epochs=2"], tmp_path / "a")
+    cfg = compose_cfg(base + ["trainer.max_epochs=2", "logger=tensorboard"], tmp_path / "a")
     first = train(cfg)
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    events = EventAccumulator(str(tmp_path / "a" / "tensorboard")).Reload()
+    assert "val/grid" in events.Tags()["images"] and "val/psnr" in events.Tags()["scalars"]
+    assert len(events.Images("val/grid")) == 2  # one grid per validation epoch
+    assert (tmp_path / "a" / "images" / "epoch_0001.png").is_file()
     assert first["global_step"] == 2 * 2 * 2  # 2 epochs x 2 batches x (D + G)
     ckpt = torch.load(first["last_ckpt"], weights_only=False)
     assert ckpt["fluidgan_iteration"] == 4 and ckpt["fluidgan_config"]["model"]["lambda_l1"] == 100.0
@@ -172,6 +179,8 @@ def test_resume_continues_steps_optimizer_and_scheduler(tmp_path, monkeypatch):
     second = app.train(cfg)
     assert probe.start["global_step"] == 8 and probe.start["iteration"] == 4
     assert probe.start["adam_steps"] == [4.0, 4.0]
+    for restored, saved in zip(probe.start["exp_avg"], ckpt["optimizer_states"]):
+        assert torch.equal(restored, next(iter(saved["state"].values()))["exp_avg"])
     assert probe.start["last_epoch"] == [2, 2]
     assert second["global_step"] == 16
     # lr of epochs 2, 3 after resume follow 1 - max(0, e + 1 - 2) / 3 (computed here, not by the code)
