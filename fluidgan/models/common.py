@@ -19,7 +19,7 @@ import lightning as L
 import torch
 from torch import nn
 
-GAN_MODES = ("vanilla", "lsgan", "hinge", "wgan-gp")
+from fluidgan.models.losses import MODES as GAN_MODES
 
 
 class NonFiniteLoss(FloatingPointError):
@@ -158,9 +158,8 @@ class GANModule(L.LightningModule):
         return opts, scheds
 
     def on_train_epoch_end(self) -> None:
-        for opt, sched in zip(self.optimizers(), self.lr_schedulers()):
-            self.log(f"train/lr_{'G' if opt is self.optimizers()[0] else 'D'}",
-                     opt.optimizer.param_groups[0]["lr"], on_epoch=True)
+        for name, opt, sched in zip("GD", self.optimizers(), self.lr_schedulers()):
+            self.log(f"train/lr_{name}", opt.optimizer.param_groups[0]["lr"], on_epoch=True)
             with warnings.catch_warnings():  # a G optimizer may not have stepped yet (n_critic > 1)
                 warnings.filterwarnings("ignore", "Detected call of `lr_scheduler.step", UserWarning)
                 sched.step()
