@@ -8,6 +8,7 @@ Step counting: a *training step* here is one batch (``self.iteration``). Lightni
 """
 from __future__ import annotations
 
+import contextlib
 import inspect
 import types
 import typing
@@ -169,9 +170,19 @@ class GANModule(L.LightningModule):
         if self._clip is not None:
             self.clip_gradients(optimizer, gradient_clip_val=self._clip, gradient_clip_algorithm="norm")
 
+    @contextlib.contextmanager
+    def toggled(self, opt):
+        """Only `opt`'s parameters require grad inside the block (Lightning's toggle_optimizer /
+        untoggle_optimizer, which every Lightning 2.x has; newer ones offer ``toggled_optimizer``)."""
+        self.toggle_optimizer(opt)
+        try:
+            yield
+        finally:
+            self.untoggle_optimizer(opt)
+
     def step_optimizer(self, opt, loss: torch.Tensor) -> None:
         """zero_grad -> backward -> (clip) -> step of `opt`; call it inside
-        ``with self.toggled_optimizer(opt):`` around the forward pass, so the other networks are
+        ``with self.toggled(opt):`` around the forward pass, so the other networks are
         frozen (no gradients into them, and DDP sees them as unused in this backward)."""
         opt.zero_grad(set_to_none=True)
         self.manual_backward(loss)

@@ -85,7 +85,7 @@ class CycleGANModule(GANModule):
         hp = self.hparams
         log = {}
 
-        with self.toggled_optimizer(opt_g):  # both generators trainable, both critics frozen
+        with self.toggled(opt_g):  # both generators trainable, both critics frozen
             fake_B, fake_A = self._G_A(A), self._G_B(B)
             if self.generator_turn():
                 l1 = lambda x, y: F.l1_loss(x.float(), y.float())  # noqa: E731
@@ -100,7 +100,7 @@ class CycleGANModule(GANModule):
                 self.step_optimizer(opt_g, sum(terms.values()))
                 log.update(terms)
 
-        with self.toggled_optimizer(opt_d):  # critics on real images against pooled fakes
+        with self.toggled(opt_d):  # critics on real images against pooled fakes
             pooled_B = self.fake_B_pool.query(fake_B.detach())
             pooled_A = self.fake_A_pool.query(fake_A.detach())
             terms = {"loss_D_A": self.gan.discriminator_loss(self._D_A(B).float(), self._D_A(pooled_B).float()),

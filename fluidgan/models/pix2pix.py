@@ -82,11 +82,11 @@ class Pix2PixModule(GANModule):
         A, B = self.images(batch)  # (N, C_in, H, W), (N, C_out, H, W)
         hp = self.hparams
 
-        with self.toggled_optimizer(opt_g):  # G forward with G trainable, D frozen
+        with self.toggled(opt_g):  # G forward with G trainable, D frozen
             fake_B = self._G(A)
 
         # Critic step: real pair cat(A, B) against fake pair cat(A, G(A)).
-        with self.toggled_optimizer(opt_d):
+        with self.toggled(opt_d):
             fake_d = fake_B.detach()
             real_pred = self._D(torch.cat([A, B], 1)).float()
             fake_pred = self._D(torch.cat([A, fake_d], 1)).float()
@@ -100,7 +100,7 @@ class Pix2PixModule(GANModule):
         log = {f"train/{k}": v.detach() for k, v in terms.items()}
 
         if self.generator_turn():
-            with self.toggled_optimizer(opt_g):
+            with self.toggled(opt_g):
                 g_terms = {"loss_G_gan": self.gan.generator_loss(self._D(torch.cat([A, fake_B], 1)).float()),
                            "loss_G_l1": hp.lambda_l1 * F.l1_loss(fake_B.float(), B.float())}
                 self.guard(g_terms, batch_idx)
