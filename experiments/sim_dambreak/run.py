@@ -36,9 +36,14 @@ def main():
     ap.add_argument("--spacing", type=float, default=0.02)
     ap.add_argument("--front-spacing", type=float, default=0.01)
     ap.add_argument("--duration", type=float, default=3.0)
+    ap.add_argument("--front-depth", type=int, default=3, help="particle layers between the side walls")
+    ap.add_argument("--front-only", action="store_true", help="skip the 3 s run (front.csv only)")
     args = ap.parse_args()
 
     # (1) 3 s dam break in a 0.6 x 0.4 x 0.15 m tank
+    if args.front_only:
+        front_study(args)
+        return
     scene = Scene(domain=((0, 0, 0), (0.6, 0.4, 0.15)), fluids=[FluidBox((0, 0, 0), (0.2, 0.3, 0.15))],
                   spacing=args.spacing, name="dam_break")
     stats, t0 = [], time.time()
@@ -49,29 +54,38 @@ def main():
                                                       "density_error_max", "max_speed")},
                           wall_s=round(time.time() - t0, 2)))
     write_csv(stats, os.path.join(args.out, "stats.csv"))
+    T, Z, dx = front_study(args)
+    print(f"3 s run: {stats[0]['num_particles']} -> {stats[-1]['num_particles']} particles, all finite "
+          f"{all(r['finite'] for r in stats)}, max density error {max(r['density_error_max'] for r in stats):.4f}, "
+          f"substeps {sum(r['substeps'] for r in stats)}, wall {stats[-1]['wall_s']} s")
+    plot(stats, T, Z, dx, args.out)
 
+
+def front_study(args):
     # (2) front position, quasi-2D column a = 0.15 m, H = 2a, 0.8 m long tank, 3 particles deep
     a = 0.15
     dx = args.front_spacing
-    front_scene = Scene(domain=((0, 0, 0), (0.8, 0.4, 3 * dx)), fluids=[FluidBox((0, 0, 0), (a, 2 * a, 3 * dx))],
+    depth = args.front_depth * dx
+    front_scene = Scene(domain=((0, 0, 0), (0.8, 0.4, depth)), fluids=[FluidBox((0, 0, 0), (a, 2 * a, depth))],
                         spacing=dx, name="dam_break_front")
     front = []
     for f in simulate(front_scene, duration=0.4, fps=50):
         front.append(dict(time=round(f.time, 4), T=f.time * np.sqrt(2 * 9.81 / a),
                           Z=(float(f.positions[:, 0].max()) + 0.5 * dx) / a))
-    write_csv(front, os.path.join(args.out, "front.csv"))
+    name = "front.csv" if args.front_depth == 3 else f"front_depth{args.front_depth}.csv"
+    write_csv(front, os.path.join(args.out, name))
 
     T = np.array([r["T"] for r in front])
     Z = np.array([r["Z"] for r in front])
     ok = (T >= MARTIN_MOYCE[0, 0]) & (T <= MARTIN_MOYCE[-1, 0])
     ref = np.interp(T[ok], MARTIN_MOYCE[:, 0], MARTIN_MOYCE[:, 1])
     rel = np.abs(Z[ok] - ref) / ref
-    print(f"3 s run: {stats[0]['num_particles']} -> {stats[-1]['num_particles']} particles, all finite "
-          f"{all(r['finite'] for r in stats)}, max density error {max(r['density_error_max'] for r in stats):.4f}, "
-          f"substeps {sum(r['substeps'] for r in stats)}, wall {stats[-1]['wall_s']} s")
-    print(f"front vs Martin & Moyce over T in [{T[ok].min():.2f}, {T[ok].max():.2f}]: mean rel diff {rel.mean():.3f}, "
+    print(f"front ({front_scene.fluid_particles()[0].shape[0]} particles, {args.front_depth} deep) vs Martin & Moyce over T in [{T[ok].min():.2f}, {T[ok].max():.2f}]: mean rel diff {rel.mean():.3f}, "
           f"max {rel.max():.3f}")
+    return T, Z, dx
 
+
+def plot(stats, T, Z, dx, out):
     try:
         import matplotlib
 
@@ -96,7 +110,7 @@ def main():
         x.grid(alpha=0.3)
         x.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(os.path.join(args.out, "dambreak.png"), dpi=110)
+    fig.savefig(os.path.join(out, "dambreak.png"), dpi=110)
 
 
 if __name__ == "__main__":

@@ -49,35 +49,7 @@ class Solver:
         self.psi_density = self.psi_force = s.rest_density  # psi_b = rho0 V_b (Akinci et al. 2012)
         self.setback = wall_offset(s.boundary_sampling, s.kernel) * dx  # boundary layer behind the wall (m)
 
-        # boundary particles: static walls first, then one block per mesh
-        step = s.boundary_sampling * dx
-        walls = sample_box_walls(lo - self.setback, hi + self.setback, step)
-        self.meshes = list(scene.meshes)
-        self.mesh_samples, blocks, offset = [], [walls], len(walls)
-        self.wp_meshes = []
-        for m in self.meshes:
-            ids, w = sample_mesh_surface(m.rest_vertices, m.faces, step)
-            verts = m.vertices_at(0.0)
-            wm = wp.Mesh(points=wp.array(verts, dtype=wp.vec3, device=device),
-                         indices=wp.array(m.faces.ravel(), dtype=wp.int32, device=device),
-                         velocities=wp.zeros(len(verts), dtype=wp.vec3, device=device), support_winding_number=True)
-            self.wp_meshes.append(wm)
-            setback = self.setback if m.closed else 0.0
-            tri = verts[m.faces]
-            normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-            normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-            pts = np.einsum("sk,skd->sd", w.astype(np.float64), verts[ids]) - setback * normals[_face_index(m.faces, ids)]
-            if setback > 0:  # at convex edges a set-back sample can end up under a neighbouring face: drop it
-                hit = wp.zeros(len(pts), dtype=wp.int32, device=device)
-                wp.launch(sph.near_surface, dim=len(pts), inputs=[wm.id, wp.array(pts.astype(np.float32), dtype=wp.vec3,
-                          device=device), 0.9 * setback, hit], device=device)
-                keep = hit.numpy() == 0
-                ids, w, pts = ids[keep], w[keep], pts[keep]
-            self.mesh_samples.append((offset, wp.array(ids, dtype=wp.vec3i, device=device),
-                                      wp.array(w, dtype=wp.vec3, device=device), len(ids), setback))
-            blocks.append(pts)
-            offset += len(ids)
-        xb = np.concatenate(blocks)
+        xb = self._sample_boundaries(s.boundary_sampling * dx)
         self.nb = len(xb)
         self.moving = any(m.moving for m in self.meshes)
 
@@ -133,6 +105,38 @@ class Solver:
         self._compute_density()
 
     # ---- setup helpers -------------------------------------------------------------------------
+    def _sample_boundaries(self, step: float) -> np.ndarray:
+        """Boundary particles (Nb,3) float64 at pitch `step`: the domain walls set back outwards, then one
+        block per mesh (closed meshes set back inwards); builds the warp meshes and sample tables."""
+        device = self.device
+        walls = sample_box_walls(self.lo - self.setback, self.hi + self.setback, step)
+        self.meshes = list(self.scene.meshes)
+        self.mesh_samples, blocks, offset = [], [walls], len(walls)
+        self.wp_meshes = []
+        for m in self.meshes:
+            ids, w = sample_mesh_surface(m.rest_vertices, m.faces, step)
+            verts = m.vertices_at(0.0)
+            wm = wp.Mesh(points=wp.array(verts, dtype=wp.vec3, device=device),
+                         indices=wp.array(m.faces.ravel(), dtype=wp.int32, device=device),
+                         velocities=wp.zeros(len(verts), dtype=wp.vec3, device=device), support_winding_number=True)
+            self.wp_meshes.append(wm)
+            setback = self.setback if m.closed else 0.0
+            tri = verts[m.faces]
+            normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+            pts = np.einsum("sk,skd->sd", w.astype(np.float64), verts[ids]) - setback * normals[_face_index(m.faces, ids)]
+            if setback > 0:  # at convex edges a set-back sample can end up under a neighbouring face: drop it
+                hit = wp.zeros(len(pts), dtype=wp.int32, device=device)
+                wp.launch(sph.near_surface, dim=len(pts), inputs=[wm.id, wp.array(pts.astype(np.float32), dtype=wp.vec3,
+                          device=device), 0.9 * setback, hit], device=device)
+                keep = hit.numpy() == 0
+                ids, w, pts = ids[keep], w[keep], pts[keep]
+            self.mesh_samples.append((offset, wp.array(ids, dtype=wp.vec3i, device=device),
+                                      wp.array(w, dtype=wp.vec3, device=device), len(ids), setback))
+            blocks.append(pts)
+            offset += len(ids)
+        return np.concatenate(blocks)
+
     def _remove_overlaps(self, pos, vel):
         """Drop fluid particles inside closed meshes or within spacing/2 of any mesh at t=0; raise
         SceneError when a mesh displaces more than scene.overlap_tolerance of the fluid."""
