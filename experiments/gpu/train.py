@@ -185,15 +185,19 @@ def main() -> None:
         for res in sizes:
             for prec in precisions:
                 plan.append((8, functools.partial(train_run, model, res, prec, False, steps, warmup, accel, ngf)))
-    for model in ("cyclegan", "pix2pix"):
+    for model in ("cyclegan", "pix2pix"):  # 500 steps under 16-mixed (CUDA only) with clipping
         plan.append((25, functools.partial(train_run, model, fin_res, fp16, False, fin_steps, 0, accel, ngf, 1.0)))
-    for model in ("cyclegan", "pix2pix"):
-        plan.append((8, functools.partial(train_run, model, sizes[-1], "bf16-mixed", False, steps, warmup,
-                                          accel, ngf, channels_last=True)))
     if not (args.no_compile or args.smoke):  # compiling on CPU needs a C++ toolchain and minutes
         for res in reversed(sizes):
             for model in ("cyclegan", "pix2pix"):
                 plan.append((45, functools.partial(train_run, model, res, "bf16-mixed", True, steps, warmup, accel, ngf)))
+    for model in ("cyclegan", "pix2pix"):  # 500 steps under bf16-mixed
+        plan.append((25, functools.partial(train_run, model, fin_res, "bf16-mixed", False, fin_steps, 0, accel,
+                                           ngf, 1.0)))
+    for model in ("cyclegan", "pix2pix"):
+        plan.append((8, functools.partial(train_run, model, sizes[-1], "bf16-mixed", False, steps, warmup,
+                                          accel, ngf, channels_last=True)))
+    if not (args.no_compile or args.smoke):
         for model in ("cyclegan", "pix2pix"):
             plan.append((30, functools.partial(infer_run, model, infer_res, "bfloat16", device, ngf, 20, True)))
     for cost, job in plan:
