@@ -73,7 +73,10 @@ def test_experiment_fast_dev_run(experiment, tmp_path, fluid_cache):
     assert result["global_step"] == (1 if wgan else 2)
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert 0 < m["epochs"][0]["val/psnr"] < 60
-    assert (tmp_path / "images" / "latest.png").is_file()
+    from fluidgan.render.image_io import read_image
+    grid = read_image(tmp_path / "images" / "latest.png")  # (H, W, 3): rows = samples, 2 px padding
+    columns = 5 if cfg.model.target == "normals" else 3  # input, output, target (+ both shaded)
+    assert grid.shape == (2 + 2 * (32 + 2), 2 + columns * (32 + 2), 3)
 
 
 def test_experiments_set_paper_scale():
