@@ -89,6 +89,11 @@ def test_unpaired_on_the_fly_equals_cached_and_b_comes_from_another_frame(tmp_pa
     # B's of one epoch use each target exactly once
     used = Counter(m["B"]["key"] for b in bf for m in b["meta"])
     assert len(used) == 12 and set(used.values()) == {1}
+    # validation stays paired even for CycleGAN data: its metrics need the target of the same input
+    for dm in (fly, cached):
+        for b in _batches(dm.val_dataloader()):
+            for m in b["meta"]:
+                assert m["A"]["key"] == m["B"]["key"]
 
 
 def test_unpaired_partners_is_a_frame_derangement():

@@ -109,7 +109,8 @@ class FluidPairDataModule(L.LightningDataModule):
         f = self.factory()
         if self.mode == "on_the_fly":
             self.train_set = OnTheFlyPairs(self.train_keys, f, self.paired, self.shuffle, self.seed)
-            self.val_set = OnTheFlyPairs(self.val_keys, f, self.paired, False, self.seed + 1)
+            # validation is always paired: its metrics compare an output with the target of the same input
+            self.val_set = OnTheFlyPairs(self.val_keys, f, True, False, self.seed + 1)
             return
         m = self.cache.manifest(refresh=True)
         missing = [sample_key(*k) for k in self.train_keys + self.val_keys if sample_key(*k) not in m]
@@ -122,7 +123,7 @@ class FluidPairDataModule(L.LightningDataModule):
         # (prepare_data has already checked every checksum in the main process)
         repair = None if str(self.device).startswith("cuda") and self.num_workers > 0 else f
         self.train_set = CachedPairs(self.train_keys, self.cache, self.paired, repair, self.seed, self.verify)
-        self.val_set = CachedPairs(self.val_keys, self.cache, self.paired, repair, self.seed + 1, self.verify)
+        self.val_set = CachedPairs(self.val_keys, self.cache, True, repair, self.seed + 1, self.verify)  # paired
 
     def _loader(self, ds, shuffle: bool) -> DataLoader:
         kw = dict(batch_size=self.batch_size, num_workers=self.num_workers, collate_fn=collate_pairs,
