@@ -23,14 +23,14 @@ step() {  # name limit_s command...
   tail -n 25 "$res/$name.log"
 }
 if [[ $group == A ]]; then
-  step sim 150 python3 experiments/gpu/sim.py --out "$res/sim"
-  step render_impostor 100 python3 experiments/gpu/render_impostor.py --out "$res/render_impostor"
-  step render_trace 150 python3 experiments/gpu/render_trace.py --out "$res/render_trace"
-  step data 100 python3 experiments/gpu/data.py --out "$res/data" --budget-s 80
-  step scenes 60 python3 experiments/gpu/scenes.py --out "$res/scenes" --max-wall 15
-  step pytest_gpu 90 python3 -m pytest -q -m gpu -p no:cacheprovider tests/test_impostor.py tests/test_realtime.py
+  step sim 120 python3 experiments/gpu/sim.py --out "$res/sim"
+  step render_impostor 80 python3 experiments/gpu/render_impostor.py --out "$res/render_impostor"
+  step render_trace 120 python3 experiments/gpu/render_trace.py --out "$res/render_trace"
+  step data 90 python3 experiments/gpu/data.py --out "$res/data" --budget-s 70
+  step scenes 45 python3 experiments/gpu/scenes.py --out "$res/scenes" --max-wall 15
+  step pytest_gpu 60 python3 -m pytest -q -m gpu -p no:cacheprovider tests/test_impostor.py tests/test_realtime.py tests/test_sim_gpu.py
 else
-  step networks 150 python3 experiments/gpu/networks.py --out "$res/networks" --budget-s 60 --compile-models resnet_9blocks
+  step networks 120 python3 experiments/gpu/networks.py --out "$res/networks" --budget-s 60 --compile-models resnet_9blocks
   step train 200 python3 experiments/gpu/train.py --out "$res/train" --budget-s 170
   step realtime 180 python3 experiments/gpu/realtime.py --out "$res/realtime"
 fi
