@@ -73,3 +73,13 @@ def test_bad_image_rejected():
         Environment(np.full((4, 8, 3), np.nan, np.float32))
     with pytest.raises(ValueError, match=r"\(H,W,3\)"):
         Environment(np.zeros((4, 8), np.float32))
+
+
+def test_png_is_decoded_from_srgb(tmp_path):
+    from fluidgan.render.image_io import write_image
+
+    k = np.arange(4 * 8 * 3, dtype=np.uint8).reshape(4, 8, 3) * 2
+    write_image(tmp_path / "env.png", k)
+    c = k / 255.0
+    ref = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)  # IEC 61966-2-1
+    np.testing.assert_allclose(Environment.from_file(tmp_path / "env.png").image, ref, rtol=1e-6, atol=1e-7)

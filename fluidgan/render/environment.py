@@ -92,30 +92,26 @@ class Environment:
 
     @classmethod
     def from_file(cls, path) -> "Environment":
-        """Read an equirect map (EXR/HDR: linear; PNG/JPG: sRGB, converted to linear) with
-        OpenImageIO. Raises FileNotFoundError or ValueError with the reason."""
-        import OpenImageIO as oiio
+        """Read an equirect map through OpenImageIO (fluidgan.render.image_io): EXR/HDR are linear;
+        8/16-bit files (PNG, JPG, TIFF) are sRGB-encoded and converted to linear. Raises
+        FileNotFoundError or ValueError with the reason."""
+        from fluidgan.render.image_io import ImageReadError, read_image
 
         path = os.fspath(path)
         if not os.path.isfile(path):
             raise FileNotFoundError(f"environment map not found: {path!r}")
-        inp = oiio.ImageInput.open(path)
-        if inp is None:
-            raise ValueError(f"environment map {path!r} is not a readable image: {oiio.geterror()}")
         try:
-            spec = inp.spec()
-            pixels = inp.read_image(0, 0, 0, min(3, spec.nchannels), oiio.FLOAT)
-        finally:
-            inp.close()
-        if pixels is None:
-            raise ValueError(f"environment map {path!r} could not be decoded: {oiio.geterror()}")
-        img = np.asarray(pixels, np.float32).reshape(spec.height, spec.width, -1)
+            stored = read_image(path, raw=True)
+        except ImageReadError as e:
+            raise ValueError(f"environment map {path!r} is not a readable image: {e}") from e
+        img = stored.astype(np.float32)
+        if np.issubdtype(stored.dtype, np.integer):
+            img = _srgb_to_linear(img / np.iinfo(stored.dtype).max).astype(np.float32)
+        if img.ndim == 2:
+            img = img[..., None]
         if img.shape[2] == 1:
             img = np.repeat(img, 3, axis=2)
-        if path.lower().endswith((".png", ".jpg", ".jpeg", ".tif", ".tiff")) and spec.format.basetype in (
-                oiio.UINT8, oiio.UINT16):
-            img = _srgb_to_linear(img).astype(np.float32)
-        return cls(img, name=os.path.basename(path))
+        return cls(img[..., :3], name=os.path.basename(path))
 
     # --- lookups --------------------------------------------------------------------------
     def to_warp(self, device="cpu") -> wp.array:
