@@ -107,7 +107,7 @@ def test_random_camera_is_deterministic_and_in_range():
         eye, tgt = np.asarray(c.eye), np.asarray(c.target)
         assert np.all(np.abs(tgt - centre) <= 0.15 * radius + 1e-12)
         dist = np.linalg.norm(eye - tgt)
-        assert 1.2 * radius - 1e-9 <= dist <= 2.5 * radius + 1e-9
+        assert 1.8 * radius - 1e-9 <= dist <= 3.0 * radius + 1e-9
         off = (eye - tgt) / dist
         e = math.degrees(math.asin(off[1]))
         assert 10.0 - 1e-9 <= e <= 50.0 + 1e-9

@@ -152,7 +152,7 @@ def _scene_frame(bounds):
 
 
 def random_camera(bounds, seed: int, width=512, height=512, fov_y=45.0,
-                  distance=(1.2, 2.5), elevation_deg=(10.0, 50.0), target_jitter=0.15,
+                  distance=(1.8, 3.0), elevation_deg=(10.0, 50.0), target_jitter=0.15,
                   near=0.05, far=None) -> Camera:
     """Camera drawn from `seed` around the box `bounds` ((lo),(hi)): distance in multiples of the
     bounding-sphere radius, azimuth uniform in [0, 360), elevation in degrees, target jittered by
