@@ -169,3 +169,31 @@ def test_generators_record_the_config_that_rebuilds_them(tmp_path):
     np.savez(tmp_path / "f0.npz", positions=np.zeros((3, 3)))
     files = create_generator("particle_files", path=str(tmp_path), spacing=0.1)
     assert files.config["path"] == str(tmp_path) and files.config["spacing"] == 0.1
+
+
+def test_builtin_table_matches_pyproject():
+    import tomllib
+    from pathlib import Path
+
+    from fluidgan.data.generator import BUILTIN_GENERATORS
+
+    pyproject = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    assert pyproject["project"]["entry-points"]["fluidgan.generators"] == BUILTIN_GENERATORS
+
+
+def test_builtins_found_from_a_source_tree_without_installation(tmp_path):
+    # a source checkout on PYTHONPATH with no fluidgan distribution installed (offline GPU hosts)
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).parents[1]
+    code = ("import importlib.metadata as md, sys\n"
+            "orig = md.entry_points\n"
+            "md.entry_points = lambda **kw: [ep for ep in orig(**kw) if ep.dist is None or ep.dist.name != 'fluidgan']\n"
+            "import fluidgan.data.generator as g\n"
+            "g.entry_points = md.entry_points\n"
+            "print(sorted(g.available_generators()))\n"
+            "print(type(g.create_generator('dam_break')).__name__)\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True).stdout
+    assert "['dam_break', 'drops', 'particle_files', 'stirred_tank']" in out and "DamBreak" in out

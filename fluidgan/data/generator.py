@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from importlib.metadata import entry_points
+from importlib.metadata import EntryPoint, entry_points
 from typing import Any, Iterator, Mapping, Protocol, runtime_checkable
 
 from fluidgan.sim.frame import Frame
@@ -78,11 +78,30 @@ def records_config(init):
     return wrapper
 
 
+# The built-ins as pyproject.toml declares them (tests/test_plugins.py checks the two agree). They are
+# registered from here only when the fluidgan distribution is not installed (a source checkout on
+# PYTHONPATH, e.g. an offline GPU host), so that the built-in scenes are still found.
+BUILTIN_GENERATORS = {
+    "dam_break": "datagen.dam_break:DamBreak",
+    "stirred_tank": "datagen.stirred_tank:StirredTank",
+    "drops": "datagen.drops:Drops",
+    "particle_files": "datagen.particle_files:ParticleFiles",
+}
+
+
+def _entry_points() -> list[EntryPoint]:
+    eps = list(entry_points(group=ENTRY_POINT_GROUP))
+    if not any(getattr(ep, "dist", None) is not None and ep.dist.name == "fluidgan" for ep in eps):
+        names = {ep.name for ep in eps}
+        eps += [EntryPoint(n, v, ENTRY_POINT_GROUP) for n, v in BUILTIN_GENERATORS.items() if n not in names]
+    return eps
+
+
 def registered_generators() -> list[GeneratorEntry]:
     """Every entry point in the group, sorted by name. Two distributions declaring the same name
     raise ValueError naming both, instead of one silently shadowing the other."""
     out: dict[str, GeneratorEntry] = {}
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
+    for ep in _entry_points():
         dist = ep.dist.name if getattr(ep, "dist", None) is not None else ""
         entry = GeneratorEntry(ep.name, ep.value, dist)
         if ep.name in out and out[ep.name].value != ep.value:
@@ -100,7 +119,7 @@ def available_generators() -> dict[str, str]:
 
 def load_generator_class(name: str):
     """Import and return the class registered under `name`; UnknownGenerator lists what exists."""
-    eps = {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    eps = {ep.name: ep for ep in _entry_points()}
     if name not in eps:
         raise UnknownGenerator(
             f"no scene generator named {name!r}; installed: {sorted(eps)} "
