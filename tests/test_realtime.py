@@ -107,10 +107,15 @@ def test_from_checkpoint_equals_training_data_path(tmp_path, kind, target):
 
 @pytest.mark.gpu
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
-@pytest.mark.parametrize("precision,tol", [("fp32", 1e-3), ("bf16", 0.06), ("fp16", 0.01)])
-def test_cuda_graph_pipeline_matches_cpu(precision, tol):
+@pytest.mark.parametrize("precision,tol", [("fp32", 1e-4), ("bf16", 0.06), ("fp16", 0.01)])
+def test_cuda_graph_pipeline_matches_cpu(precision, tol, monkeypatch):
     """On CUDA: CUDA-graph replay equals an eager pass in the same precision, and the final image
-    is close to the CPU fp32 training path (TF32 left at PyTorch's default)."""
+    is close to the CPU fp32 training path. fp32 runs strict (TF32 off): with cuDNN's default TF32
+    convolutions the H100 differed by 1.008e-3 (experiments/gpu/pytest_gpu_h100.log), strict fp32
+    by 1.1e-6 in experiments/realtime_h100."""
+    if precision == "fp32":
+        monkeypatch.setattr(torch.backends.cudnn, "allow_tf32", False)
+        monkeypatch.setattr(torch.backends.cuda.matmul, "allow_tf32", False)
     torch.manual_seed(0)
     gen = ResnetGenerator(ngf=8, n_blocks=2)
     pos, cam = _scene()
