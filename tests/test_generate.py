@@ -14,7 +14,7 @@ from hydra import compose, initialize_config_dir
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from fluidgan.data.cache import PairCache  # noqa: E402
+from fluidgan.data.cache import SAMPLE_SUFFIX, PairCache  # noqa: E402
 from fluidgan.data.pairs import sample_key  # noqa: E402
 from fluidgan.generate import run, sample_keys  # noqa: E402
 
@@ -111,7 +111,7 @@ def test_kill_9_then_rerun_completes_without_corrupt_missing_or_duplicate(tmp_pa
     logged = _logged_keys(c)
     assert set(logged) == expected and set(logged.values()) == {1}  # none missing, none twice
     assert c.verify() == {}  # every file matches its checksum
-    assert sorted(p.name for p in (c.path / "samples").iterdir()) == sorted(f"{k}.npz" for k in expected)
+    assert sorted(p.name for p in (c.path / "samples").iterdir()) == sorted(f"{k}{SAMPLE_SUFFIX}" for k in expected)
     assert f"written {12 - n_before}" in out.stdout or f"written {12 - n_before + 1}" in out.stdout
 
 
@@ -130,7 +130,7 @@ def test_kill_between_rename_and_log_line_and_stale_temporaries_are_handled(tmp_
     lines = log.read_text().splitlines()
     log.write_text("\n".join(lines[:-1]) + "\n")  # last sample's line never made it
     orphan = json.loads(lines[-1])["key"]
-    (c.path / "samples" / f".{orphan}.npz.abc123.tmp").write_bytes(b"partial")
+    (c.path / "samples" / f".{orphan}{SAMPLE_SUFFIX}.abc123.tmp").write_bytes(b"partial")
     assert run(cfg)["written"] == 1
     c = _open(cfg)
     assert c.verify() == {} and set(_logged_keys(c).values()) == {1}

@@ -29,7 +29,7 @@ import io
 import json
 import os
 import tempfile
-import zipfile
+import zlib
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -37,7 +37,10 @@ import numpy as np
 
 from fluidgan.data.pairs import Pair, canonical_json, config_hash
 
-_ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+# On-disk sample format; part of every cache's hashed config, so a cache of another format is
+# addressed by another hash (rebuilt) or, pointed at directly, refused with the difference.
+SAMPLE_FORMAT = 2
+SAMPLE_SUFFIX = ".npy"
 
 
 class CacheError(RuntimeError):
@@ -91,7 +94,8 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def _members(pair: Pair) -> list[tuple[str, bytes]]:
-    """(name, .npy bytes) of every array and the JSON meta, sorted by name."""
+    """(name, .npy bytes) of every array (C order, (H,W,3) layout) and the JSON meta, sorted by name:
+    the layout-independent form `content_hash` is taken of."""
     arrays = dict(pair.arrays())
     arrays["meta"] = np.frombuffer(canonical_json(pair.meta).encode(), dtype=np.uint8)
     out = []
@@ -103,31 +107,74 @@ def _members(pair: Pair) -> list[tuple[str, bytes]]:
 
 
 def content_hash(pair: Pair) -> str:
-    """sha256 of the uncompressed members: equal for equal samples whatever zlib compressed them."""
+    """sha256 of the uncompressed members: equal for equal samples whatever format or zlib stored them."""
     h = hashlib.sha256()
     for name, data in _members(pair):
         h.update(name.encode() + b"\0" + len(data).to_bytes(8, "little") + data)
     return h.hexdigest()
 
 
-def encode_sample(pair: Pair, compresslevel: int = 1) -> bytes:
-    """Serialize a Pair to deterministic .npz bytes (same arrays and meta -> same bytes, for one zlib
-    build; `content_hash` is the build-independent identity)."""
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w") as z:
-        for name, data in _members(pair):
-            info = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
-            info.external_attr = 0o644 << 16
-            z.writestr(info, data, compress_type=zipfile.ZIP_DEFLATED, compresslevel=compresslevel)
-    return buf.getvalue()
+_IMAGES = ("input", "target", "radiance")  # (H,W,3) float32, stored channel-first (3,H,W)
+_MASKS = ("mask", "input_mask")  # (H,W) bool
+_NPY_MAGIC = b"\x93NUMPY"
 
 
-def decode_sample(data: bytes) -> Pair:
-    """Inverse of `encode_sample`."""
-    with np.load(io.BytesIO(data), allow_pickle=False) as z:
-        a = {k: z[k] for k in z.files}
-    meta = json.loads(bytes(a.pop("meta")).decode())
-    return Pair(a["input"], a["target"], a["mask"], a["input_mask"], meta, a.get("radiance"))
+def _record_dtype(pair: Pair, meta_len: int) -> np.dtype:
+    h, w = pair.mask.shape
+    fields = [(n, "<f4", (3, h, w)) for n in _IMAGES if pair.arrays().get(n) is not None]
+    fields += [(n, "?", (h, w)) for n in _MASKS] + [("meta", "u1", (meta_len,))]
+    return np.dtype(fields)  # packed: float fields first, so every float sits 4-byte aligned
+
+
+def encode_sample(pair: Pair, compresslevel: int = 0) -> bytes:
+    """Serialize a Pair to deterministic bytes (same arrays and meta -> same bytes).
+
+    Format 2 (`SAMPLE_FORMAT`): one .npy file holding a single record of a packed structured dtype:
+    input/target[/radiance] as (3,H,W) float32 (channel-first, as the network takes them), mask and
+    input_mask as (H,W) bool, meta as canonical JSON bytes. numpy pads the header to 64 bytes, so a
+    reader maps every field straight out of the file buffer (`decode_sample`, no copy, no parsing but
+    the header). compresslevel 1..9 zlib-compresses those bytes (smaller, ~10x slower to read; then
+    the bytes depend on the zlib build, `content_hash` does not); 0 (default) stores them raw."""
+    if not (0 <= compresslevel <= 9):
+        raise ValueError(f"compresslevel must be in 0..9, got {compresslevel}")
+    meta = canonical_json(pair.meta).encode()
+    rec = np.zeros((), dtype=_record_dtype(pair, len(meta)))
+    for n in _IMAGES:
+        a = pair.arrays().get(n)
+        if a is not None:
+            if a.shape != pair.mask.shape + (3,) or a.dtype != np.float32:
+                raise ValueError(f"{n} must be (H,W,3) float32 with (H,W)={pair.mask.shape}, got "
+                                 f"{a.shape} {a.dtype}")
+            rec[n] = a.transpose(2, 0, 1)
+    for n in _MASKS:
+        a = getattr(pair, n)
+        if a.shape != pair.mask.shape or a.dtype != np.bool_:
+            raise ValueError(f"{n} must be (H,W) bool with (H,W)={pair.mask.shape}, got {a.shape} {a.dtype}")
+        rec[n] = a
+    rec["meta"] = np.frombuffer(meta, np.uint8)
+    b = io.BytesIO()
+    np.lib.format.write_array(b, rec, version=(1, 0), allow_pickle=False)
+    data = b.getvalue()
+    return zlib.compress(data, compresslevel) if compresslevel else data
+
+
+def decode_sample(data) -> Pair:
+    """Inverse of `encode_sample`. `data`: bytes (arrays come out read-only) or a bytearray /
+    writable buffer (arrays are writable views of it: zero copy). input/target/radiance come out as
+    (H,W,3) views of the stored (3,H,W) planes (`.transpose(2, 0, 1)` of them is contiguous)."""
+    if bytes(memoryview(data)[:6]) != _NPY_MAGIC:
+        data = bytearray(zlib.decompress(data))  # a compressed sample (compresslevel > 0)
+    hdr = io.BytesIO(memoryview(data)[:4096])
+    version = np.lib.format.read_magic(hdr)
+    if version != (1, 0):
+        raise ValueError(f"sample header version {version}, expected (1, 0)")
+    shape, fortran, dtype = np.lib.format.read_array_header_1_0(hdr)
+    if shape != () or fortran or dtype.names is None or "meta" not in dtype.names:
+        raise ValueError(f"not a format-{SAMPLE_FORMAT} sample record: shape {shape}, dtype {dtype}")
+    rec = np.frombuffer(data, dtype=dtype, count=1, offset=hdr.tell())[0]
+    meta = json.loads(rec["meta"].tobytes().decode())
+    img = {n: rec[n].transpose(1, 2, 0) if n in dtype.names else None for n in _IMAGES}
+    return Pair(img["input"], img["target"], rec["mask"], rec["input_mask"], meta, img["radiance"])
 
 
 def _replay(log: Path) -> tuple[list[dict], int]:
@@ -158,17 +205,26 @@ class PairCache:
     disjoint keys under distinct `writer` names.
     """
 
-    def __init__(self, root, config: dict, create: bool = True, compresslevel: int = 1):
+    def __init__(self, root, config: dict, create: bool = True, compresslevel: int = 0):
         if not (0 <= compresslevel <= 9):
             raise ValueError(f"compresslevel must be in 0..9, got {compresslevel}")
         self.compresslevel = compresslevel
         self.config = json.loads(canonical_json(config))
+        fmt = self.config.setdefault("sample_format", SAMPLE_FORMAT)
+        if fmt != SAMPLE_FORMAT:
+            raise CacheConfigMismatch(f"config asks for sample_format {fmt!r}; this code reads and "
+                                      f"writes sample_format {SAMPLE_FORMAT} only")
         self.hash = config_hash(self.config)
         root = Path(root)
         self.path = root if (root / "config.json").is_file() else root / self.hash
         cfg_file = self.path / "config.json"
         if cfg_file.is_file():
             stored = json.loads(cfg_file.read_text())
+            if stored.get("sample_format") != SAMPLE_FORMAT:
+                raise CacheConfigMismatch(
+                    f"cache {self.path} holds samples of format {stored.get('sample_format', 1)!r}; this "
+                    f"code reads format {SAMPLE_FORMAT} only: rebuild it (python -m fluidgan.generate "
+                    "with the same settings, or point cache_dir at the cache root)")
             if stored != self.config:
                 diff = "\n  ".join(config_diff(stored, self.config))
                 raise CacheConfigMismatch(
@@ -214,14 +270,14 @@ class PairCache:
         return len(self.manifest())
 
     def sample_path(self, key: str) -> Path:
-        return self.path / "samples" / f"{key}.npz"
+        return self.path / "samples" / f"{key}{SAMPLE_SUFFIX}"
 
     # --- write / read -----------------------------------------------------------------------
     def write(self, key: str, pair: Pair, writer: str = "main") -> dict:
         """Store `pair` under `key` atomically and append its manifest line (log `writer`.jsonl).
         A key already in the manifest must come out with the same checksum (determinism check)."""
         data = encode_sample(pair, self.compresslevel)
-        entry = {"key": key, "file": f"samples/{key}.npz", "sha256": hashlib.sha256(data).hexdigest(),
+        entry = {"key": key, "file": f"samples/{key}{SAMPLE_SUFFIX}", "sha256": hashlib.sha256(data).hexdigest(),
                  "bytes": len(data), "content": content_hash(pair)}
         known = self.manifest().get(key)
         if known is not None and known["content"] != entry["content"]:
@@ -249,15 +305,26 @@ class PairCache:
             self.manifest()[key] = entry
         return entry
 
-    def read_bytes(self, key: str, verify: bool = True) -> bytes:
-        """Raw bytes of a sample, checked against its manifest sha256 (CorruptSample if not)."""
+    def read_bytes(self, key: str, verify: bool = True) -> bytearray:
+        """Raw bytes of a sample (a fresh writable bytearray, read with one readinto), checked against
+        its manifest length and sha256 (CorruptSample if not)."""
         entry = self.manifest().get(key)
         if entry is None:
             raise MissingSample(f"sample {key} is not in cache {self.path} "
                                 f"({len(self.manifest())} samples; run python -m fluidgan.generate)")
         path = self.path / entry["file"]
         try:
-            data = path.read_bytes()
+            with open(path, "rb", buffering=0) as f:
+                size = os.fstat(f.fileno()).st_size
+                data, n = bytearray(size), 0
+                view = memoryview(data)
+                while n < size:
+                    got = f.readinto(view[n:])
+                    if not got:
+                        break  # shrank while reading: the length check below reports it
+                    n += got
+                del view
+                data = data if n == size else data[:n]
         except FileNotFoundError:
             raise CorruptSample(key, path, "file is missing") from None
         if verify:
@@ -269,7 +336,8 @@ class PairCache:
         return data
 
     def read(self, key: str, verify: bool = True) -> Pair:
-        """The stored Pair of `key`; never returns a sample whose checksum does not match."""
+        """The stored Pair of `key` (arrays are writable views of a fresh buffer: no copy); never
+        returns a sample whose checksum does not match."""
         return decode_sample(self.read_bytes(key, verify))
 
     def verify(self, keys: Iterable[str] | None = None) -> dict[str, str]:
@@ -286,7 +354,7 @@ class PairCache:
         """Delete temporary files a killed writer left for `keys` (only that writer owns them)."""
         n = 0
         for key in keys:
-            for tmp in (self.path / "samples").glob(f".{key}.npz.*.tmp"):
+            for tmp in (self.path / "samples").glob(f".{key}{SAMPLE_SUFFIX}.*.tmp"):
                 tmp.unlink(missing_ok=True)
                 n += 1
         return n

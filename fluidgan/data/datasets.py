@@ -43,7 +43,8 @@ def to_tensors(a: Pair, b: Pair | None = None) -> dict[str, Any]:
     float32 in [-1,1]; mask (1,H,W) float target coverage of B's pair; mask_A (1,H,W) input coverage;
     meta {"A": meta of a, "B": meta of b}."""
     b = a if b is None else b
-    img = lambda x: torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1))) * 2.0 - 1.0  # (3,H,W)
+    # a cached image is a (H,W,3) view of stored (3,H,W) planes: the transpose is contiguous, no copy
+    img = lambda x: torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1))).mul(2.0).sub_(1.0)
     msk = lambda m: torch.from_numpy(np.asarray(m, np.float32))[None]  # (1,H,W)
     return {"A": img(a.input), "B": img(b.target), "mask": msk(b.mask), "mask_A": msk(a.input_mask),
             "meta": {"A": a.meta, "B": b.meta}}
