@@ -278,7 +278,7 @@ class PairCache:
         A key already in the manifest must come out with the same checksum (determinism check)."""
         data = encode_sample(pair, self.compresslevel)
         entry = {"key": key, "file": f"samples/{key}{SAMPLE_SUFFIX}", "sha256": hashlib.sha256(data).hexdigest(),
-                 "bytes": len(data), "content": content_hash(pair)}
+                 "crc32": zlib.crc32(data), "bytes": len(data), "content": content_hash(pair)}
         known = self.manifest().get(key)
         if known is not None and known["content"] != entry["content"]:
             raise CacheError(f"re-rendered sample {key} differs from its manifest entry "
@@ -305,9 +305,14 @@ class PairCache:
             self.manifest()[key] = entry
         return entry
 
-    def read_bytes(self, key: str, verify: bool = True) -> bytearray:
+    def read_bytes(self, key: str, verify: bool = True, check: str = "sha256") -> bytearray:
         """Raw bytes of a sample (a fresh writable bytearray, read with one readinto), checked against
-        its manifest length and sha256 (CorruptSample if not)."""
+        its manifest length and checksum (CorruptSample if not). check: "sha256" (cryptographic, ~1.5
+        GB/s: `verify`, `fluidgan.generate`, prepare_data) or "crc32" (~5 GB/s: every training read;
+        catches every error burst of up to 32 bits, so every changed byte, and any other damage but
+        with probability 2**-32; a mismatch is confirmed against the sha256 before it is raised)."""
+        if check not in ("sha256", "crc32"):
+            raise ValueError(f"check must be 'sha256' or 'crc32', got {check!r}")
         entry = self.manifest().get(key)
         if entry is None:
             raise MissingSample(f"sample {key} is not in cache {self.path} "
@@ -330,15 +335,22 @@ class PairCache:
         if verify:
             if len(data) != entry["bytes"]:
                 raise CorruptSample(key, path, f"{len(data)} bytes, manifest says {entry['bytes']}")
+            crc = "" if check == "sha256" or "crc32" not in entry else zlib.crc32(data)
+            if crc == entry.get("crc32"):
+                return data
             digest = hashlib.sha256(data).hexdigest()
             if digest != entry["sha256"]:
-                raise CorruptSample(key, path, f"sha256 {digest}, manifest says {entry['sha256']}")
+                crc_note = f"crc32 {crc:08x}, manifest says {entry['crc32']:08x}; " if crc != "" else ""
+                raise CorruptSample(key, path, f"{crc_note}sha256 {digest}, manifest says {entry['sha256']}")
+            if crc != "":
+                raise CorruptSample(key, path, f"crc32 {crc:08x}, manifest says {entry['crc32']:08x} "
+                                    "(sha256 matches: the manifest line is damaged)")
         return data
 
-    def read(self, key: str, verify: bool = True) -> Pair:
+    def read(self, key: str, verify: bool = True, check: str = "crc32") -> Pair:
         """The stored Pair of `key` (arrays are writable views of a fresh buffer: no copy); never
-        returns a sample whose checksum does not match."""
-        return decode_sample(self.read_bytes(key, verify))
+        returns a sample whose length or checksum (`read_bytes` `check`) does not match."""
+        return decode_sample(self.read_bytes(key, verify, check))
 
     def verify(self, keys: Iterable[str] | None = None) -> dict[str, str]:
         """Check files against the manifest: {key: reason} for every missing or corrupt sample."""

@@ -52,7 +52,10 @@ def to_tensors(a: Pair, b: Pair | None = None) -> dict[str, Any]:
 
 def collate_pairs(items: list[dict]) -> dict[str, Any]:
     """Stack A/B/mask/mask_A to (B,C,H,W); meta stays a list of dicts."""
-    out = {k: torch.stack([it[k] for it in items]) for k in ("A", "B", "mask", "mask_A")}
+    if len(items) == 1:  # batch 1: a view, no copy (each item's tensors are its own fresh buffers)
+        out = {k: items[0][k][None] for k in ("A", "B", "mask", "mask_A")}
+    else:
+        out = {k: torch.stack([it[k] for it in items]) for k in ("A", "B", "mask", "mask_A")}
     out["meta"] = [it["meta"] for it in items]
     return out
 
