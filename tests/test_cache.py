@@ -182,3 +182,44 @@ def test_repair_by_another_compressor_supersedes_the_manifest_entry(tmp_path):
     fresh = PairCache(tmp_path, c.config)
     assert fresh.manifest()[key]["sha256"] == e2["sha256"] and fresh.verify() == {}
     assert fresh.read(key).equal(pair)
+
+
+@pytest.mark.parametrize("compresslevel", [0, 1])
+def test_cached_items_equal_to_tensors_of_the_pair_in_workers_and_batches(tmp_path, compresslevel):
+    # the zero-copy item path (read buffer mapped in place, shared memory in workers) against the
+    # reference to_tensors of the rendered pair, bit for bit, paired and unpaired, batch 1 and 3
+    import torch
+    from torch.utils.data import DataLoader
+
+    from fluidgan.data.datasets import CachedPairs, collate_pairs, to_tensors, unpaired_partners
+
+    c, f = PairCache(tmp_path, cache_config(FakeScene(120, 2), SETTINGS), compresslevel=compresslevel), _factory()
+    keys = [(1, 0, 0), (1, 1, 0), (2, 0, 0), (2, 1, 0)]
+    pairs = {k: f.render(k) for k in keys}
+    for k in keys:
+        c.write(sample_key(*k), pairs[k])
+    for paired in (True, False):
+        partner = {k: k for k in keys} if paired else unpaired_partners(keys)
+        ref = [to_tensors(pairs[k], pairs[partner[k]]) for k in keys]
+        for workers, batch in ((0, 1), (2, 1), (2, 3)):
+            loader = DataLoader(CachedPairs(keys, c, paired=paired), batch_size=batch, num_workers=workers,
+                                collate_fn=collate_pairs)
+            got = [b for b in loader]
+            for name in ("A", "B", "mask", "mask_A"):
+                want = torch.cat([r[name][None] for r in ref])
+                have = torch.cat([b[name] for b in got])
+                assert have.dtype == torch.float32 and torch.equal(have, want), (name, workers, batch)
+            assert [m for b in got for m in b["meta"]] == [r["meta"] for r in ref]
+
+
+def test_cache_of_the_former_sample_format_is_refused_with_a_rebuild_message(tmp_path):
+    c = _cache(tmp_path)
+    cfg = json.loads((c.path / "config.json").read_text())
+    del cfg["sample_format"]  # what a format-1 (npz) cache's config.json holds
+    (c.path / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(CacheConfigMismatch, match="holds samples of format 1; this code reads format 2"):
+        PairCache(c.path, cache_config(FakeScene(120, 2), SETTINGS))
+    # addressed through the root, the format-2 config hashes elsewhere than the format-1 one did
+    from fluidgan.data.pairs import config_hash
+
+    assert config_hash(cfg) != c.hash and c.config["sample_format"] == 2

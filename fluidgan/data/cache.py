@@ -158,12 +158,11 @@ def encode_sample(pair: Pair, compresslevel: int = 0) -> bytes:
     return zlib.compress(data, compresslevel) if compresslevel else data
 
 
-def decode_sample(data) -> Pair:
-    """Inverse of `encode_sample`. `data`: bytes (arrays come out read-only) or a bytearray /
-    writable buffer (arrays are writable views of it: zero copy). input/target/radiance come out as
-    (H,W,3) views of the stored (3,H,W) planes (`.transpose(2, 0, 1)` of them is contiguous)."""
+def sample_layout(data) -> tuple[int, np.dtype] | None:
+    """(byte offset of the record, record dtype) of raw format-2 sample bytes, None for a compressed
+    sample. Field `name` then starts at offset + dtype.fields[name][1] (float fields 4-byte aligned)."""
     if bytes(memoryview(data)[:6]) != _NPY_MAGIC:
-        data = bytearray(zlib.decompress(data))  # a compressed sample (compresslevel > 0)
+        return None
     hdr = io.BytesIO(memoryview(data)[:4096])
     version = np.lib.format.read_magic(hdr)
     if version != (1, 0):
@@ -171,7 +170,22 @@ def decode_sample(data) -> Pair:
     shape, fortran, dtype = np.lib.format.read_array_header_1_0(hdr)
     if shape != () or fortran or dtype.names is None or "meta" not in dtype.names:
         raise ValueError(f"not a format-{SAMPLE_FORMAT} sample record: shape {shape}, dtype {dtype}")
-    rec = np.frombuffer(data, dtype=dtype, count=1, offset=hdr.tell())[0]
+    if hdr.tell() + dtype.itemsize != len(memoryview(data)):
+        raise ValueError(f"sample record of {dtype.itemsize} bytes at {hdr.tell()} does not fill the "
+                         f"{len(memoryview(data))} bytes given")
+    return hdr.tell(), dtype
+
+
+def decode_sample(data) -> Pair:
+    """Inverse of `encode_sample`. `data`: bytes (arrays come out read-only) or a bytearray /
+    writable buffer (arrays are writable views of it: zero copy). input/target/radiance come out as
+    (H,W,3) views of the stored (3,H,W) planes (`.transpose(2, 0, 1)` of them is contiguous)."""
+    layout = sample_layout(data)
+    if layout is None:
+        data = bytearray(zlib.decompress(data))  # a compressed sample (compresslevel > 0)
+        layout = sample_layout(data)
+    offset, dtype = layout
+    rec = np.frombuffer(data, dtype=dtype, count=1, offset=offset)[0]
     meta = json.loads(rec["meta"].tobytes().decode())
     img = {n: rec[n].transpose(1, 2, 0) if n in dtype.names else None for n in _IMAGES}
     return Pair(img["input"], img["target"], rec["mask"], rec["input_mask"], meta, img["radiance"])
@@ -305,9 +319,10 @@ class PairCache:
             self.manifest()[key] = entry
         return entry
 
-    def read_bytes(self, key: str, verify: bool = True, check: str = "sha256") -> bytearray:
-        """Raw bytes of a sample (a fresh writable bytearray, read with one readinto), checked against
-        its manifest length and checksum (CorruptSample if not). check: "sha256" (cryptographic, ~1.5
+    def read_bytes(self, key: str, verify: bool = True, check: str = "sha256", alloc=None):
+        """Raw bytes of a sample, read with readinto into a fresh writable buffer (a bytearray, or
+        `alloc(size)`: any writable contiguous uint8 buffer, e.g. a NumPy view of shared memory),
+        checked against its manifest length and checksum (CorruptSample if not). check: "sha256" (cryptographic, ~1.5
         GB/s: `verify`, `fluidgan.generate`, prepare_data) or "crc32" (~5 GB/s: every training read;
         catches every error burst of up to 32 bits, so every changed byte, and any other damage but
         with probability 2**-32; a mismatch is confirmed against the sha256 before it is raised)."""
@@ -321,7 +336,7 @@ class PairCache:
         try:
             with open(path, "rb", buffering=0) as f:
                 size = os.fstat(f.fileno()).st_size
-                data, n = bytearray(size), 0
+                data, n = (bytearray(size) if alloc is None else alloc(size)), 0
                 view = memoryview(data)
                 while n < size:
                     got = f.readinto(view[n:])
@@ -329,7 +344,7 @@ class PairCache:
                         break  # shrank while reading: the length check below reports it
                     n += got
                 del view
-                data = data if n == size else data[:n]
+                data = data if n == size else bytes(data[:n])
         except FileNotFoundError:
             raise CorruptSample(key, path, "file is missing") from None
         if verify:

@@ -9,7 +9,9 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, IterableDataset, get_worker_info
 
-from fluidgan.data.cache import CorruptSample, PairCache
+import json
+
+from fluidgan.data.cache import CorruptSample, PairCache, sample_layout
 from fluidgan.data.pairs import Pair, sample_key
 from fluidgan.generate import Key, PairFactory, shard_range
 
@@ -55,7 +57,14 @@ def collate_pairs(items: list[dict]) -> dict[str, Any]:
     if len(items) == 1:  # batch 1: a view, no copy (each item's tensors are its own fresh buffers)
         out = {k: items[0][k][None] for k in ("A", "B", "mask", "mask_A")}
     else:
-        out = {k: torch.stack([it[k] for it in items]) for k in ("A", "B", "mask", "mask_A")}
+        out = {}
+        for k in ("A", "B", "mask", "mask_A"):
+            ts = [it[k] for it in items]
+            buf = None
+            if get_worker_info() is not None:  # stack straight into shared memory: no copy to send it
+                shape = (len(ts),) + tuple(ts[0].shape)
+                buf = _shared_empty(int(np.prod(shape)) * 4).view(torch.float32).view(shape)
+            out[k] = torch.stack(ts, out=buf)
     out["meta"] = [it["meta"] for it in items]
     return out
 
@@ -68,6 +77,35 @@ def worker_shard() -> tuple[int, int]:
     if torch.distributed.is_available() and torch.distributed.is_initialized():
         rank, world = torch.distributed.get_rank(), torch.distributed.get_world_size()
     return rank * nw + wid, world * nw
+
+
+def _shared_empty(nbytes: int) -> torch.Tensor:
+    """(nbytes,) uint8 CPU tensor in shared memory, not initialised (no copy when sent between processes)."""
+    try:
+        storage = torch.UntypedStorage._new_shared(nbytes)
+    except (AttributeError, TypeError):  # private API moved: allocate, then move to shared memory
+        return torch.empty(nbytes, dtype=torch.uint8).share_memory_()
+    return torch.empty(0, dtype=torch.uint8).set_(storage)
+
+
+def _sample_tensors(buf: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict] | None:
+    """Item tensors of one raw format-2 sample held in the (n,) uint8 tensor `buf`, which they reuse:
+    A/B = input/target planes mapped in place to [-1,1] (x*2-1, as `to_tensors`), masks as float.
+    Returns (tensors, meta), or None for a compressed sample. `buf` must not be used afterwards."""
+    layout = sample_layout(buf.numpy())
+    if layout is None:
+        return None
+    off, dtype = layout
+    out = {}
+    for name, key in (("input", "A"), ("target", "B")):
+        sub, start = dtype.fields[name][0], off + dtype.fields[name][1]
+        t = buf[start:start + sub.itemsize].view(torch.float32).view(sub.shape)
+        out[key] = t.mul_(2.0).sub_(1.0)
+    for name, key in (("mask", "mask"), ("input_mask", "mask_A")):
+        sub, start = dtype.fields[name][0], off + dtype.fields[name][1]
+        out[key] = buf[start:start + sub.itemsize].view(torch.bool).view((1,) + sub.shape).float()
+    sub, start = dtype.fields["meta"][0], off + dtype.fields["meta"][1]
+    return out, json.loads(buf[start:start + sub.itemsize].numpy().tobytes().decode())
 
 
 class OnTheFlyPairs(IterableDataset):
@@ -153,10 +191,36 @@ class CachedPairs(Dataset):
             self.repaired.append(name)
             return pair
 
+    def _read_tensors(self, key: Key) -> tuple[dict[str, torch.Tensor], dict]:
+        """Item tensors and meta of `key` built in the read buffer itself (shared memory inside a
+        DataLoader worker, so sending them to the main process copies nothing); equal, bit for bit,
+        to `to_tensors(self._read(key))`."""
+        held: list[torch.Tensor] = []
+        shared = get_worker_info() is not None
+
+        def alloc(n: int) -> np.ndarray:
+            held.append(_shared_empty(n) if shared else torch.empty(n, dtype=torch.uint8))
+            return held[-1].numpy()
+
+        try:
+            data = self.cache.read_bytes(sample_key(*key), self.verify, "crc32", alloc=alloc)
+        except CorruptSample:
+            if self.factory is None:
+                raise
+            data = None
+        if isinstance(data, np.ndarray):  # the whole file landed in held[0] (not a short read)
+            got = _sample_tensors(held[0])
+            if got is not None:
+                return got
+        t = to_tensors(self._read(key))  # compressed sample, or a repair
+        return t, t["meta"]["A"]
+
     def __getitem__(self, i: int) -> dict[str, Any]:
         key = self.keys[i]
-        a = self._read(key)
-        return to_tensors(a) if self.paired else to_tensors(a, self._read(self.partners[key]))
+        a, ma = self._read_tensors(key)
+        b, mb = (a, ma) if self.paired else self._read_tensors(self.partners[key])
+        return {"A": a["A"], "B": b["B"], "mask": b["mask"], "mask_A": a["mask_A"],
+                "meta": {"A": ma, "B": mb}}
 
 
 class EpochLoader(DataLoader):
