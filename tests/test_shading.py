@@ -94,3 +94,16 @@ def test_bad_input():
         shade(torch.zeros(3, 8, 8))
     with pytest.raises(ValueError, match="cameras"):
         shade(torch.zeros(2, 3, 4, 4), camera=[None])
+
+
+def test_default_mask_separates_surface_from_network_background_noise():
+    # every camera-facing unit normal encodes to max(R, G) >= 0.146; background noise of 0.03 is not fluid
+    th = np.linspace(0, 2 * np.pi, 721)
+    for r in np.linspace(0, 1, 11):
+        nx, ny = r * np.cos(th), r * np.sin(th)
+        assert np.all(np.maximum((nx + 1) / 2, (ny + 1) / 2) > 2 * ShadingSettings().mask_threshold - 1e-9)
+    env = Environment.default(32, 16)
+    noisy_bg = torch.full((1, 3, 4, 4), 0.03, dtype=torch.float64)
+    got = shade(noisy_bg, environment=env, output="radiance")
+    ref = shade(torch.zeros_like(noisy_bg), environment=env, output="radiance")
+    torch.testing.assert_close(got, ref)

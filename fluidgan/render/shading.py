@@ -18,7 +18,9 @@ class ShadingSettings:
     diffuse_weight, specular_exponent: Blinn-Phong terms. ior: fluid index of refraction.
     transmission_tint: RGB factor on refracted radiance (a cheap Beer-Lambert stand-in).
     exposure: multiplies radiance before tone mapping. mask_threshold: encoded pixels whose largest
-    channel is at or below this are background (when no mask is given)."""
+    channel is at or below this are background (when no mask is given). A visible surface pixel has
+    max(R, G) >= (1 - 1/sqrt(2)) / 2 = 0.146 (n_x^2 + n_y^2 <= 1), so half of that separates it from
+    the near-zero background a network outputs (its noise is ~0.02 after (x + 1) / 2)."""
 
     light_direction: tuple[float, float, float] = (0.4, 0.75, -0.5)
     light_radiance: tuple[float, float, float] = (1.0, 0.97, 0.9)
@@ -29,7 +31,7 @@ class ShadingSettings:
     ior: float = 1.33
     transmission_tint: tuple[float, float, float] = (0.75, 0.9, 0.95)
     exposure: float = 1.0
-    mask_threshold: float = 1.0 / 255.0
+    mask_threshold: float = 0.07
 
 
 def aces_tonemap(x: torch.Tensor) -> torch.Tensor:
