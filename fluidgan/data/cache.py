@@ -117,6 +117,7 @@ def content_hash(pair: Pair) -> str:
 _IMAGES = ("input", "target", "radiance")  # (H,W,3) float32, stored channel-first (3,H,W)
 _MASKS = ("mask", "input_mask")  # (H,W) bool
 _NPY_MAGIC = b"\x93NUMPY"
+_LAYOUTS: dict[bytes, tuple[int, np.dtype]] = {}  # header bytes -> (record offset, dtype)
 
 
 def _record_dtype(pair: Pair, meta_len: int) -> np.dtype:
@@ -161,18 +162,26 @@ def encode_sample(pair: Pair, compresslevel: int = 0) -> bytes:
 def sample_layout(data) -> tuple[int, np.dtype] | None:
     """(byte offset of the record, record dtype) of raw format-2 sample bytes, None for a compressed
     sample. Field `name` then starts at offset + dtype.fields[name][1] (float fields 4-byte aligned)."""
-    if bytes(memoryview(data)[:6]) != _NPY_MAGIC:
+    mv = memoryview(data)
+    if bytes(mv[:6]) != _NPY_MAGIC:
         return None
-    hdr = io.BytesIO(memoryview(data)[:4096])
+    head = bytes(mv[:10 + int.from_bytes(mv[8:10], "little")])  # magic, version, header (v1.0)
+    known = _LAYOUTS.get(head)
+    if known is not None and known[0] + known[1].itemsize == len(mv):
+        return known  # same header as an earlier sample: skip numpy's header parser (~0.1 ms)
+    hdr = io.BytesIO(head)
     version = np.lib.format.read_magic(hdr)
     if version != (1, 0):
         raise ValueError(f"sample header version {version}, expected (1, 0)")
     shape, fortran, dtype = np.lib.format.read_array_header_1_0(hdr)
     if shape != () or fortran or dtype.names is None or "meta" not in dtype.names:
         raise ValueError(f"not a format-{SAMPLE_FORMAT} sample record: shape {shape}, dtype {dtype}")
-    if hdr.tell() + dtype.itemsize != len(memoryview(data)):
+    if hdr.tell() + dtype.itemsize != len(mv):
         raise ValueError(f"sample record of {dtype.itemsize} bytes at {hdr.tell()} does not fill the "
-                         f"{len(memoryview(data))} bytes given")
+                         f"{len(mv)} bytes given")
+    if len(_LAYOUTS) >= 256:
+        _LAYOUTS.clear()
+    _LAYOUTS[head] = (hdr.tell(), dtype)
     return hdr.tell(), dtype
 
 

@@ -130,7 +130,8 @@ class FluidPairDataModule(L.LightningDataModule):
                   pin_memory=self.pin_memory)
         if isinstance(ds, OnTheFlyPairs):
             return EpochLoader(ds, **kw)
-        return DataLoader(ds, shuffle=shuffle, **kw)
+        # cached reads: workers stay up between epochs (no re-fork, page cache and layouts stay warm)
+        return DataLoader(ds, shuffle=shuffle, persistent_workers=self.num_workers > 0, **kw)
 
     def train_dataloader(self) -> DataLoader:
         return self._loader(self.train_set, self.shuffle)
