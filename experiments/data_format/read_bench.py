@@ -1,12 +1,14 @@
 # Cached-read throughput, format 1 (npz DEFLATE 1, as cache.py wrote until sample_format 2) against
-# format 2 (one raw .npy record, channel-first), both sha256-checked, through a DataLoader, same run.
-"""python experiments/data_format/read_bench.py [--resolutions 256 512] [--workers 0 2] [--n 24]
+# format 2 (one raw .npy record, channel-first, crc32 on read), through a DataLoader, in one run.
+"""python experiments/data_format/read_bench.py [--resolutions 256 512] [--workers 0 2] [--n 24] [--target normals]
 
 One real pair (dam break spacing 0.04, sample (0, 5, 0), real impostor + ray caster on CPU; with
 --target raytrace the ray tracer, radiance included) is written under n keys into a format-2 PairCache
 and into a format-1 store (the code below is the former cache.py read path, verbatim: read_bytes,
 sha256, np.load of the zip, the former to_tensors). Each DataLoader (batch 1, shuffle) is run one
-untimed warm-up pass, then timed passes for >= --seconds. Files are in the page cache (steady state).
+untimed warm-up pass, then timed passes for >= --seconds; formats alternate --repeats times and
+the best rate of each is kept (other load on a shared machine only slows a run down). Files are in
+the page cache (steady state).
 Writes read_bench.csv next to this file (or --out) and prints a table.
 """
 from __future__ import annotations
@@ -83,7 +85,8 @@ def main():
     ap.add_argument("--workers", type=int, nargs="+", default=[0, 2])
     ap.add_argument("--target", default="normals")
     ap.add_argument("--n", type=int, default=24)
-    ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--seconds", type=float, default=1.5)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default=str(Path(__file__).parent))
     args = ap.parse_args()
     torch.set_num_threads(1)  # one core per loader process, as in a worker
@@ -108,8 +111,10 @@ def main():
             a, b = V1Pairs(files, digests)[0], CachedPairs(keys, cache)[0]
             same = all(torch.equal(a[k], b[k]) for k in ("A", "B", "mask", "mask_A"))
             for w in args.workers:
-                r1 = rate(V1Pairs(files, digests), w, args.seconds)
-                r2 = rate(CachedPairs(keys, cache), w, args.seconds)
+                r1 = r2 = 0.0
+                for _ in range(args.repeats):  # interleaved, best of: the machine is shared
+                    r1 = max(r1, rate(V1Pairs(files, digests), w, args.seconds))
+                    r2 = max(r2, rate(CachedPairs(keys, cache), w, args.seconds))
                 rows.append(dict(resolution=res, target=args.target, workers=w, v1_pairs_per_s=round(r1, 1),
                                  v2_pairs_per_s=round(r2, 1), speedup=round(r2 / r1, 2),
                                  v1_kib=len(v1) // 1024, v2_kib=v2_bytes // 1024, same_tensors=same))
