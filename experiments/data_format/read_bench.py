@@ -79,22 +79,23 @@ def rate(ds, workers: int, seconds: float) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--resolutions", type=int, nargs="+", default=[256, 512])
     ap.add_argument("--workers", type=int, nargs="+", default=[0, 2])
     ap.add_argument("--target", default="normals")
+    ap.add_argument("--device", default="cpu", help="renders the one pair (reads are CPU)")
     ap.add_argument("--n", type=int, default=24)
     ap.add_argument("--seconds", type=float, default=1.5)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default=str(Path(__file__).parent))
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     torch.set_num_threads(1)  # one core per loader process, as in a worker
     scene = {"_target_": "datagen.dam_break.DamBreak", "spacing": 0.04, "num_frames": 6}
     rows = []
     for res in args.resolutions:
         s = PairSettings.from_config(args.target, res)
-        pair = PairFactory(SceneSource(scene), s).render((0, 5, 0))
+        pair = PairFactory(SceneSource(scene, device=args.device), s, device=args.device).render((0, 5, 0))
         with tempfile.TemporaryDirectory() as tmp:
             keys = [(0, i, 0) for i in range(args.n)]
             cache = PairCache(Path(tmp) / "v2", {"bench": res, "target": args.target})

@@ -5,7 +5,7 @@
 Writes experiments/data_<tag>/results.csv (one row per measurement), results.png and README.md.
 Rows: mode "simulate" (s per sequence -> frames/s), "render" (pairs/s from frames in memory),
 "on_the_fly" (pairs/s through the DataLoader, simulation included), "cached" (pairs/s through the
-DataLoader from the cache, checksums on or off), plus "train_step" rows copied from
+DataLoader from the cache, crc32 checks on or off), plus "train_step" rows copied from
 experiments/train_*/results.csv when the training benchmark has written them.
 """
 from __future__ import annotations
@@ -110,7 +110,7 @@ def bench_device(scene: Any, settings: PairSettings, device: str, num_sequences:
             note = f"steady state over {passes} passes after a warm-up pass"
             rows.append(_row(mode="cached", num_workers=nw, verify=verify, samples=n, seconds=seconds,
                              unit="pairs", bytes_per_sample=int(size),
-                             note=("sha256 on read; " if verify else "") + note, **base))
+                             note=("crc32 + length on read; " if verify else "") + note, **base))
     return rows
 
 
@@ -157,7 +157,7 @@ def write_outputs(rows: list[dict], out: Path, command: str, sizes: str) -> None
              f"Machine: {platform.node()} {platform.processor() or platform.machine()}, "
              f"{os.cpu_count()} CPU cores visible, load average {os.getloadavg()[0]:.1f} at the end "
              "(a load above the core count makes the worker rows meaningless).", "",
-             "| device | mode | workers | sha256 | per second | unit | note |", "|---|---|---|---|---|---|---|"]
+             "| device | mode | workers | checked | per second | unit | note |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['device']} | {r['mode']} | {r['num_workers']} | {r['verify']} | "
                      f"{r['per_second']} | {r['unit']} | {r['note']} |")

@@ -1,21 +1,27 @@
 # Durable, content-addressed pair cache: <root>/<hash of scene+pair config>/ holds config.json, one
-# deterministic .npz per sample written atomically, and append-only manifest logs with sha256 checksums.
+# deterministic raw .npy record per sample written atomically, append-only manifest logs with checksums.
 """Layout of one cache directory::
 
-    <root>/<hash>/config.json              canonical config the hash was taken of (refused if different)
-    <root>/<hash>/samples/<key>.npz        one sample: input, target, masks, [radiance], meta (JSON)
-    <root>/<hash>/manifest/<writer>.jsonl  one line per written sample: key, file, sha256 and bytes of
-                                           the file, content (sha256 of the uncompressed arrays)
+    <root>/<hash>/config.json              canonical config the hash was taken of (refused if different),
+                                           including sample_format (SAMPLE_FORMAT)
+    <root>/<hash>/samples/<key>.npy        one sample: input, target, [radiance], masks, meta (JSON)
+    <root>/<hash>/manifest/<writer>.jsonl  one line per written sample: key, file, sha256, crc32 and
+                                           bytes of the file, content (sha256 of the arrays)
 
-Sample format: an .npz (zip of .npy, DEFLATE) written by `encode_sample` with fixed zip timestamps,
-so equal arrays give equal bytes (the manifest checksum is a content hash) and float32 survives
-exactly (the cached sample equals the one rendered on the fly, bit for bit). One file per sample
-means one atomic rename per sample (a multi-file EXR sample could be half-written), and readers need
-numpy only, not OpenImageIO, inside DataLoader workers. Use `export_exr` to look at samples.
-Measured (experiments/data_format, 256x256 normals pair): 262 KiB, read 3.4 ms, exact; EXR float in
-4 files 299 KiB, exact; EXR half / 16-bit PNG are smaller but lossy. The manifest also keeps a
-`content` hash of the uncompressed arrays, so a repair by another zlib build (other file bytes, same
-arrays) is recognised as the same sample and supersedes the entry.
+Sample format 2 (`encode_sample`): one uncompressed .npy holding a single record of a packed
+structured dtype, images channel-first float32, masks bool, meta JSON bytes. Equal arrays give equal
+bytes (no compressor involved) and float32 is stored exactly (cached == on the fly, bit for bit). A
+reader reads the file with one readinto, checks its crc32, and maps the fields in place (numpy views,
+or torch views of a shared-memory buffer in DataLoader workers: nothing copied, nothing decoded).
+One file per sample means one atomic rename per sample; readers need numpy only. Format 1 (npz,
+DEFLATE 1) read 3.4x slower (experiments/data_format/README.md); its caches hash elsewhere and are
+refused, when pointed at directly, with a rebuild message. Use `export_exr` to look at samples.
+
+Checks: every training read checks length + crc32 (catches every error burst up to 32 bits, so every
+changed byte; other damage except with probability 2**-32) and confirms a mismatch against the
+sha256; `verify`, `fluidgan.generate` and prepare_data check the sha256. The manifest also keeps a
+`content` hash of the arrays, so a repair that stores the same arrays in other bytes (compresslevel
+> 0 gives zlib-build-dependent bytes) is recognised as the same sample and supersedes the entry.
 
 Manifest: append-only logs, one per writer (generate shard), replayed on open. A sample is renamed
 into place before its line is appended with one write(); a kill -9 leaves at most a truncated last
