@@ -88,14 +88,17 @@ def _shared_empty(nbytes: int) -> torch.Tensor:
     return torch.empty(0, dtype=torch.uint8).set_(storage)
 
 
-def _sample_tensors(buf: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict] | None:
-    """Item tensors of one raw format-2 sample held in the (n,) uint8 tensor `buf`, which they reuse:
-    A/B = input/target planes mapped in place to [-1,1] (x*2-1, as `to_tensors`), masks as float.
-    Returns (tensors, meta), or None for a compressed sample. `buf` must not be used afterwards."""
+def _sample_tensors(store: torch.Tensor, n: int) -> tuple[dict[str, torch.Tensor], dict] | None:
+    """Item tensors of one raw format-2 sample held in the first `n` bytes of the uint8 tensor
+    `store`, all of them views of `store` (one storage to send from a worker): A/B = input/target
+    planes mapped in place to [-1,1] (x*2-1, as `to_tensors`), masks converted to float32 into the
+    space after byte n (else new tensors). Returns (tensors, meta), or None for a compressed sample."""
+    buf = store[:n]
     layout = sample_layout(buf.numpy())
     if layout is None:
         return None
     off, dtype = layout
+    tail = -(-n // 64) * 64  # float masks go here, 64-byte aligned
     out = {}
     for name, key in (("input", "A"), ("target", "B")):
         sub, start = dtype.fields[name][0], off + dtype.fields[name][1]
@@ -103,7 +106,13 @@ def _sample_tensors(buf: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict] |
         out[key] = t.mul_(2.0).sub_(1.0)
     for name, key in (("mask", "mask"), ("input_mask", "mask_A")):
         sub, start = dtype.fields[name][0], off + dtype.fields[name][1]
-        out[key] = buf[start:start + sub.itemsize].view(torch.bool).view((1,) + sub.shape).float()
+        src = buf[start:start + sub.itemsize].view(torch.bool).view((1,) + sub.shape)
+        if tail + 4 * sub.itemsize <= store.numel():
+            dst = store[tail:tail + 4 * sub.itemsize].view(torch.float32).view(src.shape)
+            out[key] = dst.copy_(src)
+            tail += 4 * sub.itemsize
+        else:
+            out[key] = src.float()
     sub, start = dtype.fields["meta"][0], off + dtype.fields["meta"][1]
     return out, json.loads(buf[start:start + sub.itemsize].numpy().tobytes().decode())
 
@@ -199,8 +208,10 @@ class CachedPairs(Dataset):
         shared = get_worker_info() is not None
 
         def alloc(n: int) -> np.ndarray:
-            held.append(_shared_empty(n) if shared else torch.empty(n, dtype=torch.uint8))
-            return held[-1].numpy()
+            # float masks (8 bytes a pixel) take at most a third of a record with two float images
+            total = -(-n // 64) * 64 + n // 2 + 64
+            held.append(_shared_empty(total) if shared else torch.empty(total, dtype=torch.uint8))
+            return held[-1][:n].numpy()
 
         try:
             data = self.cache.read_bytes(sample_key(*key), self.verify, "crc32", alloc=alloc)
@@ -209,7 +220,7 @@ class CachedPairs(Dataset):
                 raise
             data = None
         if isinstance(data, np.ndarray):  # the whole file landed in held[0] (not a short read)
-            got = _sample_tensors(held[0])
+            got = _sample_tensors(held[0], len(data))
             if got is not None:
                 return got
         t = to_tensors(self._read(key))  # compressed sample, or a repair
