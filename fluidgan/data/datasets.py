@@ -2,6 +2,7 @@
 # samples) or read from the checksummed cache (map-style); paired for Pix2Pix, unpaired for CycleGAN.
 from __future__ import annotations
 
+import json
 from collections import defaultdict
 from typing import Any
 
@@ -9,9 +10,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, IterableDataset, get_worker_info
 
-import json
-
-from fluidgan.data.cache import CorruptSample, PairCache, sample_layout
+from fluidgan.data.cache import CorruptSample, PairCache, decode_sample, sample_layout
 from fluidgan.data.pairs import Pair, sample_key
 from fluidgan.generate import Key, PairFactory, shard_range
 
@@ -175,9 +174,10 @@ class OnTheFlyPairs(IterableDataset):
 
 
 class CachedPairs(Dataset):
-    """Map-style dataset over cached samples. Every read is checked against the manifest checksum; a
-    corrupt sample is re-rendered with `factory` (when given; the result must match the manifest)
-    or raised as CorruptSample, never served."""
+    """Map-style dataset over cached samples. Every read is checked against the manifest length and
+    crc32 (`PairCache.read_bytes`), and items are views of the read buffer (no copy); a corrupt
+    sample is re-rendered with `factory` (when given; the result must match the manifest) or raised
+    as CorruptSample, never served."""
 
     def __init__(self, keys: list[Key], cache: PairCache, paired: bool = True,
                  factory: PairFactory | None = None, seed: int = 0, verify: bool = True):
@@ -223,7 +223,9 @@ class CachedPairs(Dataset):
             got = _sample_tensors(held[0], len(data))
             if got is not None:
                 return got
-        t = to_tensors(self._read(key))  # compressed sample, or a repair
+            t = to_tensors(decode_sample(data))  # a compressed sample (already checked)
+            return t, t["meta"]["A"]
+        t = to_tensors(self._read(key))  # a repair (or a short read with verify off: raises)
         return t, t["meta"]["A"]
 
     def __getitem__(self, i: int) -> dict[str, Any]:
