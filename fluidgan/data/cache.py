@@ -306,8 +306,9 @@ class PairCache:
         """Store `pair` under `key` atomically and append its manifest line (log `writer`.jsonl).
         A key already in the manifest must come out with the same checksum (determinism check)."""
         data = encode_sample(pair, self.compresslevel)
-        entry = {"key": key, "file": f"samples/{key}{SAMPLE_SUFFIX}", "sha256": hashlib.sha256(data).hexdigest(),
-                 "crc32": zlib.crc32(data), "bytes": len(data), "content": content_hash(pair)}
+        entry = {"key": key, "file": f"samples/{key}{SAMPLE_SUFFIX}",
+                 "sha256": hashlib.sha256(data).hexdigest(), "crc32": zlib.crc32(data),
+                 "bytes": len(data), "content": content_hash(pair)}
         known = self.manifest().get(key)
         if known is not None and known["content"] != entry["content"]:
             raise CacheError(f"re-rendered sample {key} differs from its manifest entry "
@@ -337,10 +338,11 @@ class PairCache:
     def read_bytes(self, key: str, verify: bool = True, check: str = "sha256", alloc=None):
         """Raw bytes of a sample, read with readinto into a fresh writable buffer (a bytearray, or
         `alloc(size)`: any writable contiguous uint8 buffer, e.g. a NumPy view of shared memory),
-        checked against its manifest length and checksum (CorruptSample if not). check: "sha256" (cryptographic, ~1.5
-        GB/s: `verify`, `fluidgan.generate`, prepare_data) or "crc32" (~5 GB/s: every training read;
-        catches every error burst of up to 32 bits, so every changed byte, and any other damage but
-        with probability 2**-32; a mismatch is confirmed against the sha256 before it is raised)."""
+        checked against its manifest length and checksum (CorruptSample if not). check: "sha256"
+        (cryptographic, ~1.5 GB/s: `verify`, `fluidgan.generate`, prepare_data) or "crc32" (~5 GB/s:
+        every training read; catches every error burst of up to 32 bits, so every changed byte, and
+        any other damage but with probability 2**-32; a mismatch is confirmed against the sha256
+        before it is raised)."""
         if check not in ("sha256", "crc32"):
             raise ValueError(f"check must be 'sha256' or 'crc32', got {check!r}")
         entry = self.manifest().get(key)
