@@ -23,12 +23,13 @@ step() {  # name limit_s command...
   echo "$name rc=$rc wall=$((SECONDS - t0))s" | tee -a "$res/summary.txt"
   tail -n 25 "$res/$name.log"
 }
-for name in ${STEPS:-$( [[ $group == A ]] && echo sim render_impostor render_trace data scenes pytest_gpu || echo networks train realtime )}; do
+for name in ${STEPS:-$( [[ $group == A ]] && echo sim render_impostor render_trace data data_read scenes pytest_gpu || echo networks train realtime )}; do
   case $name in
     sim) step sim 120 python3 experiments/gpu/sim.py --out "$res/sim" ;;
     render_impostor) step render_impostor 80 python3 experiments/gpu/render_impostor.py --out "$res/render_impostor" ;;
     render_trace) step render_trace 120 python3 experiments/gpu/render_trace.py --out "$res/render_trace" ;;
     data) step data 90 python3 experiments/gpu/data.py --out "$res/data" --budget-s 70 ;;
+    data_read) step data_read 120 python3 experiments/gpu/data_read.py --out "$res/data_read" ;;
     scenes) step scenes 45 python3 experiments/gpu/scenes.py --out "$res/scenes" --max-wall 15 ;;
     pytest_gpu) step pytest_gpu 60 python3 -m pytest -q -m gpu -p no:cacheprovider tests/test_impostor.py tests/test_realtime.py tests/test_sim_gpu.py ;;
     networks) step networks 120 python3 experiments/gpu/networks.py --out "$res/networks" --budget-s 60 --compile-models resnet_9blocks ;;
