@@ -19,6 +19,7 @@ testset_frames: 60
 shard: 0
 num_shards: 1
 device: cpu               # simulation and rendering device: cpu | cuda:0
+compresslevel: 0         # 0: raw samples (fast reads); 1..9: zlib, ~9x smaller, ~3x slower reads
 cache_dir: cache          # cache root (relative to the working directory); one sub-folder per config hash
 verify: true              # re-check checksums of present samples, repair corrupt ones
 progress: true

@@ -220,7 +220,7 @@ def run(cfg) -> dict[str, int]:
     settings = PairSettings.from_config(cfg["target"], cfg["resolution"], cfg.get("input"),
                                         cfg.get("camera"))
     ccfg = cache_config(cfg["scene"], settings)
-    cache = PairCache(cfg["cache_dir"], ccfg)
+    cache = PairCache(cfg["cache_dir"], ccfg, compresslevel=int(cfg.get("compresslevel", 0)))
     renderers = instantiate(cfg["renderers"]) if cfg.get("renderers") else None
     source = SceneSource(cfg["scene"], cfg["frames_per_sequence"],
                          frame_cache_dir=Path(cfg["cache_dir"]) / "frames", device=cfg["device"])

@@ -21,6 +21,7 @@ batch_size: 1
 num_workers: 4
 device: cpu               # simulation/render device for on-the-fly or missing samples (cuda:0 ok)
 cache_dir: ${paths.cache_dir}
+compresslevel: 0            # 0: raw samples (fast reads); 1..9: zlib, ~9x smaller, ~3x slower reads
 input:
   discard_probability: 0.5
   hash: pcg               # pcg | gold (the paper's gold noise)

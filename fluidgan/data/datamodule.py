@@ -45,6 +45,7 @@ class FluidPairDataModule(L.LightningDataModule):
     | cameras_per_frame   | random cameras per frame                                                |
     | device              | simulation/render device; "cuda:N" renders in the main process          |
     | cache_dir           | cache root (samples and frame .npz); used by both modes for frames      |
+    | compresslevel       | 0: raw samples (fast reads); 1..9: zlib (~9x smaller, ~3x slower reads) |
     | testsets            | names from fluidgan.data.testsets.TESTSETS for test_dataloader          |
     """
 
@@ -55,7 +56,8 @@ class FluidPairDataModule(L.LightningDataModule):
                  cache_dir: str | Path | None = "cache", input: dict | None = None,
                  camera: dict | None = None, testsets: Sequence[str] = (), testset_frames: int = 16,
                  shuffle: bool = True, verify: bool = True, generate_missing: bool = True,
-                 pin_memory: bool = False, renderers: Renderers | None = None, progress: bool = False):
+                 pin_memory: bool = False, renderers: Renderers | None = None, progress: bool = False,
+                 compresslevel: int = 0):
         super().__init__()
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -74,6 +76,7 @@ class FluidPairDataModule(L.LightningDataModule):
         self.settings = PairSettings.from_config(target, resolution, input, camera)
         self.batch_size, self.num_workers, self.pin_memory = batch_size, num_workers, pin_memory
         self.cache_dir = Path(cache_dir) if cache_dir is not None else None
+        self.compresslevel = compresslevel
         self.renderers, self.shuffle, self.verify, self.seed = renderers, shuffle, verify, seed
         self.generate_missing, self.progress = generate_missing, progress
         self.testsets, self.testset_frames, self.target_cfg = list(testsets), testset_frames, target
@@ -91,7 +94,8 @@ class FluidPairDataModule(L.LightningDataModule):
     @property
     def cache(self) -> PairCache:
         if self._cache is None:
-            self._cache = PairCache(self.cache_dir, cache_config(self.scene, self.settings))
+            self._cache = PairCache(self.cache_dir, cache_config(self.scene, self.settings),
+                                    compresslevel=self.compresslevel)
         return self._cache
 
     def factory(self) -> PairFactory:
