@@ -89,10 +89,14 @@ def _mpl():
     return plt
 
 
-def _save_fig(fig, path) -> Path:
+def save_figure(fig, path, dpi: float | None = None) -> Path:
+    """Write a matplotlib figure to `path` as PNG atomically (rendered in memory, then one rename)
+    and close it."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=fig.dpi)
-    _mpl().close(fig)
+    try:
+        fig.savefig(buf, format="png", dpi=dpi or fig.dpi)
+    finally:
+        _mpl().close(fig)
     return write_atomic(path, buf.getvalue())
 
 
@@ -124,7 +128,7 @@ def image_grid(images: Sequence[Sequence[np.ndarray]], path, col_labels: Sequenc
             if c == 0 and r < len(row_labels):
                 ax.set_ylabel(row_labels[r], fontsize=7)
     fig.tight_layout()
-    return _save_fig(fig, path)
+    return save_figure(fig, path)
 
 
 def metric_plot(series: Mapping[str, Mapping[str, Sequence[float]]], path, title: str = "") -> Path:
@@ -149,7 +153,7 @@ def metric_plot(series: Mapping[str, Mapping[str, Sequence[float]]], path, title
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    return _save_fig(fig, path)
+    return save_figure(fig, path)
 
 
 def git_revision(cwd: str | os.PathLike | None = None) -> str:

@@ -28,6 +28,7 @@ from rich.table import Table
 
 from fluidgan.data.generator import generator_from_config
 from fluidgan.sim.frame import Frame
+from fluidgan.report import save_figure
 
 # Columns of stats.csv: frame bookkeeping, then the solver's Frame.stats keys (blank when absent).
 STATS_COLUMNS = ("index", "time", "num_particles", "substeps", "dt_min", "dt_mean",
@@ -108,15 +109,7 @@ def plot_stats(csv_path, png_path, title: str = "") -> None:
     fig.suptitle(f"{title}  particles: {int(n[0])} -> {int(n[-1])}" if len(n) else title)
     fig.tight_layout()
     png_path = pathlib.Path(png_path)
-    fd, tmp = tempfile.mkstemp(dir=png_path.parent, suffix=".tmp.png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format="png", dpi=100)
-        os.replace(tmp, png_path)
-    finally:
-        plt.close(fig)
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    save_figure(fig, png_path, dpi=100)
 
 
 def _fmt(value, spec: str, width: int) -> str:

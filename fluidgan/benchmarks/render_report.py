@@ -7,6 +7,8 @@ import platform
 import tempfile
 from pathlib import Path
 
+from fluidgan.report import save_figure
+
 
 def _f(v):
     try:
@@ -68,11 +70,7 @@ def plot(rows: list[dict], path: Path) -> None:
         a.grid(True, which="both", alpha=0.3)
         a.legend(fontsize=7)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    save_figure(fig, path, dpi=110)
 
 
 def _table(rows, cols) -> str:

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fluidgan.report import save_figure
+
 FIELDS = ["device", "particles", "stiffness", "speed_of_sound", "spacing", "duration", "substeps", "dt_mean",
           "wall_s", "particle_steps_per_s", "density_error_mean", "density_error_max", "max_speed", "front_x"]
 
@@ -85,11 +87,7 @@ def _plot(rows, path: Path) -> None:
         a.grid(True, which="both", alpha=0.3)
         a.legend(fontsize=7)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    os.replace(tmp, path)
+    save_figure(fig, path, dpi=120)
 
 
 def _cpu_name() -> str:
