@@ -223,3 +223,18 @@ def test_cache_of_the_former_sample_format_is_refused_with_a_rebuild_message(tmp
     from fluidgan.data.pairs import config_hash
 
     assert config_hash(cfg) != c.hash and c.config["sample_format"] == 2
+
+
+def test_cache_files_follow_the_umask(tmp_path):
+    import os
+    import stat
+
+    from fluidgan.data.cache import atomic_write_bytes
+
+    old = os.umask(0o022)
+    try:
+        atomic_write_bytes(tmp_path / "x.bin", b"abc")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(os.stat(tmp_path / "x.bin").st_mode) == 0o644
+    assert (tmp_path / "x.bin").read_bytes() == b"abc"

@@ -42,6 +42,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from fluidgan.data.pairs import Pair, canonical_json, config_hash
+from fluidgan.render.image_io import file_mode
 
 # On-disk sample format; part of every cache's hashed config, so a cache of another format is
 # addressed by another hash (rebuilt) or, pointed at directly, refused with the difference.
@@ -85,10 +86,12 @@ def config_diff(cached: Any, requested: Any, prefix: str = "") -> list[str]:
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write `data` to a temporary file next to `path`, fsync, then os.replace onto `path`."""
+    """Write `data` to a temporary file next to `path`, fsync, then os.replace onto `path`. The file
+    gets the umask's permissions (mkstemp alone gives 0600, which a cache shared by users cannot read)."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, file_mode())
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
