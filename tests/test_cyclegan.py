@@ -15,6 +15,7 @@ from fluidgan.models.common import NonFiniteLoss
 from fluidgan.models.cyclegan import CycleGANModule
 from fluidgan.models.image_pool import ImagePool
 from fluidgan.models.networks import NLayerDiscriminator, ResnetGenerator
+from lightning_helpers import trainer
 
 
 def make(**kw) -> CycleGANModule:
@@ -24,14 +25,6 @@ def make(**kw) -> CycleGANModule:
                 n_epochs=1, n_epochs_decay=0, val_flip=False)
     args.update(kw)
     return CycleGANModule(**args)
-
-
-def trainer(**kw) -> L.Trainer:
-    args = dict(accelerator="cpu", devices=1, max_epochs=1, logger=False, enable_checkpointing=False,
-                enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
-                limit_val_batches=0)
-    args.update(kw)
-    return L.Trainer(**args)
 
 
 def test_image_pool_fills_then_swaps_half():

@@ -13,6 +13,7 @@ from fluidgan.data.synthetic import SyntheticPairDataModule
 from fluidgan.models.common import NonFiniteLoss, check_init_args, linear_decay
 from fluidgan.models.networks import NLayerDiscriminator, UnetGenerator
 from fluidgan.models.pix2pix import Pix2PixModule
+from lightning_helpers import trainer
 
 
 def make(**kw) -> Pix2PixModule:
@@ -22,14 +23,6 @@ def make(**kw) -> Pix2PixModule:
                 n_epochs=1, n_epochs_decay=0, val_flip=False)
     args.update(kw)
     return Pix2PixModule(**args)
-
-
-def trainer(**kw) -> L.Trainer:
-    args = dict(accelerator="cpu", devices=1, max_epochs=1, logger=False, enable_checkpointing=False,
-                enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
-                limit_val_batches=0)
-    args.update(kw)
-    return L.Trainer(**args)
 
 
 def test_fixed_pair_overfits():
