@@ -28,6 +28,20 @@ class CandidateOverflowError(RuntimeError):
 
 
 @wp.func
+def support_interval(p: wp.vec3, o: wp.vec3, d: wp.vec3, radius: float, inv_r2: float):
+    """Ray o + t d against particle p's support sphere: (t of closest approach, squared distance there
+    in units of R^2, half-length of the chord inside the sphere; 0 when the ray misses)."""
+    w = p - o
+    tc = wp.dot(w, d)
+    perp = w - tc * d
+    rr = wp.dot(perp, perp) * inv_r2
+    hl = float(0.0)
+    if rr < 1.0:
+        hl = wp.sqrt(1.0 - rr) * radius
+    return wp.vec3(tc, rr, hl)
+
+
+@wp.func
 def next_entry(bvh: wp.uint64, positions: wp.array(dtype=wp.vec3), o: wp.vec3, d: wp.vec3,
                t_from: float, radius: float):
     """Smallest t >= t_from inside any particle's support sphere along o + t d, else NO_ROOT."""
@@ -36,12 +50,11 @@ def next_entry(bvh: wp.uint64, positions: wp.array(dtype=wp.vec3), o: wp.vec3, d
     best = float(NO_ROOT)
     inv_r2 = 1.0 / (radius * radius)
     while wp.bvh_query_next(query, i, best - t_from):
-        w = positions[i] - o
-        tc = wp.dot(w, d)
-        perp = w - tc * d
-        rr = wp.dot(perp, perp) * inv_r2
+        s = support_interval(positions[i], o, d, radius, inv_r2)
+        tc = s[0]
+        rr = s[1]
         if rr < 1.0:
-            hl = wp.sqrt(1.0 - rr) * radius
+            hl = s[2]
             if tc + hl > t_from:
                 best = wp.min(best, wp.max(tc - hl, t_from))
     return best
@@ -59,12 +72,11 @@ def gather_window(bvh: wp.uint64, positions: wp.array(dtype=wp.vec3), o: wp.vec3
     n = int(0)
     inv_r2 = 1.0 / (radius * radius)
     while wp.bvh_query_next(query, i, t_hi - t_lo):
-        w = positions[i] - o
-        tc = wp.dot(w, d)
-        perp = w - tc * d
-        rr = wp.dot(perp, perp) * inv_r2
+        s = support_interval(positions[i], o, d, radius, inv_r2)
+        tc = s[0]
+        rr = s[1]
         if rr < 1.0:
-            hl = wp.sqrt(1.0 - rr) * radius
+            hl = s[2]
             if tc + hl > t_lo and tc - hl < t_hi:
                 if n < cap:
                     c_tc[n] = tc
