@@ -181,7 +181,9 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
         raise ValueError("ckpts must list at least one checkpoint, got none")
     out = Path(out)
     cache_dir = Path(cache_dir) if cache_dir is not None else out / "cache"
-    loaded = [load_generator(p) for p in ckpts]
+    from fluidgan.pretrained import resolve_generator  # "pretrained:<name>" or a .ckpt path
+
+    loaded = [resolve_generator(p) for p in ckpts]
     labels = _labels(loaded)
     dp = discard_probability if discard_probability is not None else loaded[0].discard_probability
     kinds = sorted({lg.target for lg in loaded} | ({"normals"} if include_reference else set()))

@@ -199,9 +199,9 @@ def export_checkpoint(ckpt: str | os.PathLike, out_dir: str | os.PathLike, resol
     """Export the A-to-B generator of a Pix2Pix/CycleGAN checkpoint (fluidgan.checkpoints) at
     `resolution` (int or [width, height]) and check each file against the eager generator on a
     seeded random input in [-1,1] (fp32, CPU). Files: <out_dir>/generator.{pt,onnx,export.json}."""
-    from fluidgan.checkpoints import load_generator
+    from fluidgan.pretrained import resolve_generator
 
-    loaded = load_generator(ckpt, map_location="cpu")
+    loaded = resolve_generator(ckpt, map_location="cpu")  # a .ckpt path or "pretrained:<name>"
     w, h = (resolution, resolution) if isinstance(resolution, int) else map(int, resolution)
     g = torch.Generator().manual_seed(int(seed))
     example = torch.rand(1, 3, int(h), int(w), generator=g) * 2 - 1

@@ -151,6 +151,24 @@ class RealtimeRenderer:
         return cls(loaded.generator, loaded.target, device, precision, channels_last, cuda_graphs,
                    info=info, **kwargs)
 
+    @classmethod
+    def from_pretrained(cls, name: str, device: str = "cpu", precision: str = "bf16",
+                        channels_last: bool = True, cuda_graphs: bool = True, root=None,
+                        **kwargs) -> "RealtimeRenderer":
+        """Load the shipped generator `name` (see `fluidgan.pretrained.load_pretrained`: sha256
+        checked, fp16 weights widened to fp32, then cast to `precision`); target kind and impostor
+        settings come from its manifest. root: weights folder (default $FLUIDGAN_WEIGHTS_DIR or the
+        package's). kwargs go to the constructor (support_radius, environment, ...)."""
+        from fluidgan.pretrained import load_pretrained
+
+        loaded = load_pretrained(name, map_location="cpu", root=root)
+        info = RendererInfo(target=loaded.target, model=loaded.model, checkpoint=loaded.path)
+        kwargs.setdefault("discard_probability", loaded.discard_probability)
+        kwargs.setdefault("iso_level", loaded.iso_level)
+        kwargs.setdefault("impostor_hash", loaded.impostor_hash)
+        return cls(loaded.generator, loaded.target, device, precision, channels_last, cuda_graphs,
+                   info=info, **kwargs)
+
     # --- stages -------------------------------------------------------------------------------
     def impostor(self, positions, camera: Camera, support_radius: float | None = None,
                  seed: int | None = None):
