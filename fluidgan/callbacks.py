@@ -8,27 +8,41 @@ import io
 import json
 import math
 import os
-import tempfile
+import warnings
 from pathlib import Path
 from typing import Any
 
 import lightning as L
 import torch
+from lightning.pytorch.plugins.io import TorchCheckpointIO
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write `text` to `path` through a temporary file in the same folder and os.replace."""
+    """Write `text` to `path` atomically (temporary file in the same folder, fsync, os.replace; the
+    umask's permissions), creating the folder."""
+    from fluidgan.data.cache import atomic_write_bytes
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_bytes(path, text.encode())
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """Lightning checkpoint writer: refuses anything a weights-only load cannot read back
+    (`fluidgan.checkpoints.require_plain`), then writes through a temporary file, fsync and
+    os.replace, so a killed run leaves the previous complete file, never a cut-short one."""
+
+    def save_checkpoint(self, checkpoint: dict[str, Any], path, storage_options: Any | None = None) -> None:
+        from fluidgan.checkpoints import require_plain
+        from fluidgan.data.cache import atomic_write_bytes
+
+        if storage_options is not None:
+            raise TypeError(f"AtomicCheckpointIO takes no storage_options, got {storage_options!r}")
+        require_plain(checkpoint, f"checkpoint {path}")
+        buf = io.BytesIO()
+        torch.save(checkpoint, buf)
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(Path(path), buf.getvalue())
 
 
 def image_grid(columns: list[torch.Tensor], pad: int = 2) -> torch.Tensor:
@@ -94,9 +108,16 @@ def _number(v: Any) -> float | None:
 
 
 class MetricsFile(L.Callback):
-    """Writes, on rank 0 after every validation epoch, ``<dirpath>/metrics.json`` ({"monitor",
-    "mode", "best", "last", "epochs": [{epoch, step, iteration, metric: value, ...}, ...]}) and
-    ``metrics.csv`` (one row per epoch), atomically. The sweep summary reads metrics.json."""
+    """Writes, on rank 0, ``<dirpath>/metrics.json`` ({"monitor", "mode", "best", "last", "epochs":
+    [{epoch, step, iteration, metric: value, ...}, ...]}) and ``metrics.csv`` (one row per epoch),
+    atomically: after every validation epoch (its metrics, e.g. val/psnr) and again at the end of
+    the training epoch (adding that epoch's train/*_epoch means). The sweep summary reads
+    metrics.json.
+
+    Resume: the rows travel in the checkpoint (callback state). When fit starts from a checkpoint,
+    the rows of the epochs before the restored one are kept (completed from the folder's
+    metrics.json, which a killed run may have written after its last checkpoint) and the rows of
+    the epoch being redone and later are dropped, so every epoch has exactly one row."""
 
     def __init__(self, dirpath: str, monitor: str = "val/psnr", mode: str = "max"):
         if mode not in ("min", "max"):
@@ -110,15 +131,51 @@ class MetricsFile(L.Callback):
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         self.epochs = list(state_dict.get("epochs", []))
 
+    def _disk_rows(self) -> dict[int, dict[str, Any]]:
+        path = self.dirpath / "metrics.json"
+        if not path.is_file():
+            return {}
+        try:
+            return {int(r["epoch"]): r for r in json.loads(path.read_text())["epochs"]}
+        except (ValueError, KeyError, TypeError) as e:
+            warnings.warn(f"MetricsFile: {path} is unreadable ({type(e).__name__}: {e}); the resumed "
+                          f"run keeps only the rows stored in the checkpoint")
+            return {}
+
+    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.ckpt_path is None or not trainer.is_global_zero:
+            return
+        start = trainer.current_epoch  # the first epoch this fit runs
+        disk, state = self._disk_rows(), {int(r["epoch"]): r for r in self.epochs}
+        self.epochs = [{**disk.get(e, {}), **state.get(e, {})}
+                       for e in sorted(set(disk) | set(state)) if e < start]
+
+    def _row(self, trainer: L.Trainer, pl_module: L.LightningModule) -> dict[str, Any]:
+        """This epoch's row (created on first use) with the current step counters."""
+        epoch = trainer.current_epoch
+        if not self.epochs or self.epochs[-1]["epoch"] != epoch:
+            self.epochs = [r for r in self.epochs if r["epoch"] < epoch] + [{"epoch": epoch}]
+        row = self.epochs[-1]
+        row.update(step=trainer.global_step, iteration=getattr(pl_module, "iteration", None))
+        return row
+
     def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if trainer.sanity_checking or not trainer.is_global_zero:
             return
-        row = {"epoch": trainer.current_epoch, "step": trainer.global_step,
-               "iteration": getattr(pl_module, "iteration", None)}
+        row = self._row(trainer, pl_module)
+        # train/* entries here would be the previous epoch's means (logged at its end): left out
         for k, v in sorted(trainer.callback_metrics.items()):
-            if (x := _number(v)) is not None and not k.endswith("_step"):
+            if (x := _number(v)) is not None and not k.endswith("_step") and not k.startswith("train/"):
                 row[k] = x
-        self.epochs = [r for r in self.epochs if r["epoch"] != row["epoch"]] + [row]
+        self.write()
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if not trainer.is_global_zero:
+            return
+        row = self._row(trainer, pl_module)
+        for k, v in sorted(trainer.callback_metrics.items()):  # this epoch's means, just reduced
+            if (x := _number(v)) is not None and k.startswith("train/") and k.endswith("_epoch"):
+                row[k] = x
         self.write()
 
     def summary(self) -> dict[str, Any]:
@@ -141,10 +198,24 @@ class MetricsFile(L.Callback):
 
 class RunConfig(L.Callback):
     """Stores the resolved run config (a plain dict) in every checkpoint under "fluidgan_config",
-    so that generate / compare / export can rebuild the networks from the checkpoint alone."""
+    so that generate / compare / export can rebuild the networks from the checkpoint alone. At the
+    start of fit it checks that the config and the module's and datamodule's hyper-parameters are
+    plain containers (what checkpoints may hold), so a stray omegaconf or Path object fails there,
+    not at the first checkpoint."""
 
     def __init__(self, config: dict[str, Any]):
+        from fluidgan.checkpoints import require_plain
+
+        require_plain(config, "run config")
         self.config = config
+
+    def setup(self, trainer, pl_module, stage: str) -> None:
+        from fluidgan.checkpoints import require_plain
+
+        require_plain(dict(pl_module.hparams), f"{type(pl_module).__name__} hyper-parameters")
+        dm = trainer.datamodule
+        if dm is not None:
+            require_plain(dict(dm.hparams), f"{type(dm).__name__} hyper-parameters")
 
     def on_save_checkpoint(self, trainer, pl_module, checkpoint: dict[str, Any]) -> None:
         checkpoint["fluidgan_config"] = self.config

@@ -1,10 +1,14 @@
-# Loads only the A-to-B generator of a Pix2Pix or CycleGAN Lightning checkpoint: finds the generator
-# config, instantiates the network and loads just its state_dict keys (no critics, no G_B).
-"""Generator loading for compare, export and realtime.
+# Reads fluidgan Lightning checkpoints with torch.load(weights_only=True) (specific errors for cut-short
+# or foreign files), checks a resume checkpoint against the model, and loads only the A-to-B generator.
+"""Checkpoint reading for train (resume), compare, export and realtime.
 
     from fluidgan.checkpoints import load_generator
     loaded = load_generator("outputs/run/checkpoints/last.ckpt")
     loaded.generator, loaded.model, loaded.target     # nn.Module (eval), "pix2pix"|"cyclegan", target
+
+Checkpoints hold plain containers only (dict, list, tuple, str, int, float, bool, None) and tensors,
+so every read is ``torch.load(path, weights_only=True)`` (`read_checkpoint`); a file written before
+that rule (omegaconf hyper-parameters) is refused with a pointer to `upgrade_checkpoint`.
 
 Where the generator config comes from, first match wins:
 1. ``checkpoint["hyper_parameters"]["generator"]`` when it is a Hydra mapping with ``_target_``;
@@ -16,8 +20,13 @@ Where the generator config comes from, first match wins:
 """
 from __future__ import annotations
 
+import io
+import pickle
+import re
+import zipfile
+from collections import OrderedDict
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePath
 from typing import Any, Mapping
 
 import torch
@@ -29,7 +38,8 @@ CONFIG_KEYS = ("fluidgan_config", "config", "cfg")
 
 
 class CheckpointError(ValueError):
-    """A checkpoint lacks what is needed to rebuild its generator."""
+    """A checkpoint file that cannot be read, is not a fluidgan checkpoint, does not fit the model it
+    is loaded into, or lacks what is needed to rebuild its generator (the message names the file)."""
 
 
 @dataclass
@@ -56,19 +66,129 @@ class LoadedGenerator:
                 "hparams": self.hparams, "config_source": self.config_source}
 
 
-def _plain(x: Any) -> Any:
+def to_plain(x: Any) -> Any:
+    """`x` with omegaconf containers, mappings and sequences turned into dicts and lists (resolved)
+    and paths into str, recursively; anything else unchanged."""
     try:
         from omegaconf import DictConfig, ListConfig, OmegaConf
 
         if isinstance(x, (DictConfig, ListConfig)):
-            return OmegaConf.to_container(x, resolve=True)
+            x = OmegaConf.to_container(x, resolve=True)
     except ImportError:  # pragma: no cover
         pass
     if isinstance(x, Mapping):
-        return {k: _plain(v) for k, v in x.items()}
+        return {k: to_plain(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
+        return [to_plain(v) for v in x]
+    if isinstance(x, PurePath):
+        return str(x)
     return x
+
+
+
+# what torch.load(weights_only=True) reads back (besides tensors); checked before every write
+PLAIN_SCALARS = (str, bytes, int, float, complex, bool, type(None), torch.dtype, torch.device,
+                 torch.Size)
+PLAIN_CONTAINERS = (dict, OrderedDict, list, tuple, set)
+
+
+def find_unplain(obj: Any, where: str = "checkpoint") -> tuple[str, str] | None:
+    """(key path, type name) of the first value in `obj` that is not a tensor, plain scalar or
+    plain container (dict/OrderedDict/list/tuple/set, exact types), or None when all are."""
+    if isinstance(obj, torch.Tensor) or type(obj) in PLAIN_SCALARS:
+        return None
+    if type(obj) in (dict, OrderedDict):
+        for k, v in obj.items():
+            if type(k) not in PLAIN_SCALARS:
+                return f"{where} key {k!r}", f"{type(k).__module__}.{type(k).__qualname__}"
+            if (got := find_unplain(v, f"{where}[{k!r}]")) is not None:
+                return got
+        return None
+    if type(obj) in PLAIN_CONTAINERS:
+        for i, v in enumerate(obj):
+            if (got := find_unplain(v, f"{where}[{i}]")) is not None:
+                return got
+        return None
+    return where, f"{type(obj).__module__}.{type(obj).__qualname__}"
+
+
+def require_plain(obj: Any, where: str) -> None:
+    """Raise CheckpointError naming the first value of `obj` that a weights-only load would refuse."""
+    if (got := find_unplain(obj, where)) is not None:
+        raise CheckpointError(f"{got[0]} is a {got[1]}; checkpoints hold only tensors and plain "
+                              f"containers (dict, list, str, int, float, bool, None) so that they "
+                              f"load with torch.load(weights_only=True): convert it where it is "
+                              f"saved (fluidgan.checkpoints.to_plain)")
+
+
+def _first_line(e: BaseException) -> str:
+    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+    return f"{type(e).__name__}: {lines[0] if lines else repr(e)}"
+
+
+def read_checkpoint(path, map_location: str | torch.device = "cpu") -> dict:
+    """``torch.load(path, weights_only=True)`` of a Lightning checkpoint file.
+
+    Raises FileNotFoundError for a missing file and CheckpointError (one line naming the file) for
+    an empty, cut-short or non-torch file, a file with objects a weights-only load refuses, and a
+    torch file that is not a Lightning checkpoint (no 'state_dict')."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    size = path.stat().st_size
+    if size == 0:
+        raise CheckpointError(f"checkpoint {path} is empty (0 bytes): the write was interrupted")
+    with open(path, "rb") as f:
+        head = f.read(4)
+    if head == b"PK\x03\x04" and not zipfile.is_zipfile(path):
+        raise CheckpointError(f"checkpoint {path} is cut short ({size} bytes, a zip archive without "
+                              f"its central directory): the write or copy was interrupted")
+    if head != b"PK\x03\x04" and not head.startswith(b"\x80"):  # zip (torch.save) or legacy pickle
+        raise CheckpointError(f"{path} is not a torch checkpoint (starts with bytes {head!r}, "
+                              f"expected a torch.save zip archive)")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as e:
+        m = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(e))
+        if m is None:
+            raise CheckpointError(f"checkpoint {path} cannot be read with torch.load(weights_only=True): "
+                                  f"{_first_line(e)}") from None
+        hint = (" (omegaconf hyper-parameters of a checkpoint written before fluidgan saved plain "
+                "containers: fluidgan.checkpoints.upgrade_checkpoint(path) rewrites a trusted one)"
+                if m.group(1).startswith("omegaconf") else "")
+        raise CheckpointError(f"checkpoint {path} holds an object of type {m.group(1)}, which "
+                              f"torch.load(weights_only=True) refuses{hint}") from None
+    except Exception as e:  # torch's zip reader / unpickler on damaged bytes
+        raise CheckpointError(f"checkpoint {path} is damaged or not a torch checkpoint: "
+                              f"{_first_line(e)}") from None
+    if not isinstance(ckpt, Mapping) or "state_dict" not in ckpt:
+        what = f"a mapping with keys {sorted(map(str, ckpt))[:6]}" if isinstance(ckpt, Mapping) \
+            else f"a {type(ckpt).__name__}"
+        raise CheckpointError(f"{path} is not a Lightning checkpoint: it holds {what}, no 'state_dict'")
+    return ckpt
+
+
+def upgrade_checkpoint(path, out=None) -> Path:
+    """Rewrite a checkpoint written before checkpoints held plain containers (omegaconf
+    hyper-parameters) so that it loads with weights_only=True; `out` defaults to `path`.
+
+    This unpickles with weights_only=False, which can run code embedded in the file: use it only on
+    checkpoints you wrote yourself."""
+    from fluidgan.data.cache import atomic_write_bytes
+
+    path = Path(path)
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    for key in ("hyper_parameters", "datamodule_hyper_parameters", *CONFIG_KEYS):
+        if key in ckpt:
+            ckpt[key] = to_plain(ckpt[key])
+    ckpt.pop("hparams_type", None)
+    ckpt.pop("datamodule_hparams_type", None)
+    require_plain(ckpt, f"checkpoint {path}")
+    buf = io.BytesIO()
+    torch.save(ckpt, buf)
+    out = Path(out) if out is not None else path
+    atomic_write_bytes(out, buf.getvalue())
+    return out
 
 
 def _dig(cfg: Mapping | None, *keys: str):
@@ -91,27 +211,69 @@ def _find_key(cfg: Any, key: str):
     return None
 
 
-def model_kind(state_dict: Mapping[str, torch.Tensor]) -> str:
-    """"cyclegan" when the state_dict holds G_A.*, "pix2pix" when it holds generator.*."""
+def model_kind(state_dict: Mapping[str, torch.Tensor], path=None) -> str:
+    """"cyclegan" when the state_dict holds G_A.*, "pix2pix" when it holds generator.*; `path` only
+    names the file in the error."""
     keys = list(state_dict)
     for kind, prefix in GENERATOR_PREFIXES.items():
         if any(k.startswith(prefix) for k in keys):
             return kind
-    raise CheckpointError(f"no generator weights in the checkpoint: expected keys starting with "
-                          f"{sorted(GENERATOR_PREFIXES.values())}, got e.g. {keys[:5]}")
+    where = f"checkpoint {path}" if path is not None else "the checkpoint"
+    raise CheckpointError(f"no Pix2Pix or CycleGAN generator weights in {where}: expected keys "
+                          f"starting with {sorted(GENERATOR_PREFIXES.values())}, got e.g. {keys[:5]}")
+
+
+def check_resume(path, model: torch.nn.Module) -> dict:
+    """Read the checkpoint at `path` (weights_only, `read_checkpoint`) and check that training
+    `model` (a Pix2PixModule or CycleGANModule, freshly built from the run config) can resume from it:
+    a Lightning training checkpoint (optimizer and loop states) written by fluidgan, of the same
+    model kind and target, whose weights have the keys and shapes of `model`'s. Returns the
+    checkpoint; raises CheckpointError (one line, naming the file and the mismatch)."""
+    path = Path(path)
+    ckpt = read_checkpoint(path)
+    missing = [k for k in ("optimizer_states", "loops", "epoch", "global_step") if k not in ckpt]
+    if missing:
+        raise CheckpointError(f"{path} cannot resume training: it lacks {missing} (a weights-only "
+                              f"checkpoint or not written by Lightning's Trainer)")
+    if "fluidgan_iteration" not in ckpt:
+        raise CheckpointError(f"{path} is not a fluidgan training checkpoint (no 'fluidgan_iteration' "
+                              f"written by fluidgan.models.common.GANModule)")
+    have, want = model_kind(ckpt["state_dict"], path), model_kind(model.state_dict())
+    if have != want:
+        raise CheckpointError(f"{path} is a {have} checkpoint, but the config trains {want} "
+                              f"(model={type(model).__name__}); pick the matching +experiment=")
+    hp = ckpt.get("hyper_parameters") or {}
+    have_t, want_t = hp.get("target"), getattr(model, "hparams", {}).get("target")
+    if have_t != want_t:
+        raise CheckpointError(f"{path} was trained for target {have_t!r}, but the config trains "
+                              f"model.target={want_t!r}")
+    saved, ours = ckpt["state_dict"], model.state_dict()
+    unexpected = sorted(set(saved) - set(ours))
+    absent = sorted(set(ours) - set(saved))
+    shapes = [f"{k} {tuple(saved[k].shape)} vs {tuple(v.shape)}" for k, v in ours.items()
+              if k in saved and tuple(saved[k].shape) != tuple(v.shape)]
+    if unexpected or absent or shapes:
+        raise CheckpointError(f"{path} does not fit the configured {type(model).__name__}: "
+                              f"{len(absent)} missing keys {absent[:3]}, {len(unexpected)} unexpected "
+                              f"{unexpected[:3]}, {len(shapes)} shape mismatches (checkpoint vs "
+                              f"config) {shapes[:3]}; resume with the config it was trained with")
+    n_opt = len(ckpt["optimizer_states"])
+    if n_opt != 2:
+        raise CheckpointError(f"{path} holds {n_opt} optimizer states, a fluidgan GAN has 2 (G, D)")
+    return ckpt
 
 
 def _run_config(ckpt: Mapping, path: Path) -> tuple[dict, str]:
     for key in CONFIG_KEYS:
         if isinstance(ckpt.get(key), Mapping):
-            return _plain(ckpt[key]), f"checkpoint[{key!r}]"
+            return to_plain(ckpt[key]), f"checkpoint[{key!r}]"
     folder = path.resolve().parent
     for _ in range(4):
         f = folder / ".hydra" / "config.yaml"
         if f.is_file():
             from omegaconf import OmegaConf
 
-            return _plain(OmegaConf.load(f)), str(f)
+            return to_plain(OmegaConf.load(f)), str(f)
         folder = folder.parent
     return {}, ""
 
@@ -143,17 +305,14 @@ def load_generator(path, map_location: str | torch.device = "cpu",
                    generator_config: Mapping | None = None) -> LoadedGenerator:
     """Load only the A-to-B generator of the Lightning checkpoint at `path`.
 
-    Returns a LoadedGenerator whose `generator` is in eval mode, fp32, on `map_location`. Raises
-    CheckpointError naming what is missing (no generator config, no generator weights, or weights
-    that do not fit the configured architecture)."""
+    Returns a LoadedGenerator whose `generator` is in eval mode, fp32, on `map_location`. Reads with
+    weights_only=True (`read_checkpoint`: FileNotFoundError, or CheckpointError for a damaged or
+    foreign file). Raises CheckpointError naming the file and what is missing (no generator config,
+    no generator weights, or weights that do not fit the configured architecture)."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
-    ckpt = torch.load(path, map_location=map_location, weights_only=False)
-    if not isinstance(ckpt, Mapping) or "state_dict" not in ckpt:
-        raise CheckpointError(f"{path} is not a Lightning checkpoint (no 'state_dict')")
-    hp = _plain(ckpt.get("hyper_parameters", {}) or {})
-    kind = model_kind(ckpt["state_dict"])
+    ckpt = read_checkpoint(path, map_location)
+    hp = to_plain(ckpt.get("hyper_parameters", {}) or {})
+    kind = model_kind(ckpt["state_dict"], path)
     run_cfg, source = _run_config(ckpt, path)
     gen_cfg = hp.get("generator") if isinstance(hp.get("generator"), Mapping) and \
         "_target_" in hp["generator"] else None
@@ -162,7 +321,7 @@ def load_generator(path, map_location: str | torch.device = "cpu",
     else:
         gen_cfg = _dig(run_cfg, "model", "generator")
     if gen_cfg is None and generator_config is not None:
-        gen_cfg, source = _plain(generator_config), "argument generator_config"
+        gen_cfg, source = to_plain(generator_config), "argument generator_config"
     if gen_cfg is None:
         raise CheckpointError(
             f"cannot rebuild the generator of {path}: no generator config in hyper_parameters, in "

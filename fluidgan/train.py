@@ -5,7 +5,7 @@
     python -m fluidgan.train +experiment=quickstart                  # CPU, minutes: ckpt + metrics + grid
     python -m fluidgan.train +experiment=cyclegan_raytrace           # paper scale (512x512, batch 1, GPU)
     python -m fluidgan.train +experiment=pix2pix_normals trainer=ddp # two GPUs
-    python -m fluidgan.train +experiment=quickstart ckpt_path=outputs/train/runs/<run>/checkpoints/last.ckpt
+    python -m fluidgan.train +experiment=quickstart ckpt_path=outputs/quickstart/runs/<run>/checkpoints/last.ckpt
     python -m fluidgan.train -m +experiment=quickstart model.lambda_l1=50,100   # sweep + summary table
     python -m fluidgan.train +experiment=quickstart hparams_search=optuna       # Optuna study
 
@@ -13,7 +13,8 @@ Experiments: pix2pix_normals, pix2pix_raytrace, cyclegan_normals, cyclegan_raytr
 variants (WGAN-GP critic) and quickstart. Each run writes under ``outputs/<task_name>/runs/<time>/``:
 checkpoints/ (last.ckpt and the best on ``monitor``), metrics.json and metrics.csv (validation
 metrics per epoch), images/ (input | output | target grids), tensorboard/ and .hydra/ (the config).
-A multirun writes one such folder per job and summary.md / summary.csv in the sweep folder.
+A resume (``ckpt_path=``, same config) continues in the checkpoint's run folder. A multirun writes
+one such folder per job and summary.md / summary.csv in the sweep folder.
 """
 from __future__ import annotations
 
@@ -88,28 +89,69 @@ def _last_checkpoint(ckpt) -> str | None:
     return str(path) if ckpt.dirpath and path.is_file() else None
 
 
+def resume_run_dir(ckpt_path: str | Path, ckpt: dict) -> Path | None:
+    """The run folder a resume continues in: the folder holding ``checkpoints/<file>`` when it is a
+    fluidgan run folder (metrics.json or .hydra/ in it), written as the checkpoint's run config spells
+    it when that names the same folder (ModelCheckpoint compares its dirpath as a string to keep its
+    best-model state); None for a checkpoint outside a run folder."""
+    ckpt_path = Path(ckpt_path).resolve()
+    run = ckpt_path.parent.parent
+    if ckpt_path.parent.name != "checkpoints" or not ((run / "metrics.json").is_file()
+                                                       or (run / ".hydra").is_dir()):
+        return None
+    stored = ((ckpt.get("fluidgan_config") or {}).get("paths") or {}).get("output_dir")
+    if isinstance(stored, str) and Path(stored).resolve() == run:
+        return Path(stored)
+    return run
+
+
+def _multirun() -> bool:
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Build everything from `cfg` and fit. Returns {"monitor", "value", "output_dir", "best_ckpt",
     "last_ckpt", "global_step"}. Raises ConfigError / hydra InstantiationException on bad configs,
-    fluidgan.models.common.NonFiniteLoss when a loss term turns NaN or inf."""
+    fluidgan.checkpoints.CheckpointError when ckpt_path cannot resume this config (damaged file,
+    another model kind, target or architecture), fluidgan.models.common.NonFiniteLoss when a loss
+    term turns NaN or inf.
+
+    Resume (``ckpt_path=<run>/checkpoints/last.ckpt``) continues in that run folder (outside a
+    multirun): metrics.json/csv, checkpoints and logs go on where the killed run stopped. Every
+    object is built with ``_convert_="all"``, so modules, callbacks and the Trainer get plain
+    dicts and lists (checkpoints hold plain containers; ``+trainer.max_time={seconds: 300}`` works)."""
     import lightning as L
     import torch
     from hydra.utils import instantiate
 
-    from fluidgan.callbacks import RunConfig
+    from fluidgan.callbacks import AtomicCheckpointIO, RunConfig
+    from fluidgan.checkpoints import check_resume
 
     validate_config(cfg)
     torch.set_float32_matmul_precision(cfg.float32_matmul_precision)
     L.seed_everything(cfg.seed, workers=True)
+    # the model fails first: bad model/loss settings are the cheapest to check
+    model = instantiate(cfg.model, _convert_="all")
+    if cfg.ckpt_path is not None:
+        run_dir = resume_run_dir(cfg.ckpt_path, check_resume(cfg.ckpt_path, model))
+        if run_dir is not None and not _multirun() and str(run_dir) != str(cfg.paths.output_dir):
+            print(f"[fluidgan.train] resuming in {run_dir} (this launch's folder "
+                  f"{cfg.paths.output_dir} keeps only its Hydra config and log)")
+            cfg.paths.output_dir = str(run_dir)
     output_dir = Path(cfg.paths.output_dir)
-    model = instantiate(cfg.model)  # fails first: bad model/loss settings are the cheapest to check
-    datamodule = instantiate(cfg.data)
-    callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
+    datamodule = instantiate(cfg.data, _convert_="all")
+    callbacks = [instantiate(c, _convert_="all") for c in (cfg.get("callbacks") or {}).values()
+                 if c is not None]
     run_config = {k: OmegaConf.to_container(v, resolve=True) if OmegaConf.is_config(v) else v
                   for k, v in cfg.items() if k != "hydra"}
     callbacks.append(RunConfig(run_config))
-    loggers = [instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
-    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    loggers = [instantiate(c, _convert_="all") for c in (cfg.get("logger") or {}).values() if c is not None]
+    extra = {} if cfg.trainer.get("plugins") is not None else {"plugins": [AtomicCheckpointIO()]}
+    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, _convert_="all",
+                          **extra)
     trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.ckpt_path)
     ckpt = trainer.checkpoint_callback
     value = monitored_value(output_dir, trainer, cfg.monitor, cfg.monitor_mode)

@@ -72,6 +72,14 @@ class FluidPairDataModule(L.LightningDataModule):
             raise ValueError(f"train/val sequence seeds must stay in [0, {TESTSET_SEED_BASE}) (test sets "
                              f"own the rest), got seed={seed} with {num_sequences + val_sequences} sequences")
         self.save_hyperparameters(ignore=["renderers"], logger=False)
+        # Checkpoints hold plain containers only (torch.load(weights_only=True) reads them): Hydra's
+        # omegaconf nodes become dicts / lists, paths str, a generator instance its scene_config, and
+        # any other object (e.g. a callable input_transform) the name of its class.
+        from fluidgan.checkpoints import find_unplain, to_plain
+        from fluidgan.generate import scene_config
+        for k, v in list(self.hparams.items()):
+            v = scene_config(v) if k == "scene" and hasattr(v, "frames") else to_plain(v)
+            self.hparams[k] = v if find_unplain(v) is None else f"<{type(v).__module__}.{type(v).__qualname__}>"
         self.scene, self.mode, self.paired, self.device = scene, mode, paired, device
         self.settings = PairSettings.from_config(target, resolution, input, camera)
         self.batch_size, self.num_workers, self.pin_memory = batch_size, num_workers, pin_memory

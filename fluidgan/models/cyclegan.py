@@ -70,6 +70,18 @@ class CycleGANModule(GANModule):
         for name in ("D_A", "D_B"):
             self.__dict__[f"_{name}"] = maybe_compile(getattr(self, name), compile_discriminator)
 
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        super().on_save_checkpoint(checkpoint)
+        checkpoint["fluidgan_image_pools"] = {"A": self.fake_A_pool.state_dict(),
+                                              "B": self.fake_B_pool.state_dict()}
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        super().on_load_checkpoint(checkpoint)
+        pools = checkpoint.get("fluidgan_image_pools")
+        if pools is not None:  # checkpoints written before the pools were saved refill them
+            self.fake_A_pool.load_state_dict(pools["A"])
+            self.fake_B_pool.load_state_dict(pools["B"])
+
     def generator_parameters(self):
         return list(self.G_A.parameters()) + list(self.G_B.parameters())
 

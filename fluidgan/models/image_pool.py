@@ -13,8 +13,9 @@ class ImagePool:
     batch of the same shape: while the pool is filling, every image is stored and returned as is;
     once full, each image is, with probability 1/2, returned as is, otherwise swapped for a random
     stored image, which the new one replaces. ``pool_size = 0`` returns the input unchanged. The
-    draws come from a private ``torch.Generator`` seeded with `seed`, so runs repeat exactly. The
-    stored images are not part of a checkpoint (they refill within `pool_size` images after resume).
+    draws come from a private ``torch.Generator`` seeded with `seed`, so runs repeat exactly.
+    ``state_dict()`` (stored images and the generator state, tensors only) goes into checkpoints, so
+    a resumed run draws what the uninterrupted one would have.
     """
 
     def __init__(self, pool_size: int = 50, seed: int = 0):
@@ -43,6 +44,18 @@ class ImagePool:
                 out.append(image)
             else:
                 k = int(torch.randint(len(self.images), (), generator=self._rng))
-                out.append(self.images[k].clone())
+                out.append(self.images[k].to(image.device, image.dtype))  # restored ones sit on the CPU
                 self.images[k] = image.clone()
         return torch.cat(out, 0)
+
+    def state_dict(self) -> dict:
+        """{"images": list of (1, C, H, W) tensors, "rng": the generator's state (uint8 tensor)}."""
+        return {"images": [im.detach().cpu() for im in self.images], "rng": self._rng.get_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        images = list(state["images"])
+        if len(images) > self.pool_size:
+            raise ValueError(f"image pool state holds {len(images)} images, more than pool_size "
+                             f"{self.pool_size}")
+        self.images = [im.clone() for im in images]
+        self._rng.set_state(state["rng"])
