@@ -36,7 +36,8 @@ import torch
 from fluidgan import metrics
 from fluidgan.baselines import ScreenSpaceFilter
 from fluidgan.checkpoints import LoadedGenerator, load_generator
-from fluidgan.realtime import RealtimeRenderer, from_network, median_time, to_network
+from fluidgan.chain import conditioning
+from fluidgan.realtime import RealtimeRenderer, conditioning_kwargs, from_network, median_time
 from fluidgan.render.camera import Camera
 from fluidgan.report import (format_markdown_report, git_revision, image_grid, markdown_table,
                              metric_plot, write_csv, write_json)
@@ -94,7 +95,8 @@ def _target_config(kind: str, loaded: Sequence[LoadedGenerator]) -> dict:
 
 
 def _labels(loaded: Sequence[LoadedGenerator]) -> list[str]:
-    return [f"ckpt{i}_{lg.model}_{lg.target}" for i, lg in enumerate(loaded)]
+    return [f"ckpt{i}_{lg.model}_{'chained' if conditioning(lg)[1] else lg.target}"
+            for i, lg in enumerate(loaded)]
 
 
 class _Shader:
@@ -185,8 +187,11 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
 
     loaded = [resolve_generator(p) for p in ckpts]
     labels = _labels(loaded)
+    chained = {lab for lab, lg in zip(labels, loaded) if conditioning(lg)[1] is not None}
     dp = discard_probability if discard_probability is not None else loaded[0].discard_probability
-    kinds = sorted({lg.target for lg in loaded} | ({"normals"} if include_reference else set()))
+    # a chained (T2) network is scored on shaded normals: its test sets are normals test sets
+    kinds = sorted({"normals" if lab in chained else lg.target for lab, lg in zip(labels, loaded)}
+                   | ({"normals"} if include_reference else set()))
     imp = {"discard_probability": float(dp)}
     settings = {k: PairSettings.from_config(_target_config(k, loaded), resolution, imp) for k in kinds}
     fcfg = dict(filter or {}) if not isinstance(filter, ScreenSpaceFilter) else asdict(filter)
@@ -194,10 +199,7 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
     environment = shader.environment  # built once, shared with the real-time renderers
     dev = torch.device(device)
     cuda = dev.type == "cuda"
-    rr = [RealtimeRenderer(lg.generator, lg.target, device, precision, channels_last=cuda,
-                           cuda_graphs=cuda, discard_probability=float(dp), iso_level=lg.iso_level,
-                           impostor_hash=lg.impostor_hash, environment=environment, shading=shading)
-          for lg in loaded]
+    rr = [_renderer(lg, device, precision, cuda, float(dp), environment, shading) for lg in loaded]
     r = _renderers(renderers)
     rows, per_frame, latency = [], {}, {}
     for name in testsets:
@@ -221,7 +223,7 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
         ssf_enc, ssf_mask = torch.cat(ssf_enc), torch.cat(ssf_mask)
         with torch.no_grad():
             # clamp to [-1,1] before mapping, as the training modules' validation does
-            outs = [from_network(x.network_only(to_network(inp)).clamp_(-1.0, 1.0)) for x in rr]
+            outs = [_network_images(x, inp, cams) for x in rr]
         display = {"input": inp, "impostor": shader(inp, inp_mask, cams),
                    "screen_space": shader(ssf_enc, ssf_mask, cams)}
         for lab, lg, o in zip(labels, loaded, outs):
@@ -231,20 +233,21 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
             tgt = _stack([p.target for p in pairs["normals"]], dev)
             tmask = _stack([p.mask for p in pairs["normals"]], dev).bool()
             display["ray cast + shading"] = shader(tgt, tmask, cams)
-            if any(lg.target == "normals" for lg in loaded):
+            if any(lg.target == "normals" for lg in loaded) or chained:
                 spaces["normals"] = (tgt, {"impostor": inp, "screen_space": ssf_enc,
                                            **{lab: o for lab, lg, o in zip(labels, loaded, outs)
                                               if lg.target == "normals"}})
                 spaces["shaded"] = (display["ray cast + shading"],
                                     {"impostor": display["impostor"], "screen_space": display["screen_space"],
                                      **{lab: display[lab] for lab, lg in zip(labels, loaded)
-                                        if lg.target == "normals"}})
+                                        if lg.target == "normals" or lab in chained}})
         if "raytrace" in pairs:
             display["ray traced"] = _stack([p.target for p in pairs["raytrace"]], dev)
             m = {"impostor": display["impostor"], "screen_space": display["screen_space"]}
             if include_reference and "ray cast + shading" in display:
                 m["raycast_shaded"] = display["ray cast + shading"]
-            m.update({lab: display[lab] for lab, lg in zip(labels, loaded) if lg.target == "raytrace"})
+            m.update({lab: display[lab] for lab, lg in zip(labels, loaded)
+                      if lg.target == "raytrace" and lab not in chained})
             spaces["raytrace"] = (display["ray traced"], m)
 
         lat = _latency_baselines(frames[0], cams[0], int(first[0].meta["impostor_seed"]), settings, r,
@@ -287,6 +290,28 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
            "rows": rows, "latency_ms": latency, "per_frame": per_frame}
     _write_report(out, doc, labels)
     return doc
+
+
+def _renderer(lg: LoadedGenerator, device: str, precision: str, cuda: bool, discard_probability: float,
+              environment, shading) -> RealtimeRenderer:
+    """The real-time renderer of one checkpoint with its input conditioning (background channels,
+    chained T1 network) taken from its training config."""
+    kw = dict(discard_probability=discard_probability, iso_level=lg.iso_level,
+              impostor_hash=lg.impostor_hash, environment=environment, shading=shading,
+              channels_last=cuda)
+    conditioning_kwargs(lg, kw, device, precision)
+    return RealtimeRenderer(lg.generator, lg.target, device, precision, cuda_graphs=cuda, **kw)
+
+
+def _network_images(x: RealtimeRenderer, inp: torch.Tensor, cams: Sequence[Camera]) -> torch.Tensor:
+    """A checkpoint's output images (T,3,H,W) in [0,1] for impostors `inp` (T,3,H,W) in [0,1]:
+    clamped to [-1,1] before the mapping, as the training modules' validation does; a chained
+    network first gets its T1 network's shaded output (clamped to [0,1], as in training)."""
+    if x.chain_from is not None:
+        t1 = x.chain_from
+        normals = from_network(t1.network_only(t1.network_input(inp, cams)).clamp_(-1.0, 1.0))
+        inp = t1.postprocess(normals, list(cams)).clamp_(0.0, 1.0)
+    return from_network(x.network_only(x.network_input(inp, list(cams))).clamp_(-1.0, 1.0))
 
 
 def _recorded_revision(cfg: dict) -> str:

@@ -102,14 +102,19 @@ class RealtimeRenderer:
     channels_last: NHWC memory format for the convolutions. cuda_graphs: capture one CUDA graph per
     input shape (CUDA only; ignored on CPU). support_radius, iso_level, discard_probability, seed,
     impostor_hash: impostor settings (metres; see `fluidgan.render.render_impostors`). environment, shading:
-    passed to `fluidgan.render.shading.shade` for normals networks.
+    passed to `fluidgan.render.shading.shade` for normals networks. background_input: the network
+    takes the environment seen along the primary rays as channels 4-6 (a model trained with
+    data.background_input=true). chain_from: the renderer of a T1 normals network whose shaded output
+    is this network's input (a chained T2 model; its output is display sRGB, target "raytrace").
     """
 
     def __init__(self, generator: nn.Module, target: str, device: str = "cpu",
                  precision: str = "fp32", channels_last: bool = True, cuda_graphs: bool = True,
                  support_radius: float | None = None, iso_level: float = 0.5,
                  discard_probability: float = 0.5, seed: int = 0, impostor_hash: str = "pcg",
-                 environment=None, shading=None, info: RendererInfo | None = None):
+                 environment=None, shading=None, info: RendererInfo | None = None,
+                 background_input: bool = False, chain_from: "RealtimeRenderer | None" = None,
+                 exposure: float = 1.0):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         if precision not in PRECISIONS:
@@ -122,7 +127,10 @@ class RealtimeRenderer:
         self.use_graphs = bool(cuda_graphs) and self.device.type == "cuda"
         self.support_radius, self.iso_level = support_radius, iso_level
         self.discard_probability, self.seed, self.impostor_hash = discard_probability, seed, impostor_hash
-        if environment is None and target == "normals":
+        self.background_input, self.chain_from, self.exposure = bool(background_input), chain_from, exposure
+        if chain_from is not None and chain_from.target != "normals":
+            raise ValueError("chain_from must render a normals (T1) network")
+        if environment is None and (target == "normals" or background_input):
             from fluidgan.render.environment import Environment
 
             environment = Environment.default()  # built once, not per frame
@@ -131,6 +139,8 @@ class RealtimeRenderer:
         if self.channels_last:
             net = net.to(memory_format=torch.channels_last)
         self.net = net
+        first = next((m for m in net.modules() if isinstance(m, nn.Conv2d)), None)
+        self.in_channels = first.in_channels if first is not None else 3
         self.info = info or RendererInfo(target=target)
         self.info.parameters = sum(p.numel() for p in net.parameters())
         self._graphed = _GraphedNetwork(net, self.dtype, self.channels_last) if self.use_graphs else None
@@ -145,6 +155,7 @@ class RealtimeRenderer:
 
         loaded = load_generator(path, map_location="cpu")
         info = RendererInfo(target=loaded.target, model=loaded.model, checkpoint=str(path))
+        conditioning_kwargs(loaded, kwargs, device, precision)
         kwargs.setdefault("discard_probability", loaded.discard_probability)
         kwargs.setdefault("iso_level", loaded.iso_level)
         kwargs.setdefault("impostor_hash", loaded.impostor_hash)
@@ -163,6 +174,7 @@ class RealtimeRenderer:
 
         loaded = load_pretrained(name, map_location="cpu", root=root)
         info = RendererInfo(target=loaded.target, model=loaded.model, checkpoint=loaded.path)
+        conditioning_kwargs(loaded, kwargs, device, precision)
         kwargs.setdefault("discard_probability", loaded.discard_probability)
         kwargs.setdefault("iso_level", loaded.iso_level)
         kwargs.setdefault("impostor_hash", loaded.impostor_hash)
@@ -196,8 +208,8 @@ class RealtimeRenderer:
         """Generator pass: (B,3,H,W) network-range input [-1,1] (any float dtype, any device) ->
         (B,3,H,W) float32 [-1,1] on the renderer's device. With CUDA graphs the result is a fresh
         tensor (the graph's output buffer is copied)."""
-        if x.ndim != 4 or x.shape[1] != 3:
-            raise ValueError(f"network input must be (B,3,H,W), got {tuple(x.shape)}")
+        if x.ndim != 4 or x.shape[1] != self.in_channels:
+            raise ValueError(f"network input must be (B,{self.in_channels},H,W), got {tuple(x.shape)}")
         x = x.to(self.device, self.dtype, non_blocking=True)
         if self._graphed is not None:
             return self._graphed(x).to(torch.float32, copy=True)
@@ -214,19 +226,35 @@ class RealtimeRenderer:
 
         return shade(out01, None, camera, environment=self.environment, settings=self.shading)
 
+    def network_input(self, image01: torch.Tensor, cameras) -> torch.Tensor:
+        """The network's input from its [0,1] image (B,3,H,W): the impostor encoding (or, chained,
+        the T1 renderer's shaded output) mapped to [-1,1], plus the background channels when the
+        network takes them. cameras: a Camera or a list of B."""
+        x = to_network(image01)
+        if not self.background_input:
+            return x
+        from fluidgan.render.shading import environment_background
+
+        b, _, h, w = x.shape
+        bg = environment_background(cameras, b, h, w, self.environment, self.exposure, x.device, x.dtype)
+        return torch.cat([x, bg * 2.0 - 1.0], 1)  # (B,6,H,W)
+
     @torch.no_grad()
     def render(self, positions, camera: Camera, support_radius: float | None = None,
                seed: int | None = None) -> torch.Tensor:
         """Particles (N,3) float32 world metres + camera -> (H,W,3) float32 display sRGB in [0,1]
         on the renderer's device. seed: impostor discard seed of this frame (default the renderer's)."""
-        enc, _ = self.impostor(positions, camera, support_radius, seed)
-        out = from_network(self.network_only(to_network(enc)))
+        if self.chain_from is not None:  # T2: T1's shaded image is the input
+            img = self.chain_from.render(positions, camera, support_radius, seed).permute(2, 0, 1)[None]
+        else:
+            img, _ = self.impostor(positions, camera, support_radius, seed)
+        out = from_network(self.network_only(self.network_input(img, camera)))
         return self.postprocess(out, camera)[0].permute(1, 2, 0)
 
     # --- timing ---------------------------------------------------------------------------------
     def time_network(self, height: int, width: int, repeats: int = 20, warmup: int = 3) -> float:
-        """Median seconds of one generator pass on a (1,3,height,width) input (device-synchronised)."""
-        x = torch.rand(1, 3, height, width, device=self.device) * 2 - 1
+        """Median seconds of one generator pass on a (1,C,height,width) input (device-synchronised)."""
+        x = torch.rand(1, self.in_channels, height, width, device=self.device) * 2 - 1
         return median_time(lambda: self.network_only(x), self.device, repeats, warmup)
 
     def time_render(self, positions, camera: Camera, support_radius: float | None = None,
@@ -234,6 +262,23 @@ class RealtimeRenderer:
         """Median seconds of one end-to-end `render` (impostor + network + shading)."""
         return median_time(lambda: self.render(positions, camera, support_radius), self.device,
                             repeats, warmup)
+
+
+def conditioning_kwargs(loaded, kwargs: dict, device: str, precision: str) -> None:
+    """Set background_input / chain_from in `kwargs` from a loaded generator's training config."""
+    from fluidgan.chain import conditioning
+
+    background, chain = conditioning(loaded)
+    kwargs.setdefault("background_input", background)
+    if chain is not None and "chain_from" not in kwargs:
+        from fluidgan.chain import load_any_generator
+
+        t1 = load_any_generator(chain)
+        kwargs["chain_from"] = RealtimeRenderer(
+            t1.generator, t1.target, device, precision, channels_last=kwargs.get("channels_last", True),
+            discard_probability=t1.discard_probability, iso_level=t1.iso_level,
+            impostor_hash=t1.impostor_hash, environment=kwargs.get("environment"),
+            shading=kwargs.get("shading"))
 
 
 def median_time(fn, device: torch.device | str, repeats: int, warmup: int) -> float:

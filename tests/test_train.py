@@ -190,7 +190,7 @@ def test_resume_continues_steps_optimizer_and_scheduler(tmp_path, monkeypatch):
     base_lr = cfg.loss.lr
     assert probe.lrs == [[pytest.approx(base_lr * (1 - 1 / 3))] * 2, [pytest.approx(base_lr * (1 - 2 / 3))] * 2]
     assert linear_decay(2, 2)(3) == pytest.approx(1 / 3)
-    m = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    m = json.loads((tmp_path / "a" / "metrics.json").read_text())  # a resume continues in its run folder
     assert [r["epoch"] for r in m["epochs"]] == [0, 1, 2, 3]  # callback state resumed too
 
 

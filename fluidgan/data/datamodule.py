@@ -3,16 +3,22 @@
 from __future__ import annotations
 
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any, Sequence
 
 import lightning as L
-from torch.utils.data import DataLoader, Dataset
+import torch
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, SequentialSampler
 
 from fluidgan.data.cache import CacheError, PairCache
 from fluidgan.data.datasets import CachedPairs, EpochLoader, OnTheFlyPairs, collate_pairs, to_tensors
 from fluidgan.data.pairs import PairSettings, Renderers, sample_key
 from fluidgan.data.testsets import TESTSET_SEED_BASE, make_testset
 from fluidgan.generate import PairFactory, SceneSource, cache_config, fill_cache, sample_keys
+from fluidgan.render.camera import Camera
+from fluidgan.render.shading import environment_background
 
 MODES = ("on_the_fly", "cached")
 
@@ -26,6 +32,35 @@ class _PairList(Dataset):
 
     def __getitem__(self, i):
         return to_tensors(self.pairs[i])
+
+
+class ResidentPairs(Dataset):
+    """Every item of `ds` stacked once into device tensors; indexed by a list of item indices it
+    returns the whole batch (gathered on the device, no worker, no host copy per step). Used with a
+    BatchSampler and batch_size=None (`resident_loader`)."""
+
+    KEYS = ("A", "B", "mask", "mask_A")
+
+    def __init__(self, ds: Dataset, device: torch.device | str):
+        items = [ds[i] for i in range(len(ds))]
+        self.tensors = {k: torch.stack([it[k] for it in items]).to(device) for k in self.KEYS}
+        self.meta = [it["meta"] for it in items]
+
+    def __len__(self) -> int:
+        return len(self.meta)
+
+    def __getitem__(self, idx: list[int]) -> dict[str, Any]:
+        i = torch.as_tensor(idx, device=self.tensors["A"].device)
+        return {**{k: v.index_select(0, i) for k, v in self.tensors.items()},
+                "meta": [self.meta[j] for j in idx]}
+
+
+def resident_loader(ds: ResidentPairs, batch_size: int, shuffle: bool, seed: int) -> DataLoader:
+    """Batches of a ResidentPairs: a (seeded) permutation per epoch, the last batch may be short."""
+    sampler = (RandomSampler(range(len(ds)), generator=torch.Generator().manual_seed(seed))
+               if shuffle else SequentialSampler(range(len(ds))))
+    return DataLoader(ds, sampler=BatchSampler(sampler, batch_size, drop_last=False),
+                      batch_size=None, num_workers=0, collate_fn=lambda b: b)
 
 
 class FluidPairDataModule(L.LightningDataModule):
@@ -47,6 +82,15 @@ class FluidPairDataModule(L.LightningDataModule):
     | cache_dir           | cache root (samples and frame .npz); used by both modes for frames      |
     | compresslevel       | 0: raw samples (fast reads); 1..9: zlib (~9x smaller, ~3x slower reads) |
     | testsets            | names from fluidgan.data.testsets.TESTSETS for test_dataloader          |
+    | preload             | cached mode: hold every train/val sample in device memory (the training |
+    |                     | device; no loader workers, no per-step host copies)                     |
+    | background_input    | append the environment seen along each pixel's primary ray (display    |
+    |                     | sRGB mapped to [-1,1], `fluidgan.render.shading.environment_background`)|
+    |                     | to A as channels 4-6: the ray-trace network then need not guess the     |
+    |                     | background of a fixed environment; set the model's in_channels to 6     |
+    | input_transform     | a batch -> batch callable (or its Hydra mapping with `_target_`) run on |
+    |                     | the device after transfer, e.g. fluidgan.chain.ChainedInput (T2 input:  |
+    |                     | a trained T1 generator's output, shaded; target: the shaded target)     |
     """
 
     def __init__(self, scene: Any, target: Any = "normals", resolution: Any = 64, mode: str = "cached",
@@ -57,7 +101,8 @@ class FluidPairDataModule(L.LightningDataModule):
                  camera: dict | None = None, testsets: Sequence[str] = (), testset_frames: int = 16,
                  shuffle: bool = True, verify: bool = True, generate_missing: bool = True,
                  pin_memory: bool = False, renderers: Renderers | None = None, progress: bool = False,
-                 compresslevel: int = 0):
+                 compresslevel: int = 0, preload: bool = False, background_input: bool = False,
+                 input_transform: Any = None):
         super().__init__()
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -89,6 +134,16 @@ class FluidPairDataModule(L.LightningDataModule):
         self.generate_missing, self.progress = generate_missing, progress
         self.testsets, self.testset_frames, self.target_cfg = list(testsets), testset_frames, target
         self.input_cfg = input
+        self.preload, self.background_input = bool(preload), bool(background_input)
+        if preload and mode != "cached":
+            raise ValueError(f"preload=true holds cached samples in device memory; it needs "
+                             f"mode='cached', got mode={mode!r}")
+        if isinstance(input_transform, Mapping) or OmegaConf.is_config(input_transform):
+            input_transform = instantiate(input_transform, _convert_="all")
+        if input_transform is not None and not callable(input_transform):
+            raise TypeError(f"input_transform must be a batch -> batch callable or a Hydra mapping "
+                            f"with _target_, got {type(input_transform).__name__}")
+        self.input_transform = input_transform
         self.source = SceneSource(scene, frames_per_sequence,
                                   frame_cache_dir=self.cache_dir / "frames" if self.cache_dir else None,
                                   device=device)
@@ -136,8 +191,32 @@ class FluidPairDataModule(L.LightningDataModule):
         repair = None if str(self.device).startswith("cuda") and self.num_workers > 0 else f
         self.train_set = CachedPairs(self.train_keys, self.cache, self.paired, repair, self.seed, self.verify)
         self.val_set = CachedPairs(self.val_keys, self.cache, True, repair, self.seed + 1, self.verify)  # paired
+        if self.preload:
+            device = self.trainer.strategy.root_device if self.trainer is not None else "cpu"
+            self.train_set = ResidentPairs(self.train_set, device)
+            self.val_set = ResidentPairs(self.val_set, device)
+
+    def transfer_batch_to_device(self, batch, device, dataloader_idx: int):
+        return self.condition(super().transfer_batch_to_device(batch, device, dataloader_idx))
+
+    def condition(self, batch: dict) -> dict:
+        """The network's view of a batch on its device: `input_transform` (e.g. the chained T1
+        pass), then the background channels appended to A (`background_input`). compare and the
+        real-time renderer apply the same steps to their inputs."""
+        if self.input_transform is not None:
+            batch = self.input_transform(batch)
+        if self.background_input:
+            A = batch["A"]
+            cams = [Camera.from_dict(m["A"]["camera"]) for m in batch["meta"]]
+            bg = environment_background(cams, A.shape[0], A.shape[2], A.shape[3],
+                                        exposure=float(self.settings.options.get("exposure", 1.0)),
+                                        device=A.device)
+            batch = {**batch, "A": torch.cat([A, bg.to(A.dtype) * 2.0 - 1.0], 1)}  # (B,6,H,W)
+        return batch
 
     def _loader(self, ds, shuffle: bool) -> DataLoader:
+        if isinstance(ds, ResidentPairs):
+            return resident_loader(ds, self.batch_size, shuffle, self.seed)
         kw = dict(batch_size=self.batch_size, num_workers=self.num_workers, collate_fn=collate_pairs,
                   pin_memory=self.pin_memory)
         if isinstance(ds, OnTheFlyPairs):

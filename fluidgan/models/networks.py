@@ -265,26 +265,32 @@ class UnetSkipConnectionBlock(nn.Module):
 class UnetGenerator(nn.Module):
     """Pix2Pix U-Net: `num_downs` stride-2 levels (channels ngf, 2ngf, 4ngf, then 8ngf), skip
     connections between mirrored levels; dropout 0.5 in the `num_downs - 5` innermost 8ngf levels.
+    `max_mult` caps the channel multiplier (8 in pix2pix; 4 gives a compact network whose inner
+    levels carry 4ngf channels, e.g. ngf 32, max_mult 4: 3.6M parameters instead of 13.6M).
     Use ``num_downs = unet_depth_for(resolution)`` (7 for 128, 8 for 256, 9 for 512) for a 1x1
     bottleneck. Input (B, input_nc, H, W), H, W divisible by 2**num_downs -> (B, output_nc, H, W).
     ``unet_256`` (num_downs 8, ngf 64, batch norm, dropout) has 54,413,955 parameters.
     """
 
     def __init__(self, input_nc: int = 3, output_nc: int = 3, num_downs: int = 8, ngf: int = 64,
-                 norm: str = "batch", use_dropout: bool = True, final: str = "tanh"):
+                 norm: str = "batch", use_dropout: bool = True, final: str = "tanh",
+                 max_mult: int = 8):
         super().__init__()
         if num_downs < 5:
             raise ValueError(f"num_downs must be >= 5, got {num_downs}")
+        if max_mult not in (1, 2, 4, 8):
+            raise ValueError(f"max_mult must be 1, 2, 4 or 8, got {max_mult}")
         self.input_nc, self.output_nc, self.num_downs = input_nc, output_nc, num_downs
         kw = dict(norm=norm)
-        block = UnetSkipConnectionBlock(8 * ngf, 8 * ngf, innermost=True, **kw)
+        c = [ngf * min(m, max_mult) for m in (1, 2, 4, 8)]  # channels of levels 1, 2, 3, 4+
+        block = UnetSkipConnectionBlock(c[3], c[3], innermost=True, **kw)
         for _ in range(num_downs - 5):
-            block = UnetSkipConnectionBlock(8 * ngf, 8 * ngf, submodule=block,
+            block = UnetSkipConnectionBlock(c[3], c[3], submodule=block,
                                             use_dropout=use_dropout, **kw)
-        block = UnetSkipConnectionBlock(4 * ngf, 8 * ngf, submodule=block, **kw)
-        block = UnetSkipConnectionBlock(2 * ngf, 4 * ngf, submodule=block, **kw)
-        block = UnetSkipConnectionBlock(ngf, 2 * ngf, submodule=block, **kw)
-        self.model = UnetSkipConnectionBlock(output_nc, ngf, input_nc=input_nc, submodule=block,
+        block = UnetSkipConnectionBlock(c[2], c[3], submodule=block, **kw)
+        block = UnetSkipConnectionBlock(c[1], c[2], submodule=block, **kw)
+        block = UnetSkipConnectionBlock(c[0], c[1], submodule=block, **kw)
+        self.model = UnetSkipConnectionBlock(output_nc, c[0], input_nc=input_nc, submodule=block,
                                              outermost=True, final=final, **kw)
         init_weights(self)
 

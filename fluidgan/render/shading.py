@@ -88,6 +88,21 @@ def _camera_tensors(camera, batch, height, width, device, dtype):
     return rot, d / d.norm(dim=-1, keepdim=True)
 
 
+def environment_background(camera, batch: int, height: int, width: int,
+                           environment: Environment | None = None, exposure: float = 1.0,
+                           device="cpu", dtype=torch.float32) -> torch.Tensor:
+    """What an empty scene looks like: the environment seen along each pixel's primary ray,
+    tone-mapped like the ray tracer's display (ACES + sRGB at `exposure`), so it equals the
+    ray-traced display on every pixel whose ray misses the fluid and the meshes.
+    camera: a Camera or a list of `batch` Cameras. Returns (B,3,H,W) display in [0,1] on `device`."""
+    env = environment or Environment.default()
+    rot, v_cam = _camera_tensors(camera, batch, height, width, device, dtype)
+    v = torch.einsum("bij,bhwj->bhwi", rot, v_cam)  # (B,H,W,3) world view directions
+    img = torch.as_tensor(env.image, device=device, dtype=dtype)
+    radiance = env.lookup_torch(v, img).permute(0, 3, 1, 2) * exposure  # (B,3,H,W)
+    return aces_tonemap(radiance)
+
+
 def shade(encoded: torch.Tensor, mask: torch.Tensor | None = None, camera=None,
           environment: Environment | None = None, settings: ShadingSettings | None = None,
           output: str = "display", background: bool = True) -> torch.Tensor:

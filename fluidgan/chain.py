@@ -1,0 +1,94 @@
+# Chained training (paper sec. 4, T2): the input of the second network is a trained T1 normals
+# generator's output put through the shading pass; its target is the ray-cast normals, shaded alike.
+"""ChainedInput: the batch transform of the chained (T2) experiments.
+
+    data.input_transform: {_target_: fluidgan.chain.ChainedInput, ckpt: <T1 run>/checkpoints/last.ckpt}
+    data.input_transform: {_target_: fluidgan.chain.ChainedInput, ckpt: "pretrained:t1_pix2pix_normals"}
+
+Applied on the training device after each batch transfer (FluidPairDataModule.condition):
+A (B,3,H,W) impostor in [-1,1] -> T1 generator (frozen, eval, no grad) -> clamp to [-1,1] -> [0,1]
+-> shading pass (coverage from the shading threshold, as compare shades network outputs) -> [-1,1];
+B (B,3,H,W) ray-cast normals target -> shaded with its own coverage mask -> [-1,1]. Both use the
+camera of their own sample (meta "A" / "B") and the same environment and shading settings.
+"""
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import torch
+
+from fluidgan.render.camera import Camera
+from fluidgan.render.environment import Environment
+from fluidgan.render.shading import ShadingSettings, shade
+
+
+def load_any_generator(ckpt: str):
+    """LoadedGenerator of a Lightning checkpoint path or of a shipped weight ``pretrained:<name>``."""
+    if str(ckpt).startswith("pretrained:"):
+        from fluidgan.pretrained import load_pretrained  # the package's weight registry
+
+        return load_pretrained(str(ckpt).split(":", 1)[1])
+    from fluidgan.checkpoints import load_generator
+
+    return load_generator(ckpt)
+
+
+def _dig(cfg, *keys):
+    for k in keys:
+        if not isinstance(cfg, dict) or k not in cfg:
+            return None
+        cfg = cfg[k]
+    return cfg
+
+
+def conditioning(loaded) -> tuple[bool, str | None]:
+    """(background_input, chain checkpoint or None) of a LoadedGenerator, from its training config
+    (data.background_input, data.input_transform.ckpt of a fluidgan.chain.ChainedInput)."""
+    cfg = loaded.config if isinstance(loaded.config, dict) else {}
+    background = bool(_dig(cfg, "data", "background_input") or False)
+    transform = _dig(cfg, "data", "input_transform")
+    chain = None
+    if isinstance(transform, dict) and str(transform.get("_target_", "")).endswith("ChainedInput"):
+        chain = str(transform["ckpt"])
+    return background, chain
+
+
+class ChainedInput:
+    """Batch transform of T2 (see the module docstring). ckpt: T1 checkpoint or ``pretrained:<name>``
+    of a normals generator; environment / shading: the shading pass's settings (defaults: the
+    procedural environment and ShadingSettings(), the ones compare uses)."""
+
+    def __init__(self, ckpt: str, environment: Environment | None = None,
+                 shading: ShadingSettings | dict | None = None):
+        self.ckpt = str(ckpt)
+        self.loaded = load_any_generator(self.ckpt)
+        if self.loaded.target != "normals":
+            raise ValueError(f"the chained input needs a normals (T1) generator; {self.ckpt} was "
+                             f"trained on {self.loaded.target!r} targets")
+        self.generator = self.loaded.generator.eval().requires_grad_(False)
+        self.environment = environment or Environment.default()
+        self.shading = ShadingSettings(**shading) if isinstance(shading, dict) else shading
+
+    def _shade(self, encoded01: torch.Tensor, mask: torch.Tensor | None,
+               cameras: Sequence[Camera]) -> torch.Tensor:
+        return shade(encoded01, mask, list(cameras), environment=self.environment,
+                     settings=self.shading).clamp(0.0, 1.0)
+
+    @torch.no_grad()
+    def input(self, A: torch.Tensor, cameras: Sequence[Camera]) -> torch.Tensor:
+        """(B,3,H,W) impostor in [-1,1] -> shaded T1 output (B,3,H,W) in [-1,1]."""
+        if next(self.generator.parameters()).device != A.device:
+            self.generator.to(A.device)
+        out01 = (self.generator(A.float()).clamp(-1.0, 1.0) + 1.0) * 0.5
+        return self._shade(out01, None, cameras) * 2.0 - 1.0
+
+    @torch.no_grad()
+    def target(self, B: torch.Tensor, mask: torch.Tensor, cameras: Sequence[Camera]) -> torch.Tensor:
+        """(B,3,H,W) normals target in [-1,1] and its (B,1,H,W) coverage -> shaded, in [-1,1]."""
+        return self._shade((B.float() + 1.0) * 0.5, mask, cameras) * 2.0 - 1.0
+
+    def __call__(self, batch: dict[str, Any]) -> dict[str, Any]:
+        cams_a = [Camera.from_dict(m["A"]["camera"]) for m in batch["meta"]]
+        cams_b = [Camera.from_dict(m["B"]["camera"]) for m in batch["meta"]]
+        return {**batch, "A": self.input(batch["A"], cams_a).to(batch["A"].dtype),
+                "B": self.target(batch["B"], batch["mask"], cams_b).to(batch["B"].dtype)}
