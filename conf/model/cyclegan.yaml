@@ -22,6 +22,8 @@ gradient_clip_val: null
 channels_last: false
 compile_generator: false
 compile_discriminator: false
+fused_adam: true          # one fused Adam kernel per step on CUDA (foreach elsewhere)
+finite_check_every: null  # NaN/inf guard read every N steps; null: 1 on CPU, trainer.log_every_n_steps on GPU
 val_flip: true
 val_examples: 4
 target: normals

@@ -5,6 +5,12 @@
 Step counting: a *training step* here is one batch (``self.iteration``). Lightning's
 ``trainer.global_step`` counts optimizer steps, i.e. 2 per batch for two optimizers (D and G), and
 ``1 + 1/n_critic`` per batch under WGAN-GP; ``trainer.max_steps`` refers to that count.
+
+Host synchronisation: on CUDA nothing in a training step reads a device value on the host. The
+NaN/inf guard keeps a device-side record (`FiniteGuard`) that is read every ``finite_check_every``
+steps; the losses go to ``self.log_dict(prog_bar=False)``, which Lightning 2.x stores as device
+tensors (epoch means accumulate on the device) and reads only when a logger writes, every
+``trainer.log_every_n_steps`` batches. Only ``prog_bar=True`` metrics would be read every batch.
 """
 from __future__ import annotations
 
@@ -27,16 +33,87 @@ class NonFiniteLoss(FloatingPointError):
     """A loss term became NaN or inf; the message names the term, the step, epoch and batch."""
 
 
+_ADVICE = ("lower the learning rate, enable gradient clipping (model.gradient_clip_val) or use "
+           "bf16-mixed instead of 16-mixed")
+
+
+def _nonfinite_message(name: str, value: float, iteration: int, epoch: int, batch_idx: int,
+                       global_step: int) -> str:
+    return (f"loss term {name!r} is {value} at training step {iteration} "
+            f"(epoch {epoch}, batch {batch_idx}, optimizer steps {global_step})")
+
+
 def check_finite(terms: Mapping[str, torch.Tensor], *, iteration: int, global_step: int,
                  epoch: int, batch_idx: int) -> None:
-    """Raise `NonFiniteLoss` naming the first term of `terms` (name -> scalar tensor) that is NaN/inf."""
+    """Raise `NonFiniteLoss` naming the first term of `terms` (name -> scalar tensor) that is NaN/inf.
+    Reads the terms on the host (one synchronisation per term on CUDA); see `FiniteGuard`."""
     for name, value in terms.items():
         if not bool(torch.isfinite(value.detach()).all()):
-            raise NonFiniteLoss(
-                f"loss term {name!r} is {value.detach().float().item()} at training step {iteration} "
-                f"(epoch {epoch}, batch {batch_idx}, optimizer steps {global_step}); "
-                "lower the learning rate, enable gradient clipping (model.gradient_clip_val) or use "
-                "bf16-mixed instead of 16-mixed")
+            raise NonFiniteLoss(_nonfinite_message(name, value.detach().float().item(), iteration,
+                                                   epoch, batch_idx, global_step) + "; " + _ADVICE)
+
+
+class FiniteGuard:
+    """NaN/inf guard of the loss terms that reads the device every `every` training steps.
+
+    ``record(terms, ...)`` is called with the terms (name -> scalar tensor) of each guarded group
+    of a step. With ``every == 1`` it is `check_finite` (raises at once, before the optimizer step
+    sees the loss). With ``every > 1`` it only queues device work: per group, a (k,) int64 tensor
+    with the first training step at which each term was non-finite (-1: never) and a (k,) float32
+    tensor with that value; nothing is read on the host. ``check()`` (called by the module after
+    every `every`-th step, at the end of each epoch and of training, and before a checkpoint is
+    written) reads one flag (one host synchronisation) and raises `NonFiniteLoss` naming the
+    earliest non-finite term, its exact step, epoch and batch, and the window of steps checked.
+    Cost when deferred: ~4 small kernels per group and step, no synchronisation.
+    """
+
+    def __init__(self, every: int):
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+            raise ValueError(f"finite_check_every must be an int >= 1, got {every!r}")
+        self.every = every
+        self._groups: dict[tuple[str, ...], tuple[torch.Tensor, torch.Tensor]] = {}
+        self._steps: dict[int, tuple[int, int, int]] = {}  # iteration -> (epoch, batch_idx, global_step)
+
+    def record(self, terms: Mapping[str, torch.Tensor], *, iteration: int, global_step: int,
+               epoch: int, batch_idx: int) -> None:
+        if self.every == 1:
+            check_finite(terms, iteration=iteration, global_step=global_step, epoch=epoch,
+                         batch_idx=batch_idx)
+            return
+        names = tuple(terms)
+        values = torch.stack([v.detach().float().reshape(()) for v in terms.values()])  # (k,)
+        bad = ~torch.isfinite(values)
+        if names in self._groups:
+            first, value = self._groups[names]
+        else:
+            first = torch.full(values.shape, -1, dtype=torch.int64, device=values.device)
+            value = torch.zeros_like(values)
+        new = bad & (first < 0)
+        self._groups[names] = (torch.where(new, iteration, first), torch.where(new, values, value))
+        self._steps.setdefault(iteration, (epoch, batch_idx, global_step))
+
+    def due(self, steps_done: int) -> bool:
+        """Whether the check is due after `steps_done` training steps."""
+        return self.every > 1 and steps_done % self.every == 0
+
+    def check(self) -> None:
+        """Read the record (one host synchronisation), clear it, raise if a term was non-finite."""
+        if not self._groups:
+            return
+        names = [n for key in self._groups for n in key]
+        first = torch.cat([f for f, _ in self._groups.values()])  # (sum k,)
+        value = torch.cat([v for _, v in self._groups.values()])
+        steps, self._groups, self._steps = self._steps, {}, {}
+        if not bool((first >= 0).any()):  # the one host read of the window
+            return
+        first_l, value_l = first.tolist(), value.tolist()
+        i = min((s, j) for j, s in enumerate(first_l) if s >= 0)[1]
+        epoch, batch_idx, global_step = steps[first_l[i]]
+        raise NonFiniteLoss(
+            _nonfinite_message(names[i], value_l[i], first_l[i], epoch, batch_idx, global_step)
+            + f"; found by the check every {self.every} steps (model.finite_check_every) over "
+            f"training steps {min(steps)}-{max(steps)}, so the networks kept training on it until "
+            f"step {max(steps)} (finite_check_every=1 stops before the optimizer step); " + _ADVICE)
 
 
 def linear_decay(n_epochs: int, n_epochs_decay: int) -> Callable[[int], float]:
@@ -114,7 +191,8 @@ class GANModule(L.LightningModule):
     def _setup_common(self, *, gan_mode: str, lr: float, betas: Sequence[float],
                       n_critic: int | None, gp_lambda: float | None, n_epochs: int, n_epochs_decay: int,
                       gradient_clip_val: float | None, channels_last: bool, val_flip: bool,
-                      val_examples: int) -> None:
+                      val_examples: int, fused_adam: bool = True,
+                      finite_check_every: int | None = None) -> None:
         if gan_mode not in GAN_MODES:
             raise ValueError(f"gan_mode must be one of {GAN_MODES}, got {gan_mode!r}")
         if lr <= 0 or len(betas) != 2 or not all(0.0 <= b < 1.0 for b in betas):
@@ -131,6 +209,10 @@ class GANModule(L.LightningModule):
         self.val_examples: dict[str, torch.Tensor] | None = None
         self._clip, self._channels_last = gradient_clip_val, channels_last
         self._val_flip, self._n_val_examples = val_flip, val_examples
+        if finite_check_every is not None:
+            FiniteGuard(finite_check_every)  # validates the setting now, not at the first step
+        self._fused_adam, self._finite_check_every = fused_adam, finite_check_every
+        self._finite: FiniteGuard | None = None  # built at the first step (needs device, trainer)
 
     # ------------------------------------------------------------------ subclass interface
     def generator_parameters(self) -> list[nn.Parameter]:
@@ -152,13 +234,22 @@ class GANModule(L.LightningModule):
         factor = linear_decay(hp.n_epochs, hp.n_epochs_decay)
         opts, scheds = [], []
         for params in (self.generator_parameters(), self.critic_parameters()):
-            opt = torch.optim.Adam(params, lr=hp.lr, betas=tuple(hp.betas))
+            opt = torch.optim.Adam(params, lr=hp.lr, betas=tuple(hp.betas), **self._adam_impl(params))
             opts.append(opt)
             scheds.append({"scheduler": torch.optim.lr_scheduler.LambdaLR(opt, factor),
                            "interval": "epoch"})
         return opts, scheds
 
+    def _adam_impl(self, params: Sequence[nn.Parameter]) -> dict[str, bool]:
+        """Adam's implementation switch: with `fused_adam`, one fused CUDA kernel per step when
+        every parameter is on CUDA (with a GradScaler it also skips the host read of found_inf),
+        else the multi-tensor (foreach) path; without it, PyTorch's default choice."""
+        if not self._fused_adam:
+            return {}
+        return {"fused": True} if all(p.is_cuda for p in params) else {"foreach": True}
+
     def on_train_epoch_end(self) -> None:
+        self.finite_guard.check()
         for name, opt, sched in zip("GD", self.optimizers(), self.lr_schedulers()):
             self.log(f"train/lr_{name}", opt.optimizer.param_groups[0]["lr"], on_epoch=True)
             with warnings.catch_warnings():  # a G optimizer may not have stepped yet (n_critic > 1)
@@ -188,9 +279,33 @@ class GANModule(L.LightningModule):
         self.manual_backward(loss)
         opt.step()
 
+    @property
+    def finite_guard(self) -> FiniteGuard:
+        """The NaN/inf guard; `finite_check_every` None resolves to 1 on CPU (a host read costs
+        nothing there) and otherwise to the trainer's ``log_every_n_steps`` (50 without a trainer
+        or with 0), the cadence at which the logger reads the logged losses anyway."""
+        if self._finite is None:
+            every = self._finite_check_every
+            if every is None:
+                every = 1 if self.device.type == "cpu" else 50
+                if every > 1 and self._trainer is not None and self.trainer.log_every_n_steps > 0:
+                    every = int(self.trainer.log_every_n_steps)
+            self._finite = FiniteGuard(every)
+        return self._finite
+
     def guard(self, terms: Mapping[str, torch.Tensor], batch_idx: int) -> None:
-        check_finite(terms, iteration=self.iteration, global_step=self.global_step,
-                     epoch=self.current_epoch, batch_idx=batch_idx)
+        self.finite_guard.record(terms, iteration=self.iteration, global_step=self.global_step,
+                                 epoch=self.current_epoch, batch_idx=batch_idx)
+
+    def on_train_batch_end(self, outputs, batch, batch_idx: int) -> None:
+        if self.finite_guard.due(self.iteration):
+            self.finite_guard.check()
+
+    def on_train_start(self) -> None:
+        self._finite = None  # resolve finite_check_every for this fit's device and trainer
+
+    def on_train_end(self) -> None:
+        self.finite_guard.check()
 
     def generator_turn(self) -> bool:
         """True on the batches where the generator steps (every n_critic-th batch)."""
@@ -234,6 +349,8 @@ class GANModule(L.LightningModule):
 
     # ------------------------------------------------------------------ checkpoints
     def on_save_checkpoint(self, checkpoint: dict) -> None:
+        if self._finite is not None:
+            self._finite.check()  # never write a checkpoint over a pending non-finite loss
         checkpoint["fluidgan_iteration"] = self.iteration
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:

@@ -42,7 +42,8 @@ class CycleGANModule(GANModule):
                  n_epochs_decay: int = 100, gradient_clip_val: float | None = None,
                  channels_last: bool = False, compile_generator: bool = False,
                  compile_discriminator: bool = False, val_flip: bool = True,
-                 val_examples: int = 4, target: str = "normals", seed: int = 0):
+                 val_examples: int = 4, target: str = "normals", seed: int = 0,
+                 fused_adam: bool = True, finite_check_every: int | None = None):
         check_init_args(CycleGANModule.__init__, {k: v for k, v in locals().items() if k != "self"})
         super().__init__()
         self.save_hyperparameters(ignore=["generator", "discriminator"])
@@ -50,7 +51,8 @@ class CycleGANModule(GANModule):
         self._setup_common(gan_mode=gan_mode, lr=lr, betas=betas, n_critic=n_critic,
                            gp_lambda=gp_lambda, n_epochs=n_epochs, n_epochs_decay=n_epochs_decay,
                            gradient_clip_val=gradient_clip_val, channels_last=channels_last,
-                           val_flip=val_flip, val_examples=val_examples)
+                           val_flip=val_flip, val_examples=val_examples, fused_adam=fused_adam,
+                           finite_check_every=finite_check_every)
         if min(lambda_A, lambda_B, lambda_identity) < 0:
             raise ValueError(f"lambdas must be >= 0, got A={lambda_A}, B={lambda_B}, identity={lambda_identity}")
         if lambda_identity > 0 and in_channels != out_channels:

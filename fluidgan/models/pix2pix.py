@@ -33,6 +33,15 @@ class Pix2PixModule(GANModule):
     compile_generator: run the generator through ``torch.compile``. The critic is never compiled
         under wgan-gp (its penalty needs a double backward); ``compile_discriminator`` compiles it
         otherwise.
+    fused_adam: Adam as one fused kernel per optimizer step when all parameters are on CUDA
+        (``torch.optim.Adam(fused=True)``), the multi-tensor ``foreach`` path otherwise; False
+        leaves PyTorch's default (foreach on CUDA). Same update rule either way.
+    finite_check_every: how often (training steps) the NaN/inf guard reads its device-side record
+        on the host and raises `NonFiniteLoss` (naming term, first bad step, and the window). 1
+        checks every term before each optimizer step (one host sync per term group); None
+        (default) means 1 on CPU and the trainer's ``log_every_n_steps`` elsewhere (on CUDA a
+        per-step read stalls the launch queue; the logger reads on those steps anyway). Deferred
+        checks also run at the end of every epoch, of training, and before a checkpoint is saved.
     val_flip: also compute FLIP in validation (slower than PSNR/SSIM).
     val_examples: how many images of the first validation batch to keep for the image grid.
     target: "normals" | "raytrace" (what B holds; the image-grid callback shades normals targets).
@@ -48,7 +57,8 @@ class Pix2PixModule(GANModule):
                  n_epochs_decay: int = 100, gradient_clip_val: float | None = None,
                  channels_last: bool = False, compile_generator: bool = False,
                  compile_discriminator: bool = False, val_flip: bool = True,
-                 val_examples: int = 4, target: str = "normals"):
+                 val_examples: int = 4, target: str = "normals", fused_adam: bool = True,
+                 finite_check_every: int | None = None):
         check_init_args(Pix2PixModule.__init__, {k: v for k, v in locals().items() if k != "self"})
         super().__init__()
         self.save_hyperparameters(ignore=["generator", "discriminator"])
@@ -56,7 +66,8 @@ class Pix2PixModule(GANModule):
         self._setup_common(gan_mode=gan_mode, lr=lr, betas=betas, n_critic=n_critic,
                            gp_lambda=gp_lambda, n_epochs=n_epochs, n_epochs_decay=n_epochs_decay,
                            gradient_clip_val=gradient_clip_val, channels_last=channels_last,
-                           val_flip=val_flip, val_examples=val_examples)
+                           val_flip=val_flip, val_examples=val_examples, fused_adam=fused_adam,
+                           finite_check_every=finite_check_every)
         if lambda_l1 < 0:
             raise ValueError(f"lambda_l1 must be >= 0, got {lambda_l1}")
         self.generator = generator(input_nc=in_channels, output_nc=out_channels)
