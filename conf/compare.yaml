@@ -23,6 +23,7 @@ filter:                     # screen-space fluid baseline (fluidgan/baselines.py
 latency_repeats: 5
 flip: true                  # FLIP is the slowest metric
 grid_frames: 4              # rows of the image grid per test set
+animation: false            # also anim_<testset>.gif: every frame, the grid's columns side by side
 cache_dir: cache            # pair and frame cache (relative to the working directory)
 renderers: null             # _target_ of an alternative renderer object (tests); null = fluidgan.render
 out: outputs/compare/${now:%Y-%m-%d_%H-%M-%S}

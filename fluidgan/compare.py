@@ -40,7 +40,7 @@ from fluidgan.chain import conditioning
 from fluidgan.realtime import RealtimeRenderer, conditioning_kwargs, from_network, median_time
 from fluidgan.render.camera import Camera
 from fluidgan.report import (format_markdown_report, git_revision, image_grid, markdown_table,
-                             metric_plot, write_csv, write_json)
+                             metric_plot, write_csv, write_gif, write_json)
 
 COLUMNS = ["testset", "space", "method", "kind", "psnr", "psnr_median", "ssim", "flip", "flicker",
            "net_ms", "e2e_ms", "frames"]
@@ -168,12 +168,14 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
             include_reference: bool = True, seed: int = 0, discard_probability: float | None = None,
             filter: ScreenSpaceFilter | dict | None = None, latency_repeats: int = 3,
             with_flip: bool = True, grid_frames: int = 4, renderers=None,
-            cache_dir: str | Path | None = None, environment=None, shading=None) -> dict:
+            cache_dir: str | Path | None = None, environment=None, shading=None,
+            animation: bool = False) -> dict:
     """Score `ckpts` and the baselines on the named held-out test sets of `scene` and write the report
     under `out` (module docstring). scene: a scene name, Hydra mapping or generator object (see
     fluidgan.data.testsets.make_testset). resolution: int or [width, height]. discard_probability:
     impostor setting of the test inputs (None: the first checkpoint's training value). filter: the
-    screen-space filter's settings (sigma_depth None: half the support radius). Returns the JSON
+    screen-space filter's settings (sigma_depth None: half the support radius). animation: also write
+    anim_<testset>.gif, every frame of the sequence with the grid's columns side by side. Returns the JSON
     document that results.json holds."""
     from fluidgan.data.pairs import PairSettings
     from fluidgan.data.testsets import heldout_sequence_seed, make_testset
@@ -280,6 +282,9 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
         cols = list(display)
         image_grid([[display[c][t].permute(1, 2, 0).cpu().numpy() for c in cols] for t in rows_idx],
                    out / f"grid_{name}.png", col_labels=cols, row_labels=[f"frame {t}" for t in rows_idx])
+        if animation:  # (T, H, W * columns, 3): the grid's columns side by side, one frame per step
+            strip = torch.cat([display[c].clamp(0, 1) for c in cols], 3).permute(0, 2, 3, 1).cpu().numpy()
+            write_gif(list(strip), out / f"anim_{name}.gif")
     doc = {"git_revision": git_revision(), "device": _device_name(dev), "precision": precision,
            "settings": {"testsets": list(testsets), "num_frames": num_frames, "resolution": resolution,
                         "seed": seed, "discard_probability": dp, "filter": fcfg,
@@ -378,7 +383,8 @@ def main_from_config(cfg) -> dict:
                    seed=int(c["seed"]), discard_probability=c.get("discard_probability"),
                    filter=dict(c.get("filter") or {}), latency_repeats=int(c["latency_repeats"]),
                    with_flip=bool(c["flip"]), grid_frames=int(c["grid_frames"]),
-                   renderers=renderers, cache_dir=c.get("cache_dir"))
+                   renderers=renderers, cache_dir=c.get("cache_dir"),
+                   animation=bool(c.get("animation", False)))
 
 
 @hydra.main(config_path="../conf", config_name="compare", version_base="1.3")

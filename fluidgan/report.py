@@ -131,6 +131,22 @@ def image_grid(images: Sequence[Sequence[np.ndarray]], path, col_labels: Sequenc
     return save_figure(fig, path)
 
 
+def write_gif(frames: Sequence[np.ndarray], path, fps: float = 10.0) -> Path:
+    """Animated GIF of (H,W,3) float images in [0,1] (or uint8), looping, written atomically
+    (Pillow, which matplotlib already brings)."""
+    from PIL import Image  # only the animation needs Pillow
+
+    if not frames:
+        raise ValueError("write_gif needs at least one frame")
+    imgs = [Image.fromarray(np.asarray(f) if np.asarray(f).dtype == np.uint8 else
+                            (np.clip(np.asarray(f, np.float32), 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8))
+            for f in frames]
+    buf = io.BytesIO()
+    imgs[0].save(buf, format="GIF", save_all=True, append_images=imgs[1:], loop=0,
+                 duration=int(round(1000.0 / fps)), optimize=True)
+    return write_atomic(path, buf.getvalue())
+
+
 def metric_plot(series: Mapping[str, Mapping[str, Sequence[float]]], path, title: str = "") -> Path:
     """Per-frame metric curves PNG: one panel per metric, one line per method.
     series[method][metric] = values per frame (inf values are drawn at the panel's finite maximum)."""

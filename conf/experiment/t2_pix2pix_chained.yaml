@@ -28,7 +28,7 @@ model:
   val_flip: false
 trainer:
   max_epochs: 100000
-  check_val_every_n_epoch: 4
+  check_val_every_n_epoch: 1
   log_every_n_steps: 50
   enable_progress_bar: false
 callbacks:
