@@ -91,8 +91,11 @@ def main() -> None:
     ap.add_argument("--shards", type=int, default=6)
     ap.add_argument("--total-s", type=float, default=1260.0, help="wall budget of the whole run")
     ap.add_argument("--skip", default="", help="comma-separated stages to skip (generate,bench,...)")
+    ap.add_argument("--budget", type=float, default=None, help="T1/T3 training seconds (size default)")
+    ap.add_argument("--budget2", type=float, default=None, help="T2 training seconds (size default)")
     a = ap.parse_args()
-    s, out, dev = SIZES[a.size], Path(a.out), a.device
+    s, out, dev = dict(SIZES[a.size]), Path(a.out), a.device
+    s.update({k: int(v) for k, v in (("budget", a.budget), ("budget2", a.budget2)) if v is not None})
     skip = set(filter(None, a.skip.split(",")))
     (out / "logs").mkdir(parents=True, exist_ok=True)
     cache, runs = out / "cache", out / "runs"
