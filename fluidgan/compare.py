@@ -88,7 +88,8 @@ def _target_config(kind: str, loaded: Sequence[LoadedGenerator]) -> dict:
     """Target settings of test sets of `kind`: the target group of the first checkpoint trained on
     `kind` (so test targets are rendered as its training targets were), else the defaults."""
     for lg in loaded:
-        t = lg.config.get("target") if isinstance(lg.config, dict) else None
+        cfg = lg.config if isinstance(lg.config, dict) else {}
+        t = (cfg.get("data") or {}).get("target") or cfg.get("target")  # training run or test config
         if isinstance(t, dict) and t.get("kind") == kind:
             return dict(t)
     return {"kind": kind}

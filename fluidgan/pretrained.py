@@ -167,6 +167,14 @@ def fp16_state_dict(net) -> dict:
             for k, v in net.state_dict().items()}
 
 
+def _dig(cfg, *keys):
+    for k in keys:
+        if not isinstance(cfg, Mapping) or k not in cfg:
+            return None
+        cfg = cfg[k]
+    return cfg
+
+
 def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
     """PSNR (dB, data range 1) of `loaded` (a LoadedGenerator) on one held-out frame rendered on
     the spot: frame `frame` of the `num_frames`-frame test set `testset` (fluidgan.data.testsets,
@@ -180,9 +188,9 @@ def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
     from hydra.utils import instantiate
 
     from fluidgan import metrics
-    from fluidgan.compare import _Shader
+    from fluidgan.chain import conditioning
+    from fluidgan.compare import _network_images, _renderer, _Shader
     from fluidgan.data.testsets import make_testset
-    from fluidgan.realtime import from_network, to_network
     from fluidgan.render.camera import Camera
 
     s = {**CHECK_DEFAULTS, **dict(settings)}
@@ -190,8 +198,10 @@ def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
         raise ValueError(f"check settings need a 'scene' (name or Hydra mapping), got keys {sorted(s)}")
     if not 0 <= int(s["frame"]) < int(s["num_frames"]):
         raise ValueError(f"check frame {s['frame']} is outside the {s['num_frames']}-frame test set")
-    t = loaded.config.get("target") if isinstance(loaded.config, dict) else None
-    target = dict(t) if isinstance(t, dict) and t.get("kind") == loaded.target else {"kind": loaded.target}
+    chained = conditioning(loaded)[1] is not None  # T2: scored on shaded normals, as compare does
+    kind = "normals" if chained else loaded.target
+    t = _dig(loaded.config, "data", "target") or (loaded.config.get("target") if isinstance(loaded.config, dict) else None)
+    target = dict(t) if isinstance(t, dict) and t.get("kind") == kind else {"kind": kind}
     imp = {"discard_probability": loaded.discard_probability, "impostor_hash": loaded.impostor_hash}
     renderers = instantiate(s["renderers"]) if s["renderers"] else None
     pair = make_testset(s["testset"], s["scene"], int(s["num_frames"]), s["resolution"], target,
@@ -199,14 +209,16 @@ def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
     cam = Camera.from_dict(pair.meta["camera"])
     chw = lambda a: torch.from_numpy(a.astype("float32")).permute(2, 0, 1)[None]  # noqa: E731
     x = chw(pair.input)                                                     # (1,3,H,W) [0,1]
-    net = loaded.generator.to("cpu").float().eval()
-    with torch.no_grad():
-        out = from_network(net(to_network(x)).clamp_(-1.0, 1.0))            # (1,3,H,W) [0,1]
+    loaded.generator.to("cpu").float().eval()
+    shader = _Shader()
+    rr = _renderer(loaded, "cpu", "fp32", False, loaded.discard_probability, shader.environment, None)
+    with torch.no_grad():  # the input conditioning (background channels, chained T1) as in compare
+        out = _network_images(rr, x, [cam])                                 # (1,3,H,W) [0,1]
     ref = chw(pair.target)
-    if loaded.target == "normals":
-        shader = _Shader()
-        out = shader(out, None, [cam])
+    if kind == "normals":
         ref = shader(ref, torch.from_numpy(pair.mask)[None, None], [cam])
+    if loaded.target == "normals":
+        out = shader(out, None, [cam])
     return float(metrics.psnr(out, ref)[0])
 
 

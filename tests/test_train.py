@@ -15,6 +15,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import ConfigCompositionException, InstantiationException
+from hydra.utils import instantiate
 import lightning as L
 
 from fluidgan.models.common import linear_decay
@@ -23,6 +24,10 @@ from fluidgan.train import ConfigError, train
 ROOT = Path(__file__).resolve().parents[1]
 CONF = str(ROOT / "conf")
 EXPERIMENTS = sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml"))
+# the one-GPU trainings of issue 15 (256x256, compact generators, wall-time budget); the chained T2
+# needs a trained T1 and has its own test (tests/test_chain.py)
+FAST = [e for e in EXPERIMENTS if e[:3] in ("t1_", "t2_", "t3_")]
+PAPER = [e for e in EXPERIMENTS if e not in FAST and e != "quickstart"]
 
 SYNTHETIC = ["data=synthetic", "data.resolution=32", "data.num_train=4", "data.num_val=2",
              "data.batch_size=2"]
@@ -38,10 +43,12 @@ def tiny(experiment: str | None, data: list[str] = SYNTHETIC) -> list[str]:
     o = ([f"+experiment={experiment}"] if experiment else []) + data + ["model.generator.ngf=8",
                                                                         "model.discriminator.ndf=8",
                                                                         "model.val_flip=false"]
-    if experiment is None or experiment.startswith(("pix2pix", "quickstart")):
+    if experiment is None or "pix2pix" in experiment or experiment == "quickstart":
         o += ["model.generator.num_downs=5"]
     else:
         o += ["model.generator.n_blocks=2"]
+    if experiment in FAST:  # samples rendered on the fly on the CPU, not preloaded on a GPU
+        o += ["++data.preload=false", "++data.device=cpu"]
     return o
 
 
@@ -61,7 +68,7 @@ def compose_cfg(overrides: list[str], out: Path):
     return cfg
 
 
-@pytest.mark.parametrize("experiment", EXPERIMENTS)
+@pytest.mark.parametrize("experiment", [e for e in EXPERIMENTS if not e.startswith("t2_")])
 def test_experiment_fast_dev_run(experiment, tmp_path, fluid_cache):
     cfg = compose_cfg(tiny(experiment, FLUID_TINY) + ["trainer=fast_dev", f"paths.cache_dir={fluid_cache}"],
                       tmp_path)
@@ -82,9 +89,7 @@ def test_experiment_fast_dev_run(experiment, tmp_path, fluid_cache):
 def test_experiments_set_paper_scale():
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        for name in EXPERIMENTS:
-            if name == "quickstart":
-                continue
+        for name in PAPER:
             cfg = compose("train", overrides=[f"+experiment={name}"])
             assert cfg.data.resolution == 512 and cfg.data.batch_size == 1, name
             epochs = cfg.model.n_epochs + cfg.model.n_epochs_decay
@@ -93,6 +98,25 @@ def test_experiments_set_paper_scale():
             assert (cfg.loss.mode == "wgan-gp") == name.endswith("_wgan"), name
             if name.endswith("_wgan"):
                 assert cfg.model.discriminator.norm != "batch", name
+
+
+def test_fast_experiments_fit_one_gpu_and_ship_small():
+    """The issue-15 trainings: 256x256, batch >= 4 from GPU memory, a wall-time budget that ends
+    in minutes, and A-to-B generators of <= 8 MB in fp16 (parameters counted here)."""
+    from fluidgan.models.networks import count_parameters
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        for name in FAST:
+            extra = ["data.input_transform.ckpt=x.ckpt"] if name.startswith("t2_") else []
+            cfg = compose("train", overrides=[f"+experiment={name}"] + extra)
+            assert cfg.data.resolution == 256 and cfg.data.batch_size >= 4 and cfg.data.preload, name
+            assert 0 < cfg.callbacks.time_budget.seconds <= 600, name
+            gen = {k: v for k, v in cfg.model.generator.items() if k != "_partial_"}
+            net = instantiate({**gen, "input_nc": cfg.model.in_channels, "output_nc": cfg.model.out_channels})
+            assert 2 * count_parameters(net) <= 8_000_000, name
+            assert cfg.data.get("background_input", False) == (name.startswith("t3_")), name
+            assert cfg.model.in_channels == (6 if name.startswith("t3_") else 3), name
 
 
 def test_unknown_key_fails_with_hydra_message(tmp_path):
