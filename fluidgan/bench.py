@@ -3,6 +3,7 @@
     python -m fluidgan.bench suite=sim        # SPH throughput and density error
     python -m fluidgan.bench suite=render     # time per image against depth/normal/image error
     python -m fluidgan.bench suite=data       # samples per second, cache and on the fly
+    python -m fluidgan.bench suite=train      # training images/s against a reference-style loop
 
 Each suite lives in fluidgan/benchmarks/<suite>.py with a `run(cfg) -> pathlib.Path` that writes
 experiments/<suite>_<tag>/results.csv, a plot and a README naming machine, device, sizes and command.
