@@ -284,7 +284,10 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
         image_grid([[display[c][t].permute(1, 2, 0).cpu().numpy() for c in cols] for t in rows_idx],
                    out / f"grid_{name}.png", col_labels=cols, row_labels=[f"frame {t}" for t in rows_idx])
         if animation:  # (T, H, W * columns, 3): the grid's columns side by side, one frame per step
-            strip = torch.cat([display[c].clamp(0, 1) for c in cols], 3).permute(0, 2, 3, 1).cpu().numpy()
+            strip = torch.cat([display[c].clamp(0, 1) for c in cols], 3)
+            while strip.shape[2] > 160:  # small enough to commit: columns at most 160 px high
+                strip = torch.nn.functional.avg_pool2d(strip, 2)
+            strip = strip.permute(0, 2, 3, 1).cpu().numpy()
             write_gif(list(strip), out / f"anim_{name}.gif")
     doc = {"git_revision": git_revision(), "device": _device_name(dev), "precision": precision,
            "settings": {"testsets": list(testsets), "num_frames": num_frames, "resolution": resolution,

@@ -182,6 +182,8 @@ from pathlib import Path
 from fluidgan.pretrained import export_pretrained
 ckpts, root, res = json.loads(Path(sys.argv[1]).read_text()), Path(sys.argv[2]), int(sys.argv[3])
 for name, ckpt in ckpts.items():
+    if name.endswith("_nobg"):  # an ablation for the table, not a shipping candidate
+        continue
     try:  # one root per weight: the shipped set is chosen afterwards within the total size limit
         p = export_pretrained(ckpt, name, out_root=root / name, resolution=res)
         print(name, p)

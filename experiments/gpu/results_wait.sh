@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Waits (up to $1 s) for experiments/gpu/results.py running detached under /tmp/R, then packs what it
-# has into $OUT: results.tgz (reports, logs, grids; no cache, no checkpoints) and the fp16 weights
+# has into $OUT: results.tgz.part-* (reports, logs, grids; no cache, no checkpoints) and the fp16 weights
 # (weights.tar.part-*, 15 MB parts). Used by the device calls of one lease:
 #   bash .gpu/install.sh && ... (setsid python3 experiments/gpu/results.py --out /tmp/R &); bash experiments/gpu/results_wait.sh 500
 limit=${1:-560}; R=${R:-/tmp/R}; t0=$SECONDS
@@ -23,7 +23,8 @@ for name, c in json.loads((R / "ckpts.json").read_text()).items():
 PY
 fi
 mkdir -p "$OUT"
-tar czf "$OUT/results.tgz" -C "$R" --exclude=./cache --exclude='*.ckpt' --exclude=./weights --exclude=./weights_raw . 2>/dev/null
+tar czf - -C "$R" --exclude=./cache --exclude='*.ckpt' --exclude=./weights --exclude=./weights_raw . 2>/dev/null \
+  | split -b 15M - "$OUT/results.tgz.part-"
 if [[ -d $R/weights || -d $R/weights_raw ]]; then
   (cd "$R" && tar cf - $(ls -d weights weights_raw 2>/dev/null)) | split -b 15M - "$OUT/weights.tar.part-"
 fi
