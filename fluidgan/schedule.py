@@ -15,6 +15,7 @@ continues the same schedule.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import lightning as L
 
@@ -32,6 +33,7 @@ class TimeBudget(L.Callback):
         self.seconds, self.decay_start, self.final_factor = float(seconds), float(decay_start), float(final_factor)
         self.elapsed_before = 0.0   # wall time of earlier fits of this run (resume)
         self.epochs_done = 0
+        self.images = self.batches = 0  # trained in this fit
         self._t0: float | None = None
         self._base: list[list[float]] | None = None
 
@@ -62,6 +64,21 @@ class TimeBudget(L.Callback):
         per_epoch = self.elapsed() / max(self.epochs_done, 1)
         if self.elapsed() + per_epoch > self.seconds:
             trainer.should_stop = True
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        a = batch.get("A") if isinstance(batch, dict) else None
+        self.images += int(a.shape[0]) if a is not None else 0
+        self.batches += 1
+
+    def on_train_end(self, trainer, pl_module) -> None:
+        """Write <run>/time_budget.json: training seconds (this fit), epochs, batches, images, images/s."""
+        from fluidgan.report import write_json
+
+        seconds = self.elapsed() - self.elapsed_before
+        write_json(Path(trainer.default_root_dir) / "time_budget.json",
+                   {"budget_s": self.seconds, "train_seconds": seconds, "epochs": self.epochs_done,
+                    "batches": self.batches, "images": self.images,
+                    "images_per_s": self.images / seconds if seconds > 0 else None})
 
     def state_dict(self) -> dict:
         return {"elapsed": self.elapsed(), "epochs_done": self.epochs_done}
