@@ -11,7 +11,8 @@ Stages (each logged to <out>/logs/<stage>.log; <out>/status.txt says what runs):
 2. train T1 (pix2pix, cyclegan) and T3 (pix2pix, cyclegan, and pix2pix without the background
    channels) at the same time, each under the same wall-time budget (fluidgan.schedule.TimeBudget);
 3. T2 (pix2pix chained on T1 pix2pix's best checkpoint), while compare scores T1 and T3;
-4. compare T1 vs T2; latency of every generator at 512 (fp32, bf16); fp16 weight export;
+4. compare T1 vs T2; latency of every generator at 512 (fp32, bf16); fp16 weight export; train
+   against held-out PSNR (experiments/gpu/results_fit.py);
 5. `bench suite=train` with what is left of --total-s.
 """
 from __future__ import annotations
@@ -165,6 +166,9 @@ def main() -> None:
     wait_all(out, {"latency": lat}, 240)
     exp = launch(out, "export", ["-c", EXPORT, str(out / "ckpts.json"), str(out / "weights"), str(s["res"])])
     wait_all(out, {"export": exp}, 120)
+    fit = launch(out, "fit", [str(ROOT / "experiments/gpu/results_fit.py"), "--ckpts", str(out / "ckpts.json"),
+                              "--out", str(out / "fit.json"), "--device", dev])
+    wait_all(out, {"fit": fit}, 120)
 
     # 5. training throughput against the reference loop, with the time left -------------------------
     left = a.total_s - (time.time() - T0) - 30
