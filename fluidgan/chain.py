@@ -24,16 +24,13 @@ from fluidgan.render.shading import ShadingSettings, shade
 
 def load_any_generator(ckpt: str):
     """LoadedGenerator of a Lightning checkpoint path or of a shipped weight ``pretrained:<name>``."""
-    if str(ckpt).startswith("pretrained:"):
-        from fluidgan.pretrained import load_pretrained  # the package's weight registry
+    from fluidgan.pretrained import resolve_generator  # the weight registry sits above this module
 
-        return load_pretrained(str(ckpt).split(":", 1)[1])
-    from fluidgan.checkpoints import load_generator
-
-    return load_generator(ckpt)
+    return resolve_generator(str(ckpt))
 
 
-def _dig(cfg, *keys):
+def config_value(cfg, *keys):
+    """cfg[k0][k1]... of a nested plain config, or None where a key is missing."""
     for k in keys:
         if not isinstance(cfg, dict) or k not in cfg:
             return None
@@ -45,8 +42,8 @@ def conditioning(loaded) -> tuple[bool, str | None]:
     """(background_input, chain checkpoint or None) of a LoadedGenerator, from its training config
     (data.background_input, data.input_transform.ckpt of a fluidgan.chain.ChainedInput)."""
     cfg = loaded.config if isinstance(loaded.config, dict) else {}
-    background = bool(_dig(cfg, "data", "background_input") or False)
-    transform = _dig(cfg, "data", "input_transform")
+    background = bool(config_value(cfg, "data", "background_input") or False)
+    transform = config_value(cfg, "data", "input_transform")
     chain = None
     if isinstance(transform, dict) and str(transform.get("_target_", "")).endswith("ChainedInput"):
         chain = str(transform["ckpt"])

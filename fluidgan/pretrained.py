@@ -167,14 +167,6 @@ def fp16_state_dict(net) -> dict:
             for k, v in net.state_dict().items()}
 
 
-def _dig(cfg, *keys):
-    for k in keys:
-        if not isinstance(cfg, Mapping) or k not in cfg:
-            return None
-        cfg = cfg[k]
-    return cfg
-
-
 def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
     """PSNR (dB, data range 1) of `loaded` (a LoadedGenerator) on one held-out frame rendered on
     the spot: frame `frame` of the `num_frames`-frame test set `testset` (fluidgan.data.testsets,
@@ -188,7 +180,7 @@ def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
     from hydra.utils import instantiate
 
     from fluidgan import metrics
-    from fluidgan.chain import conditioning
+    from fluidgan.chain import conditioning, config_value
     from fluidgan.compare import _network_images, _renderer, _Shader
     from fluidgan.data.testsets import make_testset
     from fluidgan.render.camera import Camera
@@ -200,7 +192,7 @@ def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
         raise ValueError(f"check frame {s['frame']} is outside the {s['num_frames']}-frame test set")
     chained = conditioning(loaded)[1] is not None  # T2: scored on shaded normals, as compare does
     kind = "normals" if chained else loaded.target
-    t = _dig(loaded.config, "data", "target") or (loaded.config.get("target") if isinstance(loaded.config, dict) else None)
+    t = config_value(loaded.config, "data", "target") or (loaded.config.get("target") if isinstance(loaded.config, dict) else None)
     target = dict(t) if isinstance(t, dict) and t.get("kind") == kind else {"kind": kind}
     imp = {"discard_probability": loaded.discard_probability, "impostor_hash": loaded.impostor_hash}
     renderers = instantiate(s["renderers"]) if s["renderers"] else None

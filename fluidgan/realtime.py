@@ -153,14 +153,8 @@ class RealtimeRenderer:
         kwargs go to the constructor (support_radius, discard_probability, environment, ...)."""
         from fluidgan.checkpoints import load_generator
 
-        loaded = load_generator(path, map_location="cpu")
-        info = RendererInfo(target=loaded.target, model=loaded.model, checkpoint=str(path))
-        conditioning_kwargs(loaded, kwargs, device, precision)
-        kwargs.setdefault("discard_probability", loaded.discard_probability)
-        kwargs.setdefault("iso_level", loaded.iso_level)
-        kwargs.setdefault("impostor_hash", loaded.impostor_hash)
-        return cls(loaded.generator, loaded.target, device, precision, channels_last, cuda_graphs,
-                   info=info, **kwargs)
+        return cls._from_loaded(load_generator(path, map_location="cpu"), str(path), device, precision,
+                                channels_last, cuda_graphs, kwargs)
 
     @classmethod
     def from_pretrained(cls, name: str, device: str = "cpu", precision: str = "bf16",
@@ -173,7 +167,13 @@ class RealtimeRenderer:
         from fluidgan.pretrained import load_pretrained
 
         loaded = load_pretrained(name, map_location="cpu", root=root)
-        info = RendererInfo(target=loaded.target, model=loaded.model, checkpoint=loaded.path)
+        return cls._from_loaded(loaded, loaded.path, device, precision, channels_last, cuda_graphs, kwargs)
+
+    @classmethod
+    def _from_loaded(cls, loaded, source: str, device, precision, channels_last, cuda_graphs,
+                     kwargs: dict) -> "RealtimeRenderer":
+        """A renderer of a LoadedGenerator with its impostor settings and input conditioning."""
+        info = RendererInfo(target=loaded.target, model=loaded.model, checkpoint=source)
         conditioning_kwargs(loaded, kwargs, device, precision)
         kwargs.setdefault("discard_probability", loaded.discard_probability)
         kwargs.setdefault("iso_level", loaded.iso_level)
