@@ -1,11 +1,11 @@
 # Network pass latency of the shipped compact generators against the paper-size ones, at 256, 512
-# and 1920x1088, fp32 / bf16, channels_last and CUDA graphs as fluidgan.realtime runs them.
+# and 1920x1080 (padded), fp32 / bf16, channels_last and CUDA graphs as fluidgan.realtime runs them.
 """python3 experiments/gpu/nets_latency.py --out <dir> [--device cuda:0] [--repeats 200]
 
 Needs only torch and the project's networks (no warp): weights are freshly initialised, which does
 not change the time of a convolution network. Median of --repeats passes timed with CUDA events,
-after warm-up; batch 1. 1920x1080 is padded to 1920x1088 (the U-Nets need multiples of 2^7 = 128:
-1920 = 15 x 128, 1080 -> 1152 for them; ResNets need multiples of 4: 1080 stays).
+after warm-up; batch 1. 1920x1080 is padded up to the network's size multiple (U-Nets with 7 levels:
+128, so 1920x1152; unet_256: 256, so 2048x1280; ResNets: 4, so 1080 stays).
 """
 from __future__ import annotations
 
