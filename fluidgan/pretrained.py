@@ -269,8 +269,11 @@ def export_pretrained(ckpt_path, name: str, out_root: str | os.PathLike = PACKAG
         widened = {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
         loaded.generator.load_state_dict(widened)  # score exactly what load_pretrained returns
         settings = {**CHECK_DEFAULTS, **dict(check)}
+        from fluidgan.chain import conditioning
+
+        chained = conditioning(loaded)[1] is not None  # T2 is scored on shaded normals
         check_entry = {"psnr": check_frame_psnr(loaded, settings),
-                       "space": "shaded" if loaded.target == "normals" else "raytrace",
+                       "space": "shaded" if loaded.target == "normals" or chained else "raytrace",
                        "settings": settings}
     config = loaded.config if isinstance(loaded.config, dict) else {}
     rev, train_rev = _git_revisions(config)
