@@ -60,7 +60,8 @@ def main(src: Path, dst: Path) -> None:
                                           "flip", "flicker", "net_ms", "e2e_ms", "frames"])
     write_json(dst / "results.json", {"device": device, "rows": rows, "latency_512": lat, "training": train})
     # headline tables -------------------------------------------------------------------------
-    parts = [f"Device: {device}; latency device: {lat.get('device')}, {lat.get('particles')} particles.\n"]
+    parts = [f"Device: {device}" + (f"; latency device: {lat.get('device')}, {lat.get('particles')} particles"
+                                   if lat.get("device") else "") + ".\n"]
     for space, title in (("shaded", "T1 and T2: shaded normals against ray cast + shading"),
                          ("raytrace", "T3: against the ray-traced reference"),
                          ("normals", "T1: normals/depth encoding against the ray cast")):
@@ -68,9 +69,10 @@ def main(src: Path, dst: Path) -> None:
         if sel:
             parts.append(f"### {title}\n\n" + markdown_table(
                 sel, ["testset", "method", "kind", "psnr", "ssim", "flip", "flicker", "e2e_ms"]) + "\n")
-    parts.append("### Latency at 512x512 (median, ms)\n\n" + markdown_table(
-        lat_rows, ["method", "precision", "parameters", "net_ms", "e2e_ms", "error"]) + "\n")
-    parts.append("### Training (one GPU, runs side by side) and train vs held-out PSNR\n\n" + markdown_table(
+    if lat_rows:
+        parts.append("### Latency at 512x512 (median, ms)\n\n" + markdown_table(
+            lat_rows, ["method", "precision", "parameters", "net_ms", "e2e_ms", "error"]) + "\n")
+    parts.append("### Training (runs side by side) and train vs held-out PSNR (network's own space)\n\n" + markdown_table(
         [{"run": k, **v} for k, v in train.items()],
         ["run", "train_s", "epochs", "images_per_s", "train_psnr", "heldout_val_psnr", "val_psnr_last"]) + "\n")
     (dst / "tables.md").write_text("\n".join(parts))

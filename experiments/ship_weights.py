@@ -41,7 +41,10 @@ def main() -> None:
     check = {"scene": "dam_break", "testset": "consecutive", "num_frames": 1, "frame": 0,
              "resolution": a.resolution}
     for name, ckpt in pairs:
-        metrics = {"heldout": heldout_rows(docs, ckpt), "resolution": a.resolution}
+        rows = heldout_rows(docs, ckpt)
+        space = next((r["space"] for r in rows if r["space"] in ("shaded", "raytrace")), None)
+        metrics = {f"{r['testset']}_{r['space']}_psnr": r["psnr"] for r in rows if r["space"] == space}
+        metrics.update(headline=f"consecutive_{space}_psnr", heldout=rows, resolution=a.resolution)
         folder = export_pretrained(ckpt, name, out_root=Path(a.root), metrics=metrics, check=check)
         mpath = Path(folder) / "manifest.json"
         m = json.loads(mpath.read_text())
