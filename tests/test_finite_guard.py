@@ -16,6 +16,7 @@ from fluidgan.models.cyclegan import CycleGANModule
 from fluidgan.models.networks import NLayerDiscriminator, ResnetGenerator, UnetGenerator
 from fluidgan.models.pix2pix import Pix2PixModule
 from lightning_helpers import trainer
+from test_pix2pix import _Poison  # sets one weight to NaN before a batch
 
 
 def pix2pix(**kw) -> Pix2PixModule:
@@ -90,18 +91,6 @@ def test_deferred_guard_queues_device_work_only():
     assert not FiniteGuard(1).due(1)  # every == 1 raises inside record(), there is nothing to check
     with pytest.raises(ValueError, match="finite_check_every"):
         FiniteGuard(0)
-
-
-class _Poison(L.Callback):
-    """Sets one weight of `net` to NaN before batch `at`."""
-
-    def __init__(self, at: int, net: str = "generator"):
-        self.at, self.net = at, net
-
-    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
-        if batch_idx == self.at:
-            with torch.no_grad():
-                next(getattr(pl_module, self.net).parameters()).view(-1)[0] = float("nan")
 
 
 def test_deferred_check_names_term_first_step_and_window():

@@ -27,13 +27,9 @@ def setting(cfg, kind: str, key: str) -> float:
 def device_name(device: torch.device) -> str:
     if device.type == "cuda":
         return torch.cuda.get_device_name(device)
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "CPU"
+    from fluidgan.benchmarks.sim import _cpu_name  # one /proc/cpuinfo reader for the suites
+
+    return _cpu_name()
 
 
 def machine_info(device: torch.device) -> dict:
