@@ -44,3 +44,19 @@ def test_grid_and_plot_png(tmp_path):
 def test_git_revision(tmp_path):
     assert git_revision(tmp_path) == "unknown"
     assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?", git_revision())
+
+
+def test_atomic_writer_gives_the_umasks_permissions_and_leaves_no_temporary(tmp_path):
+    """Reports, metrics, figures and weights share one writer: files readable as the umask allows
+    (mkstemp alone gives 0600), nothing left beside them."""
+    import os
+
+    from fluidgan.report import write_atomic
+
+    old = os.umask(0o027)
+    try:
+        p = write_atomic(tmp_path / "a" / "report.md", "x")
+    finally:
+        os.umask(old)
+    assert oct(os.stat(p).st_mode & 0o777) == oct(0o640)
+    assert p.read_text() == "x" and sorted(os.listdir(p.parent)) == ["report.md"]

@@ -8,16 +8,11 @@ import tempfile
 import numpy as np
 import OpenImageIO as oiio
 
+from fluidgan.report import file_mode  # noqa: F401  (re-exported: the cache and the apps use it here)
+
 DTYPES = {"half": (oiio.HALF, np.float16), "float": (oiio.FLOAT, np.float32),
           "uint8": (oiio.UINT8, np.uint8), "uint16": (oiio.UINT16, np.uint16)}
 _FORMATS = {".exr": ("half", "float"), ".png": ("uint8", "uint16")}
-
-
-def file_mode() -> int:
-    """Permissions of a new file under the current umask (mkstemp alone would give 0600)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
 
 
 class ImageReadError(OSError):
