@@ -3,7 +3,7 @@
 """ChainedInput: the batch transform of the chained (T2) experiments.
 
     data.input_transform: {_target_: fluidgan.chain.ChainedInput, ckpt: <T1 run>/checkpoints/last.ckpt}
-    data.input_transform: {_target_: fluidgan.chain.ChainedInput, ckpt: "pretrained:t1_pix2pix_normals"}
+    data.input_transform: {_target_: fluidgan.chain.ChainedInput, ckpt: "pretrained:t1_pix2pix_normals_128"}
 
 Applied on the training device after each batch transfer (FluidPairDataModule.condition):
 A (B,3,H,W) impostor in [-1,1] -> T1 generator (frozen, eval, no grad) -> clamp to [-1,1] -> [0,1]

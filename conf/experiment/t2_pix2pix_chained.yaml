@@ -3,7 +3,7 @@
 # pass, target = the ray-cast normals shaded the same way (fluidgan.chain.ChainedInput, run on the GPU
 # after each batch transfer); a compact Pix2Pix U-Net learns to clean the shaded image.
 #   python -m fluidgan.train +experiment=t2_pix2pix_chained data.input_transform.ckpt=<T1 run>/checkpoints/last.ckpt
-#   python -m fluidgan.train +experiment=t2_pix2pix_chained data.input_transform.ckpt=pretrained:t1_pix2pix_normals
+#   python -m fluidgan.train +experiment=t2_pix2pix_chained data.input_transform.ckpt=pretrained:t1_pix2pix_normals_128
 # Reads the T1 normals cache (same data settings). model.target=raytrace: B is a display image.
 defaults:
   - override /data: fluid_fast

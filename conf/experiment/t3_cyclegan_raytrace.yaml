@@ -1,8 +1,9 @@
 # @package _global_
 # T3 (paper sec. 4): impostor -> ray-traced image of the fixed environment with a compact CycleGAN
 # (resnet_compact, no identity term: A has 6 channels, B 3). Beyond the paper, the input carries the
-# environment seen along each pixel's primary ray (data.background_input: 3 more channels, exact and free at render time), so the network spends
-# nothing on guessing the background and learns the fluid and what it refracts and reflects.
+# environment seen along each pixel's primary ray (data.background_input: 3 more channels, exact and
+# free at render time), so the network spends nothing on guessing the background and learns the fluid
+# and what it refracts and reflects.
 # 256x256, batch 4, bf16, channels_last, samples in GPU memory, a 7-minute wall-time budget.
 #   python -m fluidgan.train +experiment=t3_cyclegan_raytrace
 #   python -m fluidgan.train +experiment=t3_cyclegan_raytrace data.background_input=false model.in_channels=3   # the paper's input
