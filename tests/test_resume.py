@@ -16,15 +16,12 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
-from hydra.core.hydra_config import HydraConfig
 import lightning as L
 
 from fluidgan.checkpoints import CheckpointError, load_generator, upgrade_checkpoint
+from lightning_helpers import compose_cfg
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = str(ROOT / "conf")
 N_EPOCHS, N_DECAY, POOL, BATCH = 2, 2, 3, 2
 TRAIN_SAMPLES = 2 * 2 * 1  # num_sequences x frames_per_sequence x cameras_per_frame
 BATCHES = math.ceil(TRAIN_SAMPLES / BATCH)
@@ -41,16 +38,6 @@ def overrides(cache: Path) -> list[str]:
             f"model.n_epochs_decay={N_DECAY}", "trainer.enable_progress_bar=false",
             "+trainer.enable_model_summary=false", "+trainer.max_time={seconds: 600}",
             f"paths.cache_dir={cache}"]
-
-
-def compose_cfg(args: list[str], out: Path):
-    """conf/train.yaml composed as the app does, run folder `out`."""
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        cfg = compose("train", overrides=args + [f"paths.output_dir={out}", f"paths.root_dir={out}"],
-                      return_hydra_config=True)
-    HydraConfig().set_config(cfg)
-    return cfg
 
 
 def with_callback(monkeypatch, callback: L.Callback) -> None:

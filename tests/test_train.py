@@ -13,13 +13,13 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
-from hydra.core.hydra_config import HydraConfig
 from hydra.errors import ConfigCompositionException, InstantiationException
 from hydra.utils import instantiate
 import lightning as L
 
 from fluidgan.models.common import linear_decay
 from fluidgan.train import ConfigError, train
+from lightning_helpers import compose_cfg
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = str(ROOT / "conf")
@@ -56,16 +56,6 @@ def tiny(experiment: str | None, data: list[str] = SYNTHETIC) -> list[str]:
 def fluid_cache(tmp_path_factory):
     """One cache folder for all tests, so the tiny simulations are run once."""
     return tmp_path_factory.mktemp("fluid_cache")
-
-
-def compose_cfg(overrides: list[str], out: Path):
-    """Compose conf/train.yaml like the app does, with paths under `out`."""
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        cfg = compose("train", overrides=overrides + [f"paths.output_dir={out}", f"paths.root_dir={out}"],
-                      return_hydra_config=True)
-    HydraConfig().set_config(cfg)
-    return cfg
 
 
 @pytest.mark.parametrize("experiment", [e for e in EXPERIMENTS if not e.startswith("t2_")])
