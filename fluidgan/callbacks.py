@@ -1,5 +1,6 @@
 # Lightning callbacks of the train app: validation image grid (PNG + TensorBoard, shaded output for
-# normals targets), per-epoch metrics file (JSON + CSV) and the run config stored in checkpoints.
+# normals targets), per-epoch metrics file (JSON + CSV), the run config stored in checkpoints and
+# the batch limit behind trainer.max_steps.
 """Callbacks used by ``python -m fluidgan.train`` (configured in conf/callbacks/)."""
 from __future__ import annotations
 
@@ -124,6 +125,7 @@ class MetricsFile(L.Callback):
             raise ValueError(f"mode must be 'min' or 'max', got {mode!r}")
         self.dirpath, self.monitor, self.mode = Path(dirpath), monitor, mode
         self.epochs: list[dict[str, Any]] = []
+        self.diverged: str | None = None  # message of a TrainingDiverged that stopped the run
 
     def state_dict(self) -> dict[str, Any]:
         return {"epochs": self.epochs}
@@ -178,13 +180,25 @@ class MetricsFile(L.Callback):
                 row[k] = x
         self.write()
 
+    def on_exception(self, trainer: L.Trainer, pl_module: L.LightningModule, exception: BaseException) -> None:
+        """A diverged run (`TrainingDiverged`) is marked in metrics.json: ``"diverged": message``;
+        the rows and "best" stay those of the epochs finished before the divergence."""
+        from fluidgan.models.common import TrainingDiverged
+
+        if isinstance(exception, TrainingDiverged) and trainer.is_global_zero:
+            self.diverged = str(exception)
+            self.write()
+
     def summary(self) -> dict[str, Any]:
         values = [r[self.monitor] for r in self.epochs if isinstance(r.get(self.monitor), float)
                   and math.isfinite(r[self.monitor])]
         best = (max if self.mode == "max" else min)(values) if values else None
         last = self.epochs[-1].get(self.monitor) if self.epochs else None
-        return {"monitor": self.monitor, "mode": self.mode, "best": best, "last": last,
-                "epochs": self.epochs}
+        out = {"monitor": self.monitor, "mode": self.mode, "best": best, "last": last,
+               "epochs": self.epochs}
+        if self.diverged:
+            out["diverged"] = self.diverged
+        return out
 
     def write(self) -> None:
         atomic_write_text(self.dirpath / "metrics.json", json.dumps(self.summary(), indent=2))
@@ -219,3 +233,34 @@ class RunConfig(L.Callback):
 
     def on_save_checkpoint(self, trainer, pl_module, checkpoint: dict[str, Any]) -> None:
         checkpoint["fluidgan_config"] = self.config
+
+
+class BatchLimit(L.Callback):
+    """Stops training after `max_batches` training batches (``pl_module.iteration``, restored on
+    resume), whatever the number of optimizer steps per batch. The train app builds it from
+    ``trainer.max_steps`` (so ``trainer.max_steps=N`` trains exactly N batches: Lightning's own
+    ``max_steps`` counts optimizer steps, 2 per batch for these GANs, ``1 + 1/n_critic`` under
+    WGAN-GP). The validation and checkpoints that Lightning runs when a fit stops still run."""
+
+    def __init__(self, max_batches: int):
+        if isinstance(max_batches, bool) or not isinstance(max_batches, int) or max_batches < 1:
+            raise ValueError(f"trainer.max_steps (training batches) must be an int >= 1 or -1 "
+                             f"(no limit), got {max_batches!r}")
+        self.max_batches = max_batches
+
+    def _reached(self, pl_module) -> bool:
+        return int(getattr(pl_module, "iteration", 0)) >= self.max_batches
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        if self._reached(pl_module):  # a resume past the limit trains nothing
+            trainer.should_stop = True
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx: int):
+        if self._reached(pl_module):
+            trainer.should_stop = True
+            return -1  # skip the rest of this epoch
+        return None
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx: int) -> None:
+        if self._reached(pl_module):
+            trainer.should_stop = True

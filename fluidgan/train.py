@@ -15,6 +15,15 @@ checkpoints/ (last.ckpt and the best on ``monitor``), metrics.json and metrics.c
 metrics per epoch), images/ (input | output | target grids), tensorboard/ and .hydra/ (the config).
 A resume (``ckpt_path=``, same config) continues in the checkpoint's run folder. A multirun writes
 one such folder per job and summary.md / summary.csv in the sweep folder.
+
+Limits: ``trainer.max_steps=N`` trains N *batches* (`fluidgan.callbacks.BatchLimit`; Lightning's
+``global_step`` counts optimizer steps, two per batch, and is reported as such), ``trainer.max_epochs``
+epochs, ``'+trainer.max_time={seconds: 300}'`` (or ``"00:00:05:00"``) wall time; the first reached stops.
+
+Divergence: a loss term that is NaN/inf or above ``model.loss_bound`` (default 1e6) stops the run with
+`fluidgan.models.common.TrainingDiverged` naming the term and the step; the app exits non-zero,
+metrics.json gets a "diverged" entry, and no checkpoint of the diverged state is written (the best and
+last checkpoints stay those of earlier, healthy epochs).
 """
 from __future__ import annotations
 
@@ -116,8 +125,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     """Build everything from `cfg` and fit. Returns {"monitor", "value", "output_dir", "best_ckpt",
     "last_ckpt", "global_step"}. Raises ConfigError / hydra InstantiationException on bad configs,
     fluidgan.checkpoints.CheckpointError when ckpt_path cannot resume this config (damaged file,
-    another model kind, target or architecture), fluidgan.models.common.NonFiniteLoss when a loss
-    term turns NaN or inf.
+    another model kind, target or architecture), fluidgan.models.common.TrainingDiverged
+    (NonFiniteLoss, LossExploded) when a loss term turns NaN/inf or exceeds model.loss_bound.
 
     Resume (``ckpt_path=<run>/checkpoints/last.ckpt``) continues in that run folder (outside a
     multirun): metrics.json/csv, checkpoints and logs go on where the killed run stopped. Every
@@ -127,7 +136,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     import torch
     from hydra.utils import instantiate
 
-    from fluidgan.callbacks import AtomicCheckpointIO, RunConfig
+    from fluidgan.callbacks import AtomicCheckpointIO, BatchLimit, RunConfig
     from fluidgan.checkpoints import check_resume
 
     validate_config(cfg)
@@ -150,7 +159,11 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     callbacks.append(RunConfig(run_config))
     loggers = [instantiate(c, _convert_="all") for c in (cfg.get("logger") or {}).values() if c is not None]
     extra = {} if cfg.trainer.get("plugins") is not None else {"plugins": [AtomicCheckpointIO()]}
-    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, _convert_="all",
+    trainer_cfg = OmegaConf.to_container(cfg.trainer, resolve=True)
+    max_batches = trainer_cfg.pop("max_steps", None)
+    if max_batches is not None and max_batches != -1:  # batches, not Lightning's optimizer steps
+        callbacks.append(BatchLimit(max_batches))
+    trainer = instantiate(trainer_cfg, callbacks=callbacks, logger=loggers or False, _convert_="all",
                           **extra)
     trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.ckpt_path)
     ckpt = trainer.checkpoint_callback
@@ -158,7 +171,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     result = {"monitor": cfg.monitor, "value": value, "output_dir": str(output_dir),
               "best_ckpt": getattr(ckpt, "best_model_path", None) or None,
               "last_ckpt": _last_checkpoint(ckpt),
-              "global_step": trainer.global_step}
+              "global_step": trainer.global_step, "batches": int(model.iteration)}
     print(f"[fluidgan.train] {cfg.monitor} = {value}  (outputs in {output_dir})")
     return result
 

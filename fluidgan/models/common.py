@@ -1,13 +1,21 @@
-# Shared machinery of the Pix2Pix and CycleGAN LightningModules: argument checks, the NaN/inf guard,
-# Adam + constant-then-linear-decay schedules, clipping of unscaled gradients, validation metrics.
+# Shared machinery of the Pix2Pix and CycleGAN LightningModules: argument checks, the NaN/inf and
+# explosion guard, Adam + constant-then-linear-decay schedules, clipping of unscaled gradients, metrics.
 """Base class and helpers for the manual-optimization GAN modules.
 
 Step counting: a *training step* here is one batch (``self.iteration``). Lightning's
 ``trainer.global_step`` counts optimizer steps, i.e. 2 per batch for two optimizers (D and G), and
-``1 + 1/n_critic`` per batch under WGAN-GP; ``trainer.max_steps`` refers to that count.
+``1 + 1/n_critic`` per batch under WGAN-GP. The train app (``python -m fluidgan.train``) takes
+``trainer.max_steps=N`` as N *batches* (`fluidgan.callbacks.BatchLimit`), whatever the optimizer
+count per batch; a Lightning Trainer built by hand keeps Lightning's meaning (optimizer steps).
+
+Divergence: every loss term of a step is checked for NaN/inf and for ``|loss| > loss_bound``
+(``model.loss_bound``, default `DEFAULT_LOSS_BOUND` = 1e6; healthy GAN, L1 and gradient-penalty
+terms stay below ~1e3 even with lambda_l1 = 100, while a run at ``lr=1e6`` reaches 1e14). The first
+bad term raises `NonFiniteLoss` or `LossExploded` (both `TrainingDiverged`) naming the term, its value,
+the training step, epoch and batch; no checkpoint is written over a pending bad loss.
 
 Host synchronisation: on CUDA nothing in a training step reads a device value on the host. The
-NaN/inf guard keeps a device-side record (`FiniteGuard`) that is read every ``finite_check_every``
+guard keeps a device-side record (`FiniteGuard`) that is read every ``finite_check_every``
 steps; the losses go to ``self.log_dict(prog_bar=False)``, which Lightning 2.x stores as device
 tensors (epoch means accumulate on the device) and reads only when a logger writes, every
 ``trainer.log_every_n_steps`` batches. Only ``prog_bar=True`` metrics would be read every batch.
@@ -16,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import inspect
+import math
 import types
 import typing
 import warnings
@@ -28,12 +37,29 @@ from torch import nn
 
 from fluidgan.models.losses import MODES as GAN_MODES
 
+DEFAULT_LOSS_BOUND = 1.0e6  # |loss term| above this stops training (model.loss_bound)
+INPUT_PREFIX = "input:"  # guard names of the batch images (max |pixel|), checked before the losses
 
-class NonFiniteLoss(FloatingPointError):
-    """A loss term became NaN or inf; the message names the term, the step, epoch and batch."""
+
+class TrainingDiverged(FloatingPointError):
+    """A loss term left its sane range (NaN/inf or above ``loss_bound``); the message names the term,
+    its value, the training step (batch), epoch, batch index and optimizer steps."""
 
 
-_ADVICE = ("lower the learning rate, enable gradient clipping (model.gradient_clip_val) or use "
+class NonFiniteLoss(TrainingDiverged):
+    """A loss term became NaN or inf."""
+
+
+class LossExploded(TrainingDiverged):
+    """A loss term is finite but its magnitude exceeds ``model.loss_bound``."""
+
+
+class NonFiniteInput(NonFiniteLoss):
+    """A training batch image (``batch['A']`` or ``batch['B']``) holds NaN/inf pixels: the data is
+    at fault, not the optimisation (its losses would be NaN too)."""
+
+
+_ADVICE = ("lower the learning rate (model.lr), enable gradient clipping (model.gradient_clip_val) or use "
            "bf16-mixed instead of 16-mixed")
 
 
@@ -43,34 +69,63 @@ def _nonfinite_message(name: str, value: float, iteration: int, epoch: int, batc
             f"(epoch {epoch}, batch {batch_idx}, optimizer steps {global_step})")
 
 
+def _diverged(name: str, value: float, bound: float, iteration: int, epoch: int, batch_idx: int,
+              global_step: int, detail: str = "") -> TrainingDiverged:
+    """The exception for a bad loss `value` of term `name` (NaN/inf, or |value| > bound)."""
+    msg = _nonfinite_message(name, value, iteration, epoch, batch_idx, global_step)
+    if name.startswith(INPUT_PREFIX):
+        msg = msg.replace(f"loss term {name!r} is {value}", f"input {name[len(INPUT_PREFIX):]} holds {value}")
+        if not math.isfinite(value):
+            return NonFiniteInput(f"{msg}{detail}: the training data has non-finite pixels (not a divergence "
+                                  f"of the networks); check the data source / cache that produced this batch")
+    if math.isfinite(value):
+        return LossExploded(f"{msg}: |{name}| = {abs(value):.4g} exceeds model.loss_bound = {bound:.4g} "
+                            f"(the run diverged){detail}; {_ADVICE}, or raise model.loss_bound if such "
+                            f"losses are expected")
+    return NonFiniteLoss(f"{msg}{detail}; {_ADVICE}")
+
+
+def _bound(loss_bound: float | None) -> float:
+    return math.inf if loss_bound is None else float(loss_bound)
+
+
 def check_finite(terms: Mapping[str, torch.Tensor], *, iteration: int, global_step: int,
-                 epoch: int, batch_idx: int) -> None:
-    """Raise `NonFiniteLoss` naming the first term of `terms` (name -> scalar tensor) that is NaN/inf.
-    Reads the terms on the host (one synchronisation per term on CUDA); see `FiniteGuard`."""
-    for name, value in terms.items():
-        if not bool(torch.isfinite(value.detach()).all()):
-            raise NonFiniteLoss(_nonfinite_message(name, value.detach().float().item(), iteration,
-                                                   epoch, batch_idx, global_step) + "; " + _ADVICE)
+                 epoch: int, batch_idx: int, loss_bound: float | None = None) -> None:
+    """Raise `NonFiniteLoss` / `LossExploded` naming the first term of `terms` (name -> scalar
+    tensor) that is NaN/inf or whose magnitude exceeds `loss_bound` (None: no bound). Reads one
+    flag per call on the host (one synchronisation on CUDA), the values only when one is bad."""
+    bound = _bound(loss_bound)
+    values = torch.stack([v.detach().float().reshape(()) for v in terms.values()])  # (k,)
+    ok = torch.isfinite(values) & (values.abs() <= bound)
+    if bool(ok.all()):
+        return
+    i = int((~ok).nonzero()[0, 0])
+    raise _diverged(list(terms)[i], values[i].item(), bound, iteration, epoch, batch_idx, global_step)
 
 
 class FiniteGuard:
-    """NaN/inf guard of the loss terms that reads the device every `every` training steps.
+    """Divergence guard of the loss terms (NaN/inf, or ``|loss| > loss_bound``) that reads the device
+    every `every` training steps.
 
     ``record(terms, ...)`` is called with the terms (name -> scalar tensor) of each guarded group
     of a step. With ``every == 1`` it is `check_finite` (raises at once, before the optimizer step
     sees the loss). With ``every > 1`` it only queues device work: per group, a (k,) int64 tensor
-    with the first training step at which each term was non-finite (-1: never) and a (k,) float32
+    with the first training step at which each term was bad (-1: never) and a (k,) float32
     tensor with that value; nothing is read on the host. ``check()`` (called by the module after
     every `every`-th step, at the end of each epoch and of training, and before a checkpoint is
-    written) reads one flag (one host synchronisation) and raises `NonFiniteLoss` naming the
-    earliest non-finite term, its exact step, epoch and batch, and the window of steps checked.
-    Cost when deferred: ~4 small kernels per group and step, no synchronisation.
+    written) reads one flag (one host synchronisation) and raises `NonFiniteLoss` / `LossExploded`
+    naming the earliest bad term, its exact step, epoch and batch, and the window of steps checked.
+    Cost when deferred: ~5 small kernels per group and step, no synchronisation.
     """
 
-    def __init__(self, every: int):
+    def __init__(self, every: int, loss_bound: float | None = DEFAULT_LOSS_BOUND):
         if isinstance(every, bool) or not isinstance(every, int) or every < 1:
             raise ValueError(f"finite_check_every must be an int >= 1, got {every!r}")
-        self.every = every
+        if loss_bound is not None and (isinstance(loss_bound, bool) or not isinstance(loss_bound, (int, float))
+                                       or not loss_bound > 0 or math.isnan(loss_bound)):
+            raise ValueError(f"loss_bound must be a number > 0 (inf or null: no bound), got {loss_bound!r}")
+        self.every, self.loss_bound = every, loss_bound
+        self._bound = _bound(loss_bound)
         self._groups: dict[tuple[str, ...], tuple[torch.Tensor, torch.Tensor]] = {}
         self._steps: dict[int, tuple[int, int, int]] = {}  # iteration -> (epoch, batch_idx, global_step)
 
@@ -78,11 +133,11 @@ class FiniteGuard:
                epoch: int, batch_idx: int) -> None:
         if self.every == 1:
             check_finite(terms, iteration=iteration, global_step=global_step, epoch=epoch,
-                         batch_idx=batch_idx)
+                         batch_idx=batch_idx, loss_bound=self.loss_bound)
             return
         names = tuple(terms)
         values = torch.stack([v.detach().float().reshape(()) for v in terms.values()])  # (k,)
-        bad = ~torch.isfinite(values)
+        bad = ~torch.isfinite(values) | (values.abs() > self._bound)
         if names in self._groups:
             first, value = self._groups[names]
         else:
@@ -97,7 +152,7 @@ class FiniteGuard:
         return self.every > 1 and steps_done % self.every == 0
 
     def check(self) -> None:
-        """Read the record (one host synchronisation), clear it, raise if a term was non-finite."""
+        """Read the record (one host synchronisation), clear it, raise if a term was bad."""
         if not self._groups:
             return
         names = [n for key in self._groups for n in key]
@@ -109,11 +164,10 @@ class FiniteGuard:
         first_l, value_l = first.tolist(), value.tolist()
         i = min((s, j) for j, s in enumerate(first_l) if s >= 0)[1]
         epoch, batch_idx, global_step = steps[first_l[i]]
-        raise NonFiniteLoss(
-            _nonfinite_message(names[i], value_l[i], first_l[i], epoch, batch_idx, global_step)
-            + f"; found by the check every {self.every} steps (model.finite_check_every) over "
-            f"training steps {min(steps)}-{max(steps)}, so the networks kept training on it until "
-            f"step {max(steps)} (finite_check_every=1 stops before the optimizer step); " + _ADVICE)
+        raise _diverged(names[i], value_l[i], self._bound, first_l[i], epoch, batch_idx, global_step,
+                        f"; found by the check every {self.every} steps (model.finite_check_every) over "
+                        f"training steps {min(steps)}-{max(steps)}, so the networks kept training on it "
+                        f"until step {max(steps)} (finite_check_every=1 stops before the optimizer step)")
 
 
 def linear_decay(n_epochs: int, n_epochs_decay: int) -> Callable[[int], float]:
@@ -192,7 +246,8 @@ class GANModule(L.LightningModule):
                       n_critic: int | None, gp_lambda: float | None, n_epochs: int, n_epochs_decay: int,
                       gradient_clip_val: float | None, channels_last: bool, val_flip: bool,
                       val_examples: int, fused_adam: bool = True,
-                      finite_check_every: int | None = None) -> None:
+                      finite_check_every: int | None = None,
+                      loss_bound: float | None = DEFAULT_LOSS_BOUND) -> None:
         if gan_mode not in GAN_MODES:
             raise ValueError(f"gan_mode must be one of {GAN_MODES}, got {gan_mode!r}")
         if lr <= 0 or len(betas) != 2 or not all(0.0 <= b < 1.0 for b in betas):
@@ -209,9 +264,10 @@ class GANModule(L.LightningModule):
         self.val_examples: dict[str, torch.Tensor] | None = None
         self._clip, self._channels_last = gradient_clip_val, channels_last
         self._val_flip, self._n_val_examples = val_flip, val_examples
-        if finite_check_every is not None:
-            FiniteGuard(finite_check_every)  # validates the setting now, not at the first step
+        # validates both settings now, not at the first step
+        FiniteGuard(1 if finite_check_every is None else finite_check_every, loss_bound)
         self._fused_adam, self._finite_check_every = fused_adam, finite_check_every
+        self._loss_bound = loss_bound
         self._finite: FiniteGuard | None = None  # built at the first step (needs device, trainer)
 
     # ------------------------------------------------------------------ subclass interface
@@ -281,17 +337,25 @@ class GANModule(L.LightningModule):
 
     @property
     def finite_guard(self) -> FiniteGuard:
-        """The NaN/inf guard; `finite_check_every` None resolves to 1 on CPU (a host read costs
-        nothing there) and otherwise to the trainer's ``log_every_n_steps`` (50 without a trainer
-        or with 0), the cadence at which the logger reads the logged losses anyway."""
+        """The divergence guard (NaN/inf, |loss| > loss_bound); `finite_check_every` None resolves
+        to 1 on CPU (a host read costs nothing there) and otherwise to the trainer's
+        ``log_every_n_steps`` (50 without a trainer or with 0), the cadence at which the logger
+        reads the logged losses anyway."""
         if self._finite is None:
             every = self._finite_check_every
             if every is None:
                 every = 1 if self.device.type == "cpu" else 50
                 if every > 1 and self._trainer is not None and self.trainer.log_every_n_steps > 0:
                     every = int(self.trainer.log_every_n_steps)
-            self._finite = FiniteGuard(every)
+            self._finite = FiniteGuard(every, self._loss_bound)
         return self._finite
+
+    def guard_inputs(self, batch: Mapping[str, torch.Tensor], batch_idx: int) -> None:
+        """Record max |pixel| of batch['A'] and batch['B'] (NaN/inf propagate) as one guard group, so a
+        non-finite batch raises `NonFiniteInput` naming the image instead of a NaN loss term. Device
+        work only (two reductions) when the guard is deferred."""
+        terms = {f"{INPUT_PREFIX}batch[{k!r}]": batch[k].detach().abs().amax().float() for k in ("A", "B")}
+        self.guard(terms, batch_idx)
 
     def guard(self, terms: Mapping[str, torch.Tensor], batch_idx: int) -> None:
         self.finite_guard.record(terms, iteration=self.iteration, global_step=self.global_step,

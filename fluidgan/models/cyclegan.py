@@ -9,7 +9,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from fluidgan.models.common import GANModule, check_init_args, maybe_compile
+from fluidgan.models.common import DEFAULT_LOSS_BOUND, GANModule, check_init_args, maybe_compile
 from fluidgan.models.image_pool import ImagePool
 
 
@@ -43,7 +43,8 @@ class CycleGANModule(GANModule):
                  channels_last: bool = False, compile_generator: bool = False,
                  compile_discriminator: bool = False, val_flip: bool = True,
                  val_examples: int = 4, target: str = "normals", seed: int = 0,
-                 fused_adam: bool = True, finite_check_every: int | None = None):
+                 fused_adam: bool = True, finite_check_every: int | None = None,
+                 loss_bound: float | None = DEFAULT_LOSS_BOUND):
         check_init_args(CycleGANModule.__init__, {k: v for k, v in locals().items() if k != "self"})
         super().__init__()
         self.save_hyperparameters(ignore=["generator", "discriminator"])
@@ -52,7 +53,7 @@ class CycleGANModule(GANModule):
                            gp_lambda=gp_lambda, n_epochs=n_epochs, n_epochs_decay=n_epochs_decay,
                            gradient_clip_val=gradient_clip_val, channels_last=channels_last,
                            val_flip=val_flip, val_examples=val_examples, fused_adam=fused_adam,
-                           finite_check_every=finite_check_every)
+                           finite_check_every=finite_check_every, loss_bound=loss_bound)
         if min(lambda_A, lambda_B, lambda_identity) < 0:
             raise ValueError(f"lambdas must be >= 0, got A={lambda_A}, B={lambda_B}, identity={lambda_identity}")
         if lambda_identity > 0 and in_channels != out_channels:
@@ -96,6 +97,7 @@ class CycleGANModule(GANModule):
     def training_step(self, batch, batch_idx: int) -> None:
         opt_g, opt_d = self.optimizers()
         A, B = self.images(batch)  # (N, C_in, H, W), (N, C_out, H, W)
+        self.guard_inputs(batch, batch_idx)
         hp = self.hparams
         log = {}
 

@@ -9,7 +9,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from fluidgan.models.common import GANModule, check_init_args, maybe_compile
+from fluidgan.models.common import DEFAULT_LOSS_BOUND, GANModule, check_init_args, maybe_compile
 
 
 class Pix2PixModule(GANModule):
@@ -42,6 +42,9 @@ class Pix2PixModule(GANModule):
         (default) means 1 on CPU and the trainer's ``log_every_n_steps`` elsewhere (on CUDA a
         per-step read stalls the launch queue; the logger reads on those steps anyway). Deferred
         checks also run at the end of every epoch, of training, and before a checkpoint is saved.
+    loss_bound: a loss term whose magnitude exceeds this stops training with `LossExploded`
+        (default 1e6; healthy terms stay below ~1e3, an exploding run passes 1e6 within a few
+        steps); None disables the bound (NaN/inf still stop the run).
     val_flip: also compute FLIP in validation (slower than PSNR/SSIM).
     val_examples: how many images of the first validation batch to keep for the image grid.
     target: "normals" | "raytrace" (what B holds; the image-grid callback shades normals targets).
@@ -58,7 +61,8 @@ class Pix2PixModule(GANModule):
                  channels_last: bool = False, compile_generator: bool = False,
                  compile_discriminator: bool = False, val_flip: bool = True,
                  val_examples: int = 4, target: str = "normals", fused_adam: bool = True,
-                 finite_check_every: int | None = None):
+                 finite_check_every: int | None = None,
+                 loss_bound: float | None = DEFAULT_LOSS_BOUND):
         check_init_args(Pix2PixModule.__init__, {k: v for k, v in locals().items() if k != "self"})
         super().__init__()
         self.save_hyperparameters(ignore=["generator", "discriminator"])
@@ -67,7 +71,7 @@ class Pix2PixModule(GANModule):
                            gp_lambda=gp_lambda, n_epochs=n_epochs, n_epochs_decay=n_epochs_decay,
                            gradient_clip_val=gradient_clip_val, channels_last=channels_last,
                            val_flip=val_flip, val_examples=val_examples, fused_adam=fused_adam,
-                           finite_check_every=finite_check_every)
+                           finite_check_every=finite_check_every, loss_bound=loss_bound)
         if lambda_l1 < 0:
             raise ValueError(f"lambda_l1 must be >= 0, got {lambda_l1}")
         self.generator = generator(input_nc=in_channels, output_nc=out_channels)
@@ -91,6 +95,7 @@ class Pix2PixModule(GANModule):
     def training_step(self, batch, batch_idx: int) -> None:
         opt_g, opt_d = self.optimizers()
         A, B = self.images(batch)  # (N, C_in, H, W), (N, C_out, H, W)
+        self.guard_inputs(batch, batch_idx)
         hp = self.hparams
 
         with self.toggled(opt_g):  # G forward with G trainable, D frozen
