@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from fluidgan.report import atomic_path, write_atomic
 
 DEFAULT_ATOL = 1e-4
 
@@ -39,12 +40,6 @@ class ExportCheck:
     max_abs_error: float  # max |exported - eager| over all output elements
     atol: float
     evaluator: str        # what ran the exported file
-
-
-def _tmp_path(path: Path, suffix: str = ".tmp") -> Path:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
-    os.close(fd)
-    return Path(tmp)
 
 
 def _check_example(generator: torch.nn.Module, example: torch.Tensor) -> None:
@@ -77,12 +72,8 @@ def export_torchscript(generator: torch.nn.Module, example: torch.Tensor, path: 
     generator = generator.eval()
     with torch.no_grad():
         module = torch.jit.trace(generator, example) if method == "trace" else torch.jit.script(generator)
-    tmp = _tmp_path(path)
-    try:
+    with atomic_path(path) as tmp:
         torch.jit.save(module, str(tmp))
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 
@@ -97,8 +88,7 @@ def export_onnx(generator: torch.nn.Module, example: torch.Tensor, path: str | o
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     generator = generator.eval()
-    tmp = _tmp_path(path, suffix=".onnx")
-    try:
+    with atomic_path(path, suffix=".onnx") as tmp:
         kwargs = dict(input_names=["input"], output_names=["output"], dynamo=True, verbose=False,
                       external_data=False)
         if opset is not None:
@@ -108,9 +98,6 @@ def export_onnx(generator: torch.nn.Module, example: torch.Tensor, path: str | o
         import onnx
 
         onnx.checker.check_model(onnx.load(str(tmp)), full_check=True)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 
@@ -187,9 +174,7 @@ def export_generator(generator: torch.nn.Module, example: torch.Tensor, out_dir:
         else:
             raise ValueError(f"unknown export format {fmt!r}; expected 'torchscript' or 'onnx'")
     meta = {"input_shape": list(example.shape), "checks": [asdict(c) for c in checks]}
-    tmp = _tmp_path(out / f"{name}.export.json")
-    tmp.write_text(json.dumps(meta, indent=2))
-    os.replace(tmp, out / f"{name}.export.json")
+    write_atomic(out / f"{name}.export.json", json.dumps(meta, indent=2))
     return checks
 
 
@@ -210,9 +195,7 @@ def export_checkpoint(ckpt: str | os.PathLike, out_dir: str | os.PathLike, resol
     meta = json.loads(meta_path.read_text())
     meta.update(checkpoint=str(ckpt), model=loaded.model, target=loaded.target,
                 generator=loaded.generator_config)
-    tmp = _tmp_path(meta_path)
-    tmp.write_text(json.dumps(meta, indent=2))
-    os.replace(tmp, meta_path)
+    write_atomic(meta_path, json.dumps(meta, indent=2))
     return checks
 
 

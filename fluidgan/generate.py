@@ -19,7 +19,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Iterable
 
-from fluidgan.data.cache import CorruptSample, PairCache
+from fluidgan.data.cache import CacheError, CorruptSample, PairCache
 from fluidgan.data.pairs import (Pair, PairSettings, Renderers, canonical_json, config_hash, make_pair,
                                  plain, sample_key)
 from fluidgan.sim.frame import Frame
@@ -185,31 +185,79 @@ def _progress(total: int, enabled: bool, label: str):
 
 
 def fill_cache(cache: PairCache, factory: PairFactory, keys: list[Key], writer: str = "main",
-               progress: bool = True, verify: bool = True) -> dict[str, int]:
-    """Write every key of `keys` the cache lacks; with `verify`, re-render present samples whose file
-    fails its checksum (the result must match the manifest). Returns counts written/skipped/repaired."""
-    manifest = cache.manifest(refresh=True)
-    cache.remove_stale_temporaries(sample_key(*k) for k in keys)
-    todo, repaired, skipped = [], 0, 0
+               progress: bool = True, verify: bool = True, message=None) -> dict[str, int]:
+    """Write every key of `keys` the cache lacks; with `verify`, check present samples against their
+    manifest line (crc32 and sha256) and re-render those that fail (the result must match the
+    manifest). Returns counts written/skipped/repaired.
+
+    Safe beside other writers of the same cache: each sequence is checked and filled under its lock
+    (`PairCache.sequence_lock`), sequences another writer holds are done last (by then usually
+    skipped), and a writer left with only locked sequences waits, telling `message` (default: stderr)
+    which lock, which process holds it and since when. A read-only cache is only checked: CacheError
+    (path and fix) when anything would need writing."""
+    groups: dict[int, list[Key]] = {}
+    for k in keys:
+        groups.setdefault(k[0], []).append(k)
+    stats = {"written": 0, "skipped": 0, "repaired": 0}
+    try:
+        cache.require_writable(f"{len(keys)} samples")
+    except CacheError:
+        todo, _ = _missing_or_corrupt(cache, keys, verify, refresh=True)
+        if todo:
+            raise
+        stats["skipped"] = len(keys)
+        return stats
+    pending = list(groups)
+    with _progress(len(keys), progress, f"cache {cache.hash}") as bar:
+        task = bar.add_task("render", total=len(keys))
+        while pending:
+            # a sequence nobody else holds, else wait for the first one (saying what for)
+            lock, seq = None, None
+            for s in pending:
+                lk = cache.sequence_lock(s, writer)
+                if lk.acquire(blocking=False):
+                    lock, seq = lk, s
+                    break
+            if lock is None:
+                seq = pending[0]
+                lock = cache.sequence_lock(seq, writer)
+                lock.acquire(blocking=True, message=message)
+            try:
+                ks = groups[seq]
+                cache.remove_stale_temporaries(sample_key(*k) for k in ks)
+                todo, repaired = _missing_or_corrupt(cache, ks, verify, refresh=True)
+                for k in todo:  # in frame order: the sequence is simulated once
+                    cache.write(sample_key(*k), factory.render(k), writer=writer)
+                    bar.advance(task)
+                stats["written"] += len(todo) - repaired
+                stats["repaired"] += repaired
+                stats["skipped"] += len(ks) - len(todo)
+                bar.advance(task, len(ks) - len(todo))
+            finally:
+                lock.release()
+            pending.remove(seq)
+    dropped = cache.dropped_lines
+    if dropped:
+        stats["damaged_manifest_lines"] = dropped
+    return stats
+
+
+def _missing_or_corrupt(cache: PairCache, keys: list[Key], verify: bool, refresh: bool):
+    """(keys to render, how many of them are repairs): keys not in the (re-read) manifest, and with
+    `verify` those whose file fails its manifest line (length, crc32, sha256)."""
+    manifest = cache.manifest(refresh=refresh)
+    todo, repaired = [], 0
     for k in keys:
         name = sample_key(*k)
         if name not in manifest:
             todo.append(k)
         elif verify:
             try:
-                cache.read_bytes(name)
-                skipped += 1
+                cache.read_bytes(name, check="full")
             except CorruptSample:
                 todo.append(k)
                 repaired += 1
-        else:
-            skipped += 1
-    with _progress(len(todo), progress, f"cache {cache.hash}") as bar:
-        task = bar.add_task("render", total=len(todo))
-        for k in todo:  # keys are in sequence order: each sequence is simulated once
-            cache.write(sample_key(*k), factory.render(k), writer=writer)
-            bar.advance(task)
-    return {"written": len(todo) - repaired, "skipped": skipped, "repaired": repaired}
+    return todo, repaired
 
 
 def run(cfg) -> dict[str, int]:
@@ -232,7 +280,9 @@ def run(cfg) -> dict[str, int]:
     stats = fill_cache(cache, factory, mine, writer=f"shard-{cfg['shard']:04d}-of-{cfg['num_shards']:04d}",
                        progress=bool(cfg.get("progress", True)), verify=bool(cfg.get("verify", True)))
     print(f"cache {cache.path}: shard {cfg['shard']}/{cfg['num_shards']} samples {len(mine)} "
-          f"written {stats['written']} repaired {stats['repaired']} skipped {stats['skipped']}")
+          f"written {stats['written']} repaired {stats['repaired']} skipped {stats['skipped']}"
+          + (f" (damaged manifest lines dropped and their samples re-rendered: "
+             f"{stats['damaged_manifest_lines']})" if stats.get("damaged_manifest_lines") else ""))
     if cfg.get("testsets") and int(cfg["shard"]) == 0:  # held-out sets: shard 0 writes them
         from fluidgan.data.testsets import make_testset
 

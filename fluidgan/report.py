@@ -2,11 +2,15 @@
 # per-frame metric plots as PNG (matplotlib, Agg), and the git revision of a source tree.
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import math
 import os
+import re
+import secrets
+import socket
 import subprocess
 import tempfile
 from pathlib import Path
@@ -22,17 +26,80 @@ def file_mode() -> int:
     return 0o666 & ~mask
 
 
-def write_atomic(path: str | os.PathLike, data: bytes | str) -> Path:
-    """Write `data` to `path` through a temporary file in the same folder and os.replace; the file
-    gets the umask's permissions."""
+_TOKEN: tuple[int, str] | None = None
+
+
+def process_token() -> str:
+    """`<host>-<pid>-<random>` naming this process in the temporary files it writes (recomputed after a
+    fork). `fluidgan.data.locks.owner_alive` reads it back to decide whether a temporary is stale."""
+    global _TOKEN
+    if _TOKEN is None or _TOKEN[0] != os.getpid():
+        host = re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:40] or "host"
+        _TOKEN = (os.getpid(), f"{host}-{os.getpid()}-{secrets.token_hex(3)}")
+    return _TOKEN[1]
+
+
+def temporary_owner(name: str) -> str | None:
+    """The `process_token` of the writer of temporary file `name` (None: not one of ours)."""
+    parts = name.split("~")
+    return parts[-2] if len(parts) >= 3 and ".tmp" in parts[-1] else None
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, suffix: str = ""):
+    """Context manager for writers that need a file name (OpenImageIO, ONNX, np.savez): yields a
+    temporary path `.<name>~<process token>~<random>.tmp<suffix>` in the folder of `path` (`suffix`,
+    e.g. ".exr", for writers that pick the format by extension); on a clean exit
+    the file gets the umask's permissions, is fsynced and renamed onto `path` (then the folder is
+    fsynced); on an error it is removed and `path` is left as it was."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}~{process_token()}~",
+                               suffix=".tmp" + suffix)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, file_mode())
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+        _fsync_dir(path.parent)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # some file systems cannot fsync a directory
+        pass
+    finally:
+        os.close(fd)
+
+
+def write_atomic(path: str | os.PathLike, data: bytes | str) -> Path:
+    """The one writer of every file the project writes: `data` goes to a temporary file in the same
+    folder (named after this process, see `atomic_path`), is fsynced and os.replace'd onto `path`;
+    the file gets the umask's permissions. A reader sees the old file or the new one, never a part."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}~{process_token()}~", suffix=".tmp")
     try:
         os.fchmod(fd, file_mode())
         with os.fdopen(fd, "wb") as f:
             f.write(data.encode() if isinstance(data, str) else data)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
+        _fsync_dir(path.parent)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

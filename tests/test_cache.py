@@ -238,3 +238,32 @@ def test_cache_files_follow_the_umask(tmp_path):
         os.umask(old)
     assert stat.S_IMODE(os.stat(tmp_path / "x.bin").st_mode) == 0o644
     assert (tmp_path / "x.bin").read_bytes() == b"abc"
+
+
+@pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o002, 0o664)])
+def test_every_writer_follows_the_umask_frames_reports_images_exports(tmp_path, umask, mode):
+    import stat
+
+    import torch
+
+    from fluidgan.export import export_generator
+    from fluidgan.render.image_io import write_image
+    from fluidgan.report import write_json
+    from fluidgan.sim.frame import Frame
+
+    frame = next(FakeScene(20, 1).frames(seed=3))
+    old = os.umask(umask)
+    try:
+        frame.save_npz(tmp_path / "frame.npz")
+        write_json(tmp_path / "metrics.json", {"psnr": 1.0})
+        write_image(tmp_path / "img.exr", np.zeros((4, 4, 3), np.float32))
+        export_generator(torch.nn.Conv2d(3, 3, 1), torch.zeros(1, 3, 8, 8), tmp_path / "exp",
+                         formats=("torchscript",))
+    finally:
+        os.umask(old)
+    files = [tmp_path / "frame.npz", tmp_path / "metrics.json", tmp_path / "img.exr",
+             tmp_path / "exp" / "generator.pt", tmp_path / "exp" / "generator.export.json"]
+    assert {f.name: stat.S_IMODE(os.stat(f).st_mode) for f in files} == {f.name: mode for f in files}
+    assert not [p for p in tmp_path.rglob(".*")]  # no temporary left behind
+    back = Frame.load_npz(tmp_path / "frame.npz")
+    assert back.positions.tobytes() == frame.positions.tobytes()

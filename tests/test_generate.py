@@ -17,6 +17,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from fluidgan.data.cache import SAMPLE_SUFFIX, PairCache  # noqa: E402
 from fluidgan.data.pairs import sample_key  # noqa: E402
 from fluidgan.generate import run, sample_keys  # noqa: E402
+from fluidgan.report import process_token  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 FAKE = ["~scene", "+scene._target_=test_data_fakes.FakeScene", "+scene.num_particles=80",
@@ -130,11 +131,24 @@ def test_kill_between_rename_and_log_line_and_stale_temporaries_are_handled(tmp_
     lines = log.read_text().splitlines()
     log.write_text("\n".join(lines[:-1]) + "\n")  # last sample's line never made it
     orphan = json.loads(lines[-1])["key"]
-    (c.path / "samples" / f".{orphan}{SAMPLE_SUFFIX}.abc123.tmp").write_bytes(b"partial")
-    assert run(cfg)["written"] == 1
+    # a temporary of a writer that is gone (an exited process on this host) and one of a live writer
+    host = process_token().rsplit("-", 2)[0]
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        stale = c.path / "samples" / f".{orphan}{SAMPLE_SUFFIX}~{host}-{dead.pid}-abcdef~x1.tmp"
+        busy = c.path / "samples" / f".{orphan}{SAMPLE_SUFFIX}~{host}-{live.pid}-abcdef~x2.tmp"
+        stale.write_bytes(b"partial")
+        busy.write_bytes(b"in flight")
+        assert run(cfg)["written"] == 1
+        assert not stale.exists() and busy.read_bytes() == b"in flight"
+    finally:
+        live.kill()
+        live.wait()
     c = _open(cfg)
     assert c.verify() == {} and set(_logged_keys(c).values()) == {1}
-    assert not list((c.path / "samples").glob("*.tmp"))
+    assert run(cfg)["written"] == 0 and not busy.exists()  # its writer has gone now
 
 
 def test_generate_also_caches_the_held_out_sets(tmp_path):

@@ -26,23 +26,34 @@ sha256; `verify`, `fluidgan.generate` and prepare_data check the sha256. The man
 Manifest: append-only logs, one per writer (generate shard), replayed on open. A sample is renamed
 into place before its line is appended with one write(); a kill -9 leaves at most a truncated last
 line, which replay drops (that sample is then regenerated and gets identical bytes). Rewriting one
-manifest.json per sample would cost O(n) per sample and race between concurrent shards.
+manifest.json per sample would cost O(n) per sample and race between concurrent shards. Every line
+carries `line`, the crc32 of its other fields: a damaged line (a flipped digit in its crc32 or
+sha256) is dropped at replay like a truncated one, so its sample counts as missing and is
+rendered again. A line with a higher `seq` supersedes an earlier one for the same key (a repair).
+
+Concurrency: any number of processes may write one cache. Files appear by atomic rename only
+(`fluidgan.report.write_atomic`); temporaries are named after their writer and only the writer's own
+or provably stale ones (its writer is gone, `fluidgan.data.locks`) are ever removed; `generate`
+takes a lock per sequence (``locks/``), so concurrent writers split the work and a waiting writer
+says which lock it waits for. A read-only cache can be read and verified; writing to it raises
+CacheError naming the path and the fix.
 """
 from __future__ import annotations
 
+import errno
 import hashlib
 import io
 import json
 import os
-import tempfile
 import zlib
 from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
 
+from fluidgan.data.locks import FileLock, hold_owner_lock, owner_alive
 from fluidgan.data.pairs import Pair, canonical_json, config_hash
-from fluidgan.render.image_io import file_mode
+from fluidgan.report import process_token, temporary_owner, write_atomic
 
 # On-disk sample format; part of every cache's hashed config, so a cache of another format is
 # addressed by another hash (rebuilt) or, pointed at directly, refused with the difference.
@@ -86,20 +97,25 @@ def config_diff(cached: Any, requested: Any, prefix: str = "") -> list[str]:
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write `data` to a temporary file next to `path`, fsync, then os.replace onto `path`. The file
-    gets the umask's permissions (mkstemp alone gives 0600, which a cache shared by users cannot read)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, file_mode())
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    """`fluidgan.report.write_atomic`: temporary file named after this process, fsync, os.replace onto
+    `path`, the umask's permissions (mkstemp alone gives 0600, which a cache shared by users cannot read)."""
+    write_atomic(path, data)
+
+
+_ERRNO_READ_ONLY = (errno.EACCES, errno.EPERM, errno.EROFS)
+
+
+def _line_crc(entry: dict) -> int:
+    """crc32 of a manifest entry without its `line` field (canonical JSON)."""
+    return zlib.crc32(canonical_json({k: v for k, v in entry.items() if k != "line"}).encode())
+
+
+def _well_formed(e: dict) -> bool:
+    return (isinstance(e.get("key"), str) and isinstance(e.get("file"), str)
+            and isinstance(e.get("bytes"), int) and isinstance(e.get("sha256"), str)
+            and len(e["sha256"]) == 64 and isinstance(e.get("content"), str)
+            and isinstance(e.get("crc32", 0), int) and isinstance(e.get("seq", 0), int)
+            and ("line" not in e or e["line"] == _line_crc(e)))
 
 
 def _members(pair: Pair) -> list[tuple[str, bytes]]:
@@ -210,7 +226,8 @@ def decode_sample(data) -> Pair:
 
 
 def _replay(log: Path) -> tuple[list[dict], int]:
-    """Entries of one manifest log and the number of unreadable (truncated) lines dropped."""
+    """Entries of one manifest log and the number of lines dropped: truncated, unreadable, or damaged
+    (their `line` checksum, or the type of a field, does not match)."""
     entries, dropped = [], 0
     raw = log.read_bytes()
     for line in raw.split(b"\n"):
@@ -218,7 +235,7 @@ def _replay(log: Path) -> tuple[list[dict], int]:
             continue
         try:
             e = json.loads(line)
-            if not {"key", "file", "sha256", "bytes", "content"} <= set(e):
+            if not isinstance(e, dict) or not _well_formed(e):
                 raise ValueError
         except ValueError:
             dropped += 1
@@ -248,8 +265,17 @@ class PairCache:
                                       f"writes sample_format {SAMPLE_FORMAT} only")
         self.hash = config_hash(self.config)
         root = Path(root)
+        for p in (root, *root.parents):
+            if p.exists() and not p.is_dir():
+                raise CacheError(f"cache_dir {root} is not a directory ({p} is a file): set cache_dir "
+                                 f"to a directory, e.g. cache_dir={root.parent / (root.name + '_cache')}")
+            if p.exists():
+                break
         self.path = root if (root / "config.json").is_file() else root / self.hash
         cfg_file = self.path / "config.json"
+        if (self.path / "samples").exists() and not (self.path / "samples").is_dir():
+            raise CacheError(f"cache {self.path} is damaged: samples is not a directory; move it away "
+                             "and run python -m fluidgan.generate again")
         if cfg_file.is_file():
             stored = json.loads(cfg_file.read_text())
             if stored.get("sample_format") != SAMPLE_FORMAT:
@@ -263,15 +289,21 @@ class PairCache:
                     f"cache {self.path} was built for another config (hash "
                     f"{config_hash(stored)}, requested {self.hash}); differences:\n  {diff}")
         elif create:
-            (self.path / "samples").mkdir(parents=True, exist_ok=True)
-            (self.path / "manifest").mkdir(exist_ok=True)
-            atomic_write_bytes(cfg_file, (json.dumps(self.config, indent=2, sort_keys=True) + "\n").encode())
+            try:
+                (self.path / "samples").mkdir(parents=True, exist_ok=True)
+                (self.path / "manifest").mkdir(exist_ok=True)
+                atomic_write_bytes(cfg_file, (json.dumps(self.config, indent=2, sort_keys=True) + "\n").encode())
+            except OSError as e:
+                if e.errno not in _ERRNO_READ_ONLY:
+                    raise
+                raise self._read_only_error(e, "a new cache") from None
         else:
             raise CacheError(f"no cache for config {self.hash} under {root}")
         self._manifest: dict[str, dict] | None = None
         self.dropped_lines = 0
         self.duplicate_entries = 0
         self._opened_logs: set[str] = set()
+        self._inflight: set[str] = set()
 
     # --- manifest ---------------------------------------------------------------------------
     def manifest(self, refresh: bool = False) -> dict[str, dict]:
@@ -286,11 +318,11 @@ class PairCache:
                     old = m.get(e["key"])
                     if old is not None:
                         dup += 1
-                        if old["content"] != e["content"]:
+                        if old.get("seq", 0) > e.get("seq", 0):
+                            continue  # a repair (re-encoding, damaged line) already supersedes this line
+                        if old["content"] != e["content"] and old.get("seq", 0) == e.get("seq", 0):
                             raise CacheError(f"manifest logs disagree on {e['key']}: content "
                                              f"{old['content']} vs {e['content']} ({log.name})")
-                        if old["sha256"] != e["sha256"] and old.get("seq", 0) > e.get("seq", 0):
-                            continue  # a newer re-encoding (other zlib) already supersedes this line
                     m[e["key"]] = e
             self._manifest, self.dropped_lines, self.duplicate_entries = m, dropped, dup
         return self._manifest
@@ -313,15 +345,20 @@ class PairCache:
                  "sha256": hashlib.sha256(data).hexdigest(), "crc32": zlib.crc32(data),
                  "bytes": len(data), "content": content_hash(pair)}
         known = self.manifest().get(key)
-        if known is not None and known["content"] != entry["content"]:
+        # same bytes as the manifest line says but another content hash: the line's content field is
+        # damaged (the bytes decide), not the rendering
+        if (known is not None and known["content"] != entry["content"]
+                and known["sha256"] != entry["sha256"]):
             raise CacheError(f"re-rendered sample {key} differs from its manifest entry "
                              f"(content sha256 {entry['content']} vs {known['content']}): rendering is "
                              "not deterministic or the config hash misses a setting")
-        atomic_write_bytes(self.sample_path(key), data)
-        if known is not None and known["sha256"] != entry["sha256"]:
-            entry["seq"] = known.get("seq", 0) + 1  # same content, other compressor: supersede
+        self._write_file(self.sample_path(key), data)
+        if known is not None and any(known.get(k) != entry[k] for k in entry):
+            # same content, other bytes (another compressor) or a damaged line: supersede it
+            entry["seq"] = known.get("seq", 0) + 1
             known = None
         if known is None:
+            entry["line"] = _line_crc(entry)
             line = (json.dumps(entry, sort_keys=True) + "\n").encode()
             log = self.path / "manifest" / f"{writer}.jsonl"
             if writer not in self._opened_logs:
@@ -329,7 +366,12 @@ class PairCache:
                 if log.is_file() and log.stat().st_size and not log.read_bytes().endswith(b"\n"):
                     line = b"\n" + line
                 self._opened_logs.add(writer)
-            fd = os.open(log, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+            try:
+                fd = os.open(log, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+            except OSError as e:
+                if e.errno not in _ERRNO_READ_ONLY:
+                    raise
+                raise self._read_only_error(e, f"sample {key}") from None
             try:
                 os.write(fd, line)
                 os.fsync(fd)
@@ -342,12 +384,13 @@ class PairCache:
         """Raw bytes of a sample, read with readinto into a fresh writable buffer (a bytearray, or
         `alloc(size)`: any writable contiguous uint8 buffer, e.g. a NumPy view of shared memory),
         checked against its manifest length and checksum (CorruptSample if not). check: "sha256"
-        (cryptographic, ~1.5 GB/s: `verify`, `fluidgan.generate`, prepare_data) or "crc32" (~5 GB/s:
-        every training read; catches every error burst of up to 32 bits, so every changed byte, and
-        any other damage but with probability 2**-32; a mismatch is confirmed against the sha256
-        before it is raised)."""
-        if check not in ("sha256", "crc32"):
-            raise ValueError(f"check must be 'sha256' or 'crc32', got {check!r}")
+        (cryptographic, ~1.5 GB/s), "crc32" (~5 GB/s: every training read; catches every error burst
+        of up to 32 bits, so every changed byte, and any other damage but with probability 2**-32; a
+        mismatch is confirmed against the sha256 before it is raised) or "full" (both must match the
+        manifest line: `verify`, `fluidgan.generate` and prepare_data, so a line whose crc32 field is
+        damaged is found there and repaired, not at every training read)."""
+        if check not in ("sha256", "crc32", "full"):
+            raise ValueError(f"check must be 'sha256', 'crc32' or 'full', got {check!r}")
         entry = self.manifest().get(key)
         if entry is None:
             raise MissingSample(f"sample {key} is not in cache {self.path} "
@@ -371,13 +414,13 @@ class PairCache:
             if len(data) != entry["bytes"]:
                 raise CorruptSample(key, path, f"{len(data)} bytes, manifest says {entry['bytes']}")
             crc = "" if check == "sha256" or "crc32" not in entry else zlib.crc32(data)
-            if crc == entry.get("crc32"):
+            if crc == entry.get("crc32") and check == "crc32":
                 return data
             digest = hashlib.sha256(data).hexdigest()
             if digest != entry["sha256"]:
                 crc_note = f"crc32 {crc:08x}, manifest says {entry['crc32']:08x}; " if crc != "" else ""
                 raise CorruptSample(key, path, f"{crc_note}sha256 {digest}, manifest says {entry['sha256']}")
-            if crc != "":
+            if crc != "" and crc != entry.get("crc32"):
                 raise CorruptSample(key, path, f"crc32 {crc:08x}, manifest says {entry['crc32']:08x} "
                                     "(sha256 matches: the manifest line is damaged)")
         return data
@@ -392,18 +435,62 @@ class PairCache:
         bad = {}
         for key in (self.manifest() if keys is None else keys):
             try:
-                self.read_bytes(key, verify=True)
+                self.read_bytes(key, verify=True, check="full")
             except (CorruptSample, MissingSample) as e:
                 bad[key] = getattr(e, "reason", "not in manifest")
         return bad
 
+    def _write_file(self, path: Path, data: bytes) -> None:
+        """write_atomic into the cache; this process holds its owner lock (`fluidgan.data.locks`) and
+        its temporary is marked in flight; a read-only cache raises CacheError naming path and fix."""
+        try:
+            hold_owner_lock(self.path / "locks")
+            self._inflight.add(path.name)
+            try:
+                write_atomic(path, data)
+            finally:
+                self._inflight.discard(path.name)
+        except OSError as e:
+            if e.errno not in _ERRNO_READ_ONLY:
+                raise
+            raise self._read_only_error(e, path.name) from None
+
+    def _read_only_error(self, err: OSError, what: str) -> CacheError:
+        return CacheError(f"cache {self.path} is not writable ({err.strerror}: {err.filename or self.path}); "
+                          f"cannot write {what}: make it writable (chmod -R u+w {self.path}) or set "
+                          "cache_dir to a writable directory (a complete read-only cache can still be "
+                          "read: generate_missing=false)")
+
+    def require_writable(self, what: str) -> None:
+        """Raise CacheError (path and fix) unless this process can create files in the cache."""
+        try:
+            hold_owner_lock(self.path / "locks")
+        except OSError as e:
+            if e.errno not in _ERRNO_READ_ONLY:
+                raise
+            raise self._read_only_error(e, what) from None
+
+    def sequence_lock(self, sequence_seed: int, writer: str = "main") -> FileLock:
+        """The lock (`fluidgan.data.locks.FileLock`, not yet taken) a writer holds while it checks and
+        fills the samples of one simulated sequence."""
+        return FileLock(self.path / "locks" / f"sequence_{int(sequence_seed):09d}.lock",
+                        f"writer {writer} filling sequence {sequence_seed}")
+
     def remove_stale_temporaries(self, keys: Iterable[str]) -> int:
-        """Delete temporary files a killed writer left for `keys` (only that writer owns them)."""
-        n = 0
+        """Delete temporary files of `keys` that this process left (none in flight) or whose writer
+        is provably gone (`fluidgan.data.locks.owner_alive`); another live writer's are kept."""
+        n, mine = 0, process_token()
         for key in keys:
-            for tmp in (self.path / "samples").glob(f".{key}{SAMPLE_SUFFIX}.*.tmp"):
-                tmp.unlink(missing_ok=True)
-                n += 1
+            name = f"{key}{SAMPLE_SUFFIX}"
+            for tmp in (self.path / "samples").glob(f".{name}~*.tmp"):
+                owner = temporary_owner(tmp.name)
+                if owner is None:
+                    continue
+                if owner == mine and name in self._inflight:
+                    continue
+                if owner == mine or not owner_alive(owner, self.path / "locks"):
+                    tmp.unlink(missing_ok=True)
+                    n += 1
         return n
 
     def export_exr(self, key: str, out_dir) -> list[Path]:

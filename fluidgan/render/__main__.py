@@ -19,7 +19,6 @@ import json
 import math
 import os
 import pathlib
-import tempfile
 import time
 
 import hydra
@@ -27,7 +26,8 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from fluidgan.render.camera import Camera, random_camera
-from fluidgan.render.image_io import file_mode, write_image
+from fluidgan.render.image_io import write_image
+from fluidgan.report import write_atomic
 from fluidgan.sim.frame import Frame
 
 TARGETS = ("normals", "raytrace")
@@ -85,15 +85,7 @@ def _grid(panels: list[np.ndarray], cols: int = 2, gap: int = 2) -> np.ndarray:
 
 
 def _write_json(path: pathlib.Path, obj) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.json")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=2, allow_nan=False)
-        os.chmod(tmp, file_mode())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    write_atomic(path, json.dumps(obj, indent=2, allow_nan=False))
 
 
 def render_frame(frame: Frame, camera: Camera, out, impostor_seed: int = 0,

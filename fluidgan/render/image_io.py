@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import os
-import tempfile
 
 import numpy as np
 import OpenImageIO as oiio
 
-from fluidgan.report import file_mode  # noqa: F401  (re-exported: the cache and the apps use it here)
+from fluidgan.report import atomic_path, file_mode  # noqa: F401  (re-exported: the cache and the apps use it here)
 
 DTYPES = {"half": (oiio.HALF, np.float16), "float": (oiio.FLOAT, np.float32),
           "uint8": (oiio.UINT8, np.uint8), "uint16": (oiio.UINT16, np.uint16)}
@@ -86,9 +85,8 @@ def write_image(path, array, dtype: str | None = None) -> str:
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise FileNotFoundError(f"folder {folder!r} for image {path!r} does not exist")
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix="." + os.path.basename(path) + ".", suffix=ext)
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=ext) as tmp:  # OpenImageIO picks the format by the extension
+        tmp = os.fspath(tmp)
         spec = oiio.ImageSpec(a.shape[1], a.shape[0], a.shape[2], DTYPES[dtype][0])
         if ext == ".exr":
             spec.attribute("compression", "zip")  # lossless
@@ -100,11 +98,6 @@ def write_image(path, array, dtype: str | None = None) -> str:
         out.close()
         if not ok:
             raise OSError(f"OpenImageIO failed to write {path!r}: {err}")
-        os.chmod(tmp, file_mode())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return path
 
 

@@ -67,12 +67,13 @@ class Frame:
         return np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
 
     def save_npz(self, path) -> None:
-        """Write the frame to `path` (.npz) atomically (temporary file, then rename)."""
+        """Write the frame to `path` (.npz) atomically with the umask's permissions
+        (`fluidgan.report.write_atomic`: temporary file, fsync, rename)."""
+        import io
         import json
-        import os
-        import tempfile
 
-        path = os.fspath(path)
+        from fluidgan.report import write_atomic
+
         arrays = {"positions": self.positions}
         if self.velocities is not None:
             arrays["velocities"] = np.asarray(self.velocities, np.float32)
@@ -88,29 +89,33 @@ class Frame:
                     stats={k: (float(v) if isinstance(v, (int, float, np.floating, np.integer)) else v)
                            for k, v in self.stats.items()})
         arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
-        d = os.path.dirname(path) or "."
-        fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp.npz")
-        os.close(fd)
-        try:
-            np.savez_compressed(tmp, **arrays)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        write_atomic(path, buf.getvalue())
 
     @classmethod
     def load_npz(cls, path) -> "Frame":
+        """Read a frame written by `save_npz`. FileNotFoundError or ValueError naming `path` when the
+        file is missing or not a readable frame."""
         import json
+        import os
+        import zipfile
 
-        with np.load(path) as z:
-            meta = json.loads(bytes(z["meta"]).decode())
-            meshes = [MeshInstance(name, z[f"mesh{k}_vertices"], z[f"mesh{k}_faces"],
-                                   z[f"mesh{k}_transform"])
-                      for k, name in enumerate(meta.get("mesh_names", []))]
-            return cls(positions=z["positions"], spacing=meta["spacing"],
-                       support_radius=meta["support_radius"], time=meta["time"], index=meta["index"],
-                       domain=tuple(tuple(b) for b in meta["domain"]),
-                       velocities=z["velocities"] if "velocities" in z else None,
-                       densities=z["densities"] if "densities" in z else None,
-                       meshes=meshes, stats=meta.get("stats", {}), scene=meta.get("scene", ""),
-                       seed=meta.get("seed", 0))
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"frame file {os.fspath(path)!r} does not exist")
+        try:
+            with np.load(path) as z:
+                meta = json.loads(bytes(z["meta"]).decode())
+                meshes = [MeshInstance(name, z[f"mesh{k}_vertices"], z[f"mesh{k}_faces"],
+                                       z[f"mesh{k}_transform"])
+                          for k, name in enumerate(meta.get("mesh_names", []))]
+                return cls(positions=z["positions"], spacing=meta["spacing"],
+                           support_radius=meta["support_radius"], time=meta["time"], index=meta["index"],
+                           domain=tuple(tuple(b) for b in meta["domain"]),
+                           velocities=z["velocities"] if "velocities" in z else None,
+                           densities=z["densities"] if "densities" in z else None,
+                           meshes=meshes, stats=meta.get("stats", {}), scene=meta.get("scene", ""),
+                           seed=meta.get("seed", 0))
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+            raise ValueError(f"frame file {os.fspath(path)!r} is not a readable frame: "
+                             f"{type(e).__name__}: {e}") from e
