@@ -2,9 +2,12 @@
 # One frozen dataclass; every field documents its unit and how it trades accuracy against time.
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 KERNELS = ("cubic", "wendland")
+COMPRESSION_ACTIONS = ("raise", "warn")
+MAX_SPEED_FACTOR = 5.0  # default max_speed = MAX_SPEED_FACTOR * v_ref (v_ref >= sqrt(2 g H_fall))
 
 
 @dataclass(frozen=True)
@@ -23,7 +26,16 @@ class SolverSettings:
         m/rho_ij (v_j - v_i) W_ij, which damps particle-scale rattling.
     gravity: (gx, gy, gz) m/s^2.
     kernel: "cubic" (cubic B-spline) or "wendland" (Wendland C2); support radius = 2 * spacing.
-    max_speed: m/s; a fluid particle faster than this raises SimulationDiverged (None -> c).
+    max_speed: m/s; a fluid particle faster than this raises SimulationDiverged (None -> 5 * v_ref,
+        a bound on the scene's physical speeds: a dam break front moves at ~sqrt(2 g H), splashes at
+        up to ~2x; it does not depend on stiffness, so a soft fluid is caught by max_compression).
+    max_compression: bound on the mean compression mean_i max(rho_i/rho0 - 1, 0) over the fluid, checked
+        every substep from the solver's reduction (no extra host read); above it the solver raises
+        CompressionExceeded (or warns, see compression_action) naming `stiffness`. Default 0.03 (3 %):
+        WCSPH aims at ~1 % (Becker & Teschner 2007); a resting column alone sits at ~1/(4 stiffness^2)
+        (0.25 % at stiffness 10, 2.8 % at 3). None disables the check.
+    compression_action: "raise" (default) or "warn" (one CompressionWarning per run, at the first
+        substep above the bound; the run goes on and frame stats carry the peak).
     min_dt: s; an adaptive step below this raises SimulationDiverged (None -> 1e-3 * cfl * h / c).
     boundary_sampling: boundary-particle spacing on walls and meshes as a fraction of spacing.
     mesh_margin: closed meshes and domain walls keep fluid particles at least this fraction of
@@ -46,6 +58,8 @@ class SolverSettings:
     gravity: tuple[float, float, float] = (0.0, -9.81, 0.0)
     kernel: str = "cubic"
     max_speed: float | None = None
+    max_compression: float | None = 0.03
+    compression_action: str = "raise"
     min_dt: float | None = None
     boundary_sampling: float = 0.75
     mesh_margin: float = 0.25
@@ -54,12 +68,19 @@ class SolverSettings:
     settle: float = 3.0
 
     def __post_init__(self):
+        for name in ("rest_density", "gamma", "speed_of_sound", "stiffness", "cfl", "viscosity", "xsph", "max_speed",
+                     "max_compression", "min_dt", "boundary_sampling", "mesh_margin", "jitter", "settle"):
+            val = getattr(self, name)
+            if val is None and name in ("speed_of_sound", "max_speed", "max_compression", "min_dt"):
+                continue
+            if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
+                raise ValueError(f"SolverSettings.{name} must be a finite number, got {val!r}")
         positive = dict(rest_density=self.rest_density, gamma=self.gamma, stiffness=self.stiffness,
                         cfl=self.cfl, boundary_sampling=self.boundary_sampling)
         for name, val in positive.items():
             if not (val > 0):
                 raise ValueError(f"SolverSettings.{name} must be > 0, got {val!r}")
-        for name in ("speed_of_sound", "max_speed", "min_dt"):
+        for name in ("speed_of_sound", "max_speed", "min_dt", "max_compression"):
             val = getattr(self, name)
             if val is not None and not (val > 0):
                 raise ValueError(f"SolverSettings.{name} must be > 0 or None, got {val!r}")
@@ -68,7 +89,12 @@ class SolverSettings:
                 raise ValueError(f"SolverSettings.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.kernel not in KERNELS:
             raise ValueError(f"SolverSettings.kernel must be one of {KERNELS}, got {self.kernel!r}")
-        if len(tuple(self.gravity)) != 3:
-            raise ValueError(f"SolverSettings.gravity must be 3 floats, got {self.gravity!r}")
+        gravity = tuple(self.gravity)
+        if len(gravity) != 3 or not all(isinstance(g, (int, float)) and not isinstance(g, bool) and math.isfinite(g)
+                                        for g in gravity):
+            raise ValueError(f"SolverSettings.gravity must be 3 finite floats (m/s^2), got {self.gravity!r}")
+        if self.compression_action not in COMPRESSION_ACTIONS:
+            raise ValueError(f"SolverSettings.compression_action must be one of {COMPRESSION_ACTIONS}, "
+                             f"got {self.compression_action!r}")
         if self.cfl > 1.0:
             raise ValueError(f"SolverSettings.cfl must be <= 1 for a stable explicit step, got {self.cfl}")

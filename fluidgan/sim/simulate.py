@@ -15,13 +15,17 @@ from .solver import Solver
 
 def frame_stats(solver: Solver, rho: np.ndarray, vel: np.ndarray) -> dict:
     """Per-frame statistics. density_error = max(rho/rho0 - 1, 0) (compression only: free-surface
-    particles are under-dense by construction), mean and max over all fluid particles."""
+    particles are under-dense by construction), mean and max over all fluid particles at the frame;
+    substep_density_error_mean / _max: the largest mean / max over the substeps since the previous
+    frame (from the solver's per-substep reduction, float64 sums of float32 densities)."""
     err = np.maximum(rho.astype(np.float64) / solver.settings.rest_density - 1.0, 0.0)
     dts = solver.frame_dts
     return dict(substeps=len(dts), dt_min=float(min(dts)) if dts else 0.0, dt_mean=float(np.mean(dts)) if dts else 0.0,
                 density_error_mean=float(err.mean()), density_error_max=float(err.max()),
                 max_speed=float(np.max(np.linalg.norm(vel, axis=1))), num_particles=int(len(rho)),
-                speed_of_sound=float(solver.sound), total_substeps=int(solver.substep))
+                speed_of_sound=float(solver.sound), total_substeps=int(solver.substep),
+                substep_density_error_mean=float(solver.frame_compression[0]),
+                substep_density_error_max=float(solver.frame_compression[1]))
 
 
 def make_frame(solver: Solver, index: int) -> Frame:
@@ -35,7 +39,7 @@ def make_frame(solver: Solver, index: int) -> Frame:
         vv = None if not m.moving else vertex_velocities(m.animation, m.rest_vertices, t, 1e-4).astype(np.float32)
         meshes.append(MeshInstance(m.name, m.vertices_at(t).astype(np.float32), m.faces, m.transform_at(t), vv, m.color))
     stats = frame_stats(solver, rho, vel)
-    solver.frame_dts = []
+    solver.frame_dts, solver.frame_compression = [], [0.0, 0.0]
     return Frame(positions=pos, spacing=scene.spacing, support_radius=float(scene.metaball_radius), time=t, index=index,
                  domain=scene.domain, velocities=vel, densities=rho, meshes=meshes, stats=stats, scene=scene.name)
 
@@ -45,7 +49,9 @@ def simulate(scene: Scene, duration: float = 1.0, fps: float = 30.0, device: str
     (frame 0 is the initial state). Frames hold numpy arrays (positions (N,3) float32 m, velocities
     (N,3) float32 m/s, densities (N,) float32 kg/m^3); `device` is a warp device ("cpu", "cuda:0").
     The same seed on CPU gives bit-identical frames. Raises SceneError for bad input at the call
-    (before the first step; the iterator is returned after setup) and, while iterating, SimulationDiverged (naming step, time, particle, setting) for a blow-up."""
+    (before the first step; the iterator is returned after setup) and, while iterating, SimulationDiverged (naming
+    step, time, particle, setting) for a blow-up, or its subclass CompressionExceeded (setting "stiffness") when
+    the mean compression passes SolverSettings.max_compression (a CompressionWarning with compression_action="warn")."""
     if not (np.isfinite(duration) and duration > 0):
         raise SceneError(f"duration must be a positive number of seconds, got {duration!r}")
     if not (np.isfinite(fps) and fps > 0):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import warp as wp
@@ -10,9 +11,10 @@ import warp as wp
 from . import sph
 from .animation import vertex_velocities
 from .boundary import fluid_lattice_mass, sample_box_walls, sample_mesh_surface, wall_offset
-from .errors import SceneError, SimulationDiverged
+from .errors import CompressionExceeded, CompressionWarning, SceneError, SimulationDiverged
 from .kernels import KERNEL_IDS
 from .scene import Scene, hydrostatic_positions, relax_columns
+from .settings import MAX_SPEED_FACTOR
 
 HYDROSTATIC_PASSES = 6  # fixed-point passes of the initial column compression against SPH densities
 GRID_CAP = 256  # hash-grid cells per axis; beyond this cells alias (still correct, only slower)
@@ -21,6 +23,27 @@ GRID_CAP = 256  # hash-grid cells per axis; beyond this cells alias (still corre
 def _grid(extent: np.ndarray, cell: float, device) -> wp.HashGrid:
     dims = [int(min(GRID_CAP, max(1, math.ceil(e / cell) + 2))) for e in extent]
     return wp.HashGrid(*dims, device=device)
+
+
+def check_finite_input(scene: Scene, duration: float) -> None:
+    """SceneError naming the first non-finite number of the scene's fluids and meshes (corners, centre,
+    radius, velocity, mesh vertices, animated vertices over [0, duration]), before any lattice is built."""
+    for k, f in enumerate(scene.fluids):
+        for name in ("lo", "hi", "centre", "radius", "velocity"):
+            if hasattr(f, name):
+                val = np.asarray(getattr(f, name), dtype=np.float64)
+                if not np.all(np.isfinite(val)):
+                    raise SceneError(f"Scene.fluids[{k}].{name} ({type(f).__name__}) must be finite, got "
+                                     f"{np.asarray(getattr(f, name)).tolist()!r}")
+    for m in scene.meshes:
+        if not np.all(np.isfinite(m.rest_vertices)):
+            raise SceneError(f"MeshBody {m.name!r}: {int((~np.isfinite(m.rest_vertices)).any(1).sum())} mesh "
+                             f"vertices are not finite")
+        if m.moving:
+            for t in np.linspace(0.0, duration, 9):
+                if not np.all(np.isfinite(m.vertices_at(float(t)))):
+                    raise SceneError(f"MeshBody {m.name!r}: its animation gives non-finite vertices at "
+                                     f"t = {t:.4g} s; check the keyframes")
 
 
 def _face_index(faces: np.ndarray, ids: np.ndarray) -> np.ndarray:
@@ -44,6 +67,7 @@ class Solver:
         self.kind = KERNEL_IDS[s.kernel]
         lo, hi = (np.asarray(b, np.float64) for b in scene.domain)
         self.lo, self.hi = lo, hi
+        check_finite_input(scene, duration)
         pos, vel = scene.fluid_particles()
         self.mass = fluid_lattice_mass(dx, s.rest_density, s.kernel)
         self.psi_density = self.psi_force = s.rest_density  # psi_b = rho0 V_b (Akinci et al. 2012)
@@ -63,7 +87,8 @@ class Solver:
         self.v_ref = v_ref
         self.sound = float(s.speed_of_sound) if s.speed_of_sound is not None else s.stiffness * v_ref
         self.tait_b = s.rest_density * self.sound ** 2 / s.gamma
-        self.max_speed = float(s.max_speed) if s.max_speed is not None else self.sound
+        # the speed guard bounds the scene's physical speeds, independent of the stiffness
+        self.max_speed = float(s.max_speed) if s.max_speed is not None else MAX_SPEED_FACTOR * v_ref
         self.dt_nominal = s.cfl * self.h / self.sound
         columns = []
         if s.hydrostatic_init:
@@ -83,7 +108,7 @@ class Solver:
         self.vb = wp.zeros(self.nb, dtype=wp.vec3, **f32)
         self.vol = wp.zeros(self.nb, dtype=float, **f32)
         self.pb = wp.zeros(self.nb, dtype=float, **f32)
-        self.reduce = wp.zeros(5, dtype=float, **f32)
+        self.reduce = wp.zeros(sph.REDUCE_SLOTS, dtype=wp.float64, **f32)
         extent = hi - lo + 4 * self.support
         self.fgrid = _grid(extent, self.support, device)
         bext = np.maximum(extent, xb.max(0) - xb.min(0) + 4 * self.support)
@@ -95,6 +120,11 @@ class Solver:
         self.time, self.substep = 0.0, 0
         self.v_max = float(np.max(np.linalg.norm(vel, axis=1))) if len(vel) else 0.0
         self.frame_dts: list[float] = []
+        # compression (mean, max of max(rho/rho0 - 1, 0)) over the substeps since the last frame and
+        # over the run; the first substep that exceeded max_compression (time, mean) when warned
+        self.frame_compression = [0.0, 0.0]
+        self.peak_compression = [0.0, 0.0]
+        self.compression_exceeded: tuple[float, float] | None = None
         for _ in range(HYDROSTATIC_PASSES if columns else 0):
             self._compute_density()
             pos = relax_columns(pos, columns, self.rho.numpy(), lo, s.rest_density, g[1], self.tait_b, s.gamma)
@@ -219,6 +249,57 @@ class Solver:
     def _diverged(self, reason, particle, setting, hint=""):
         raise SimulationDiverged(reason, step=self.substep, time=self.time, particle=int(particle), setting=setting, hint=hint)
 
+    def _input_fault(self, particle):
+        self._diverged("the particle entered the substep with a non-finite position or velocity that the solver "
+                       "did not produce (initial state or arrays assigned from outside); not a CFL problem",
+                       particle, None, "check the scene's fluid velocities and anything written into Solver.x / Solver.v")
+
+    def _soft_setting(self) -> str:
+        return "speed_of_sound" if self.settings.speed_of_sound is not None else "stiffness"
+
+    def _blow_up_setting(self) -> tuple[str, str]:
+        """The setting to blame for a blow-up produced by the step from a finite state: the stiffness when
+        the fluid was over-compressed earlier (compression_action="warn"), otherwise the CFL number."""
+        if self.compression_exceeded is not None:
+            t, mean = self.compression_exceeded
+            return self._soft_setting(), (f"the mean compression reached {100 * mean:.3g} % at t={t:.4g} s, above "
+                                          f"max_compression; the fluid is too soft for the scene")
+        return "cfl", "lower cfl or raise viscosity"
+
+    def _check_compression(self, mean: float, peak: float) -> None:
+        """Compare the mean compression of this substep's densities with max_compression; raise
+        CompressionExceeded or warn once (compression_action)."""
+        fc, pc = self.frame_compression, self.peak_compression
+        fc[0], fc[1], pc[0], pc[1] = max(fc[0], mean), max(fc[1], peak), max(pc[0], mean), max(pc[1], peak)
+        s = self.settings
+        if s.max_compression is None or not mean > s.max_compression or self.compression_exceeded is not None:
+            return
+        setting = self._soft_setting()
+        if setting == "stiffness":
+            need = s.stiffness * math.sqrt(mean / s.max_compression) * 1.2  # compression ~ 1/stiffness^2
+            hint = (f"stiffness {s.stiffness:g} gives c = {self.sound:.3g} m/s; the compression scales like "
+                    f"1/stiffness^2, try stiffness >= {need:.3g}, or raise max_compression")
+        else:
+            hint = f"speed_of_sound = {self.sound:.3g} m/s is too low for this scene; raise it or max_compression"
+        reason = (f"mean compression {100 * mean:.3g} % (peak {100 * peak:.3g} %) above "
+                  f"max_compression = {100 * s.max_compression:.3g} %")
+        self.compression_exceeded = (self.time, mean)
+        if s.compression_action == "raise":
+            raise CompressionExceeded(reason, compression=mean, step=self.substep, time=self.time, particle=-1,
+                                      setting=setting, hint=hint)
+        warnings.warn(CompressionWarning(f"t={self.time:.6g} s, substep {self.substep}: {reason}; raise "
+                                         f"SolverSettings.{setting} ({hint}); the run goes on "
+                                         f"(compression_action='warn')"), stacklevel=3)
+
+    def _nonfinite_acceleration(self):
+        """Error path only (host reads allowed): name the input particle, or blame the blow-up."""
+        x, v = self.x.numpy(), self.v.numpy()
+        bad = np.flatnonzero(~(np.isfinite(x).all(1) & np.isfinite(v).all(1)))
+        if len(bad):
+            self._input_fault(bad[0])
+        setting, hint = self._blow_up_setting()
+        self._diverged("non-finite acceleration from a finite state", -1, setting, hint)
+
     def substep_to(self, t_end: float) -> None:
         """One adaptive substep, never past t_end."""
         s, dev = self.settings, self.device
@@ -226,24 +307,30 @@ class Solver:
         self._accelerations(wp.vec3(*map(float, s.gravity)))
         red = self.reduce.numpy()  # the one host sync per substep
         if self.substep > 0:
+            if red[4] < sph.BIG:
+                self._input_fault(red[4])
             if red[2] < sph.BIG:
-                self._diverged("non-finite position or velocity", red[4] if red[4] < sph.BIG else red[2], "cfl",
-                               "lower cfl or raise stiffness/viscosity")
+                setting, hint = self._blow_up_setting()
+                self._diverged("non-finite position or velocity produced by the step", red[2], setting, hint)
             if red[3] < sph.BIG:
-                self._diverged(f"speed above max_speed = {self.max_speed:.4g} m/s", red[3], "max_speed",
-                               "or lower cfl / raise viscosity")
+                self._overspeed(red[3])
             self.v_max = float(red[0])
         a_max = float(red[1])
         if not math.isfinite(a_max):
-            self._diverged("non-finite acceleration", -1, "cfl")
+            self._nonfinite_acceleration()
+        self._check_compression(float(red[5]) / self.n, float(red[6]))
         dt = s.cfl * self.h / (self.sound + self.v_max)
         if s.viscosity > 0:  # Monaghan viscosity nu ~ alpha h c / 8 -> dt <= 0.125 h^2 / nu
             dt = min(dt, 0.125 * self.h ** 2 / (s.viscosity * self.h * self.sound / 8.0))
         if a_max > 0:
             dt = min(dt, 0.25 * math.sqrt(self.h / a_max))
         if dt < self.min_dt:
-            self._diverged(f"adaptive step {dt:.3g} s below min_dt = {self.min_dt:.3g} s (a_max = {a_max:.3g} m/s^2, "
-                           f"v_max = {self.v_max:.3g} m/s)", -1, "min_dt", "or raise viscosity / lower stiffness")
+            reason = (f"adaptive step {dt:.3g} s below min_dt = {self.min_dt:.3g} s (a_max = {a_max:.3g} m/s^2, "
+                      f"v_max = {self.v_max:.3g} m/s)")
+            if dt >= 0.5 * self.dt_nominal:  # a healthy step: the bound itself is set too high
+                self._diverged(reason, -1, "min_dt", f"the healthy step is ~{self.dt_nominal:.3g} s; lower min_dt")
+            setting, hint = self._blow_up_setting()  # the step collapsed: accelerations exploded
+            self._diverged(reason, -1, setting, hint)
         remaining = t_end - self.time
         if dt >= remaining * (1 - 1e-9):
             dt = remaining
@@ -268,13 +355,32 @@ class Solver:
         while self.time < t_end:
             self.substep_to(t_end)
 
+    def _overspeed(self, particle):
+        """A particle above max_speed: the stiffness when the fluid was over-compressed before, else
+        max_speed (an explicit bound the user set, or 5 v_ref of the scene's physical speeds)."""
+        reason = f"speed above max_speed = {self.max_speed:.4g} m/s"
+        if self.compression_exceeded is not None:
+            setting, hint = self._blow_up_setting()
+            self._diverged(reason, particle, setting, hint)
+        if self.settings.max_speed is None:
+            hint = (f"default max_speed = {MAX_SPEED_FACTOR:g} x v_ref, v_ref = {self.v_ref:.3g} m/s of the scene; "
+                    f"set max_speed if the scene really moves this fast, else lower cfl / raise viscosity")
+        else:
+            hint = "or lower cfl / raise viscosity"
+        self._diverged(reason, particle, "max_speed", hint)
+
     def check_final(self) -> None:
         """Raise for a divergence detected in the last integrate (normally checked at the next substep)."""
+        if self.substep == 0:
+            return
         red = self.reduce.numpy()
-        if self.substep > 0 and red[2] < sph.BIG:
-            self._diverged("non-finite position or velocity", red[2], "cfl", "lower cfl or raise stiffness/viscosity")
-        if self.substep > 0 and red[3] < sph.BIG:
-            self._diverged(f"speed above max_speed = {self.max_speed:.4g} m/s", red[3], "max_speed")
+        if red[4] < sph.BIG:
+            self._input_fault(red[4])
+        if red[2] < sph.BIG:
+            setting, hint = self._blow_up_setting()
+            self._diverged("non-finite position or velocity produced by the step", red[2], setting, hint)
+        if red[3] < sph.BIG:
+            self._overspeed(red[3])
 
     def pressure(self, rho: np.ndarray) -> np.ndarray:
         """Tait pressure (Pa, clamped at 0) for densities rho (kg/m^3), float64."""

@@ -7,6 +7,10 @@ import warp as wp
 from .kernels import kernel_grad, kernel_w
 
 BIG = 1.0e30
+# Per-substep reductions (float64, read on the host once per substep):
+# 0 max |v| | 1 max |a| | 2 lowest non-finite index | 3 lowest too-fast index | 4 lowest index whose
+# incoming state was non-finite | 5 sum_i max(rho_i/rho0 - 1, 0) | 6 max_i of that compression
+REDUCE_SLOTS = 7
 
 
 @wp.kernel
@@ -74,12 +78,13 @@ def accelerations(fgrid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtyp
                   bgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), vb: wp.array(dtype=wp.vec3),
                   vol: wp.array(dtype=float), pb: wp.array(dtype=float), nb: int, mass: float, psi_force: float,
                   rest_density: float, support: float, kind: int, alpha: float, sound: float, xsph: float, gravity: wp.vec3,
-                  acc: wp.array(dtype=wp.vec3), dv_xsph: wp.array(dtype=wp.vec3), reduce: wp.array(dtype=float)):
+                  acc: wp.array(dtype=wp.vec3), dv_xsph: wp.array(dtype=wp.vec3), reduce: wp.array(dtype=wp.float64)):
     """a_i = g - sum_j m (p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij) grad W_ij
               - sum_b psi_b (p_i/rho_i^2 + p_b/rho0^2 + Pi_ib) grad W_ib
     with Monaghan's artificial viscosity Pi (approaching pairs only; boundaries use their own velocity).
     XSPH viscosity (Monaghan 1989; Schechter & Bridson 2012): dv_i = eps sum_j m/rho_ij (v_j - v_i) W_ij,
-    added to the velocity once per substep. reduce[1] <- max |a_i|."""
+    added to the velocity once per substep. reduce[1] <- max |a_i|; reduce[5] <- sum of the compression
+    max(rho_i/rho0 - 1, 0), reduce[6] <- its max (the density the pressures of this substep use)."""
     i = wp.tid()
     xi = x[i]
     vi = v[i]
@@ -119,19 +124,25 @@ def accelerations(fgrid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtyp
                 a -= psi_force * vol[j] * (pri + prb + visc) * kernel_grad(d, r, support, kind)
     acc[i] = a
     dv_xsph[i] = xsph * dv
-    wp.atomic_max(reduce, 1, wp.length(a))
+    wp.atomic_max(reduce, 1, wp.float64(wp.length(a)))
+    compression = wp.float64(wp.max(rhoi / rest_density - 1.0, 0.0))
+    wp.atomic_add(reduce, 5, compression)
+    wp.atomic_max(reduce, 6, compression)
 
 
 @wp.kernel
-def reset_reduce(reduce: wp.array(dtype=float), which: int):
-    """which 0: reset the motion slots (max speed, NaN index, fast index); 1: the max acceleration."""
+def reset_reduce(reduce: wp.array(dtype=wp.float64), which: int):
+    """which 0: reset the motion slots (max speed, NaN index, fast index); 1: the force slots (max
+    acceleration, compression sum and max)."""
     if which == 0:
-        reduce[0] = 0.0
-        reduce[2] = BIG
-        reduce[3] = BIG
-        reduce[4] = BIG
+        reduce[0] = wp.float64(0.0)
+        reduce[2] = wp.float64(BIG)
+        reduce[3] = wp.float64(BIG)
+        reduce[4] = wp.float64(BIG)
     else:
-        reduce[1] = 0.0
+        reduce[1] = wp.float64(0.0)
+        reduce[5] = wp.float64(0.0)
+        reduce[6] = wp.float64(0.0)
 
 
 @wp.func
@@ -142,13 +153,13 @@ def finite3(a: wp.vec3) -> bool:
 @wp.kernel
 def integrate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3),
               dv_xsph: wp.array(dtype=wp.vec3), dt: float, lo: wp.vec3, hi: wp.vec3, margin: float,
-              max_speed: float, reduce: wp.array(dtype=float)):
+              max_speed: float, reduce: wp.array(dtype=wp.float64)):
     """Symplectic Euler with XSPH velocity smoothing: v += dt a + dv_xsph; x += dt v. Domain walls: stay >= margin inside and lose
     the wall-ward velocity. reduce[0] <- max |v|; reduce[2]/[3] <- lowest non-finite / too-fast index;
     reduce[4] <- lowest index whose incoming state was already non-finite."""
     i = wp.tid()
     if not (finite3(x[i]) and finite3(v[i])):
-        wp.atomic_min(reduce, 4, float(i))  # already non-finite when the step began: where it started
+        wp.atomic_min(reduce, 4, wp.float64(i))  # already non-finite when the step began: where it started
     vn = v[i] + dt * acc[i] + dv_xsph[i]
     xn = x[i] + dt * vn
     for k in range(3):
@@ -164,10 +175,10 @@ def integrate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), acc: wp.ar
     v[i] = vn
     speed = wp.length(vn)
     if not (finite3(xn) and finite3(vn)):
-        wp.atomic_min(reduce, 2, float(i))
+        wp.atomic_min(reduce, 2, wp.float64(i))
     elif speed > max_speed:
-        wp.atomic_min(reduce, 3, float(i))
-    wp.atomic_max(reduce, 0, speed)
+        wp.atomic_min(reduce, 3, wp.float64(i))
+    wp.atomic_max(reduce, 0, wp.float64(speed))
 
 
 @wp.kernel
