@@ -135,7 +135,8 @@ def test_warp_field_and_gradient_match_float64():
     pb = ParticleBvh(p, R)
     f, f2 = wp.zeros(300, dtype=float), wp.zeros(300, dtype=float)
     g = wp.zeros(300, dtype=wp.vec3)
-    wp.launch(_field_kernel, dim=300, inputs=[pb.id, pb.positions, wp.array(x, dtype=wp.vec3),
+    xl = pb.local_point(x).astype(np.float32)  # the BVH holds positions re-centred on pb.origin
+    wp.launch(_field_kernel, dim=300, inputs=[pb.id, pb.positions, wp.array(xl, dtype=wp.vec3),
                                               1 / R**2], outputs=[f, g, f2])
     ref_f = field_value(x, p, R)
     np.testing.assert_allclose(f.numpy(), ref_f, atol=2e-5 * max(1, ref_f.max()))

@@ -155,7 +155,7 @@ def measure_scene(device: str, kind: str, particles: int, width: int, height: in
                                               refine_iterations=0, particles=pb), device, repeats)
         cast_row("march", st, ms, mn, s, setting="no_refine")
     # ray tracing: reference = tightest setting
-    sm_none = SceneMeshes([], device)
+    sm_none = SceneMeshes([], device, origin=pb.origin)
     ref = raytrace(None, cam, R, max_depth=reference_depth, min_throughput=reference_min_throughput,
                    particles=pb, scene_meshes=sm_none)
 
@@ -200,14 +200,14 @@ def measure_scene(device: str, kind: str, particles: int, width: int, height: in
 
     ball = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
     ball.apply_translation((25.0, 20.0, -30.0))
-    sm_far = SceneMeshes([ball], device)
+    sm_far = SceneMeshes([ball], device, origin=pb.origin)
     skip_row("no_meshes_vs_unhit_mesh", trace(), trace(meshes=sm_far),
              "raytrace without meshes vs with a 1280-face mesh far off the view (mesh queries run)")
     diff = trace(meshes=sm_far)().display - trace()().display
     rows[-1]["image_rmse"] = float(np.sqrt(np.mean(diff**2)))  # ~0: the images agree
     floor = _box_mesh(np.array([-3.0, float(bounds[0][1]) - 0.02, -3.0]),
                       np.array([4.0, float(bounds[0][1]) - 0.01, 4.0]))
-    skip_row("no_meshes_vs_floor", trace(), trace(meshes=SceneMeshes([floor], device)),
+    skip_row("no_meshes_vs_floor", trace(), trace(meshes=SceneMeshes([floor], device, origin=pb.origin)),
              "raytrace without meshes vs with a floor under the fluid (images differ)")
     away = Camera.look_at(eye=cam.eye, target=2 * np.asarray(cam.eye) - np.asarray(cam.target),
                           fov_y=cam.fov_y, width=width, height=height, near=cam.near, far=cam.far)
@@ -217,6 +217,65 @@ def measure_scene(device: str, kind: str, particles: int, width: int, height: in
              f"raycast exact, camera turned away (0 pixels covered) vs the view ({100 * frac:.0f}% covered)")
     skip_row("empty_view_raytrace", trace(camera=away), trace(),
              "raytrace, camera turned away (environment only) vs the view")
+    return rows
+
+
+def measure_speedup(device: str, kind: str, particles: int, width: int, height: int, depth: int,
+                    repeats: int, seed: int = 0, log=print) -> list[dict]:
+    """Rows "speedup": the pre-grid exact ray cast and ray tracer (fluidgan.benchmarks.render_legacy)
+    against the current ones in the same process, on one scene: ms of each (min of `repeats`,
+    interleaved), the build of the particle structures (BVH + field-bounds grid), and the
+    difference of their images (depth max |diff| in R, mask mismatches, radiance max |diff|,
+    display RMSE)."""
+    from fluidgan.benchmarks.render_legacy import legacy_raycast, legacy_raytrace
+    from fluidgan.render.raytrace import default_environment
+
+    p, R, cam, _ = make_scene(kind, particles, width, height, seed)
+    base = dict(device=device, scene=kind, particles=len(p), width=width, height=height)
+    clock = _clock(device)
+    builds = []
+    for _ in range(max(repeats, 1) + 1):
+        wp.synchronize_device(device)
+        t0 = clock()
+        pb = ParticleBvh(p, R, device)
+        wp.synchronize_device(device)
+        builds.append(1e3 * (clock() - t0))
+    build_ms = float(np.min(builds[1:]))
+    env = default_environment()
+    sm = SceneMeshes([], device, origin=pb.origin)
+    rows = [_row(**base, task="speedup", method="build", ms_per_image=build_ms,
+                 note="ParticleBvh: BVH + field-bounds grid (the legacy build is the BVH alone)")]
+    old_ms, new_ms = time_pair(lambda: legacy_raycast(cam, pb), lambda: raycast(None, cam, R, particles=pb),
+                               device, repeats)
+    od, on, om, _ = legacy_raycast(cam, pb)
+    nw = raycast(None, cam, R, particles=pb)
+    both = om & nw.mask
+    derr = float(np.abs(od[both] - nw.depth[both]).max() / R) if both.any() else 0.0
+    rows.append(_row(**base, task="speedup", method="raycast", ms_per_image=new_ms, baseline_ms=old_ms,
+                     saving_pct=100.0 * (1.0 - new_ms / old_ms), depth_err_p99_R=derr,
+                     missed_pct=100.0 * float((om != nw.mask).mean()),
+                     note=f"legacy {old_ms:.3g} ms -> {new_ms:.3g} ms ({old_ms / new_ms:.2f}x); "
+                          f"depth max |diff| {derr:.2g} R, mask mismatch in missed_pct"))
+    log(f"  speedup raycast {old_ms:9.2f} -> {new_ms:9.2f} ms ({old_ms / new_ms:5.2f}x)  depth max "
+        f"|diff| {derr:.2e} R  mask mismatches {int((om != nw.mask).sum())}")
+    kw = dict(max_depth=depth)
+    old_ms, new_ms = time_pair(lambda: legacy_raytrace(cam, pb, env, scene_meshes=sm, **kw),
+                               lambda: raytrace(None, cam, R, particles=pb, scene_meshes=sm,
+                                                environment=env, **kw), device, repeats)
+    o_rad, o_rays = legacy_raytrace(cam, pb, env, scene_meshes=sm, **kw)
+    n_img = raytrace(None, cam, R, particles=pb, scene_meshes=sm, environment=env, **kw)
+    from fluidgan.render.tonemap import tonemap
+
+    rmse = float(np.sqrt(np.mean((tonemap(o_rad) - n_img.display) ** 2)))
+    rad = float(np.abs(o_rad - n_img.radiance).max())
+    rows.append(_row(**base, task="speedup", method="raytrace", max_depth=depth, ms_per_image=new_ms,
+                     baseline_ms=old_ms, saving_pct=100.0 * (1.0 - new_ms / old_ms), image_rmse=rmse,
+                     rays_per_pixel=n_img.rays_traced / (width * height),
+                     note=f"legacy {old_ms:.3g} ms -> {new_ms:.3g} ms ({old_ms / new_ms:.2f}x); "
+                          f"radiance max |diff| {rad:.2g}; legacy rays/px {o_rays / (width * height):.3f}"))
+    log(f"  speedup raytrace d{depth} {old_ms:9.2f} -> {new_ms:9.2f} ms ({old_ms / new_ms:5.2f}x)  "
+        f"display RMSE {rmse:.2e}  radiance max |diff| {rad:.2e}  rays/px "
+        f"{o_rays / (width * height):.3f} -> {n_img.rays_traced / (width * height):.3f}")
     return rows
 
 

@@ -168,11 +168,58 @@ def _support_boxes(positions: wp.array(dtype=wp.vec3), radius: float,
     uppers[i] = p + wp.vec3(radius)
 
 
-def to_warp_positions(positions, device: str) -> wp.array:
-    """(N,3) float32 numpy / torch / warp array -> wp.array(dtype=wp.vec3) on `device`."""
+@wp.kernel
+def _bounds_and_finite(positions: wp.array(dtype=wp.vec3), lo: wp.array(dtype=float),
+                       hi: wp.array(dtype=float), bad: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    p = positions[i]
+    if not (wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(p[2])):
+        wp.atomic_add(bad, 0, 1)
+        return
+    for a in range(3):
+        wp.atomic_min(lo, a, p[a])
+        wp.atomic_max(hi, a, p[a])
+
+
+@wp.kernel
+def _shift(positions: wp.array(dtype=wp.vec3), origin: wp.vec3, out: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    out[i] = positions[i] - origin
+
+
+def _non_finite(bad: int) -> ValueError:
+    return ValueError(f"positions contain {bad} non-finite rows (NaN/inf); every particle position "
+                      f"must be finite")
+
+
+def to_local_positions(positions, device: str, origin=None) -> tuple[wp.array, np.ndarray]:
+    """(N,3) float numpy / torch / warp positions (world m) -> (wp.array(vec3) on `device` of
+    positions - origin, origin (3,) float64). origin None: the centre of the particles' bounding box,
+    so the float32 kernels see coordinates of the scene's size, not of its distance from the world
+    origin. numpy/torch input is re-centred in float64 before the float32 conversion; a warp vec3
+    array is re-centred on its device (origin rounded to float32: the difference of two float32
+    values is then rounded once, relative to the local coordinate)."""
+    if isinstance(positions, wp.array) and positions.dtype == wp.vec3 and positions.ndim == 1:
+        src = positions.to(device)
+        n = src.shape[0]
+        lo = wp.full(3, np.inf, dtype=float, device=device)
+        hi = wp.full(3, -np.inf, dtype=float, device=device)
+        bad = wp.zeros(1, dtype=wp.int32, device=device)
+        if n:
+            wp.launch(_bounds_and_finite, dim=n, inputs=[src], outputs=[lo, hi, bad], device=device)
+        box = np.concatenate([lo.numpy(), hi.numpy(), bad.numpy().astype(np.float32)])  # one copy
+        if box[6] > 0:
+            raise _non_finite(int(box[6]))
+        if origin is None:
+            origin = np.zeros(3) if n == 0 else 0.5 * (box[:3].astype(np.float64) + box[3:6])
+        origin = np.asarray(origin, np.float64).astype(np.float32).astype(np.float64)
+        if n == 0 or not np.any(origin):
+            return src, origin
+        out = wp.empty(n, dtype=wp.vec3, device=device)
+        wp.launch(_shift, dim=n, inputs=[src, wp.vec3(*origin.astype(np.float32))], outputs=[out],
+                  device=device)
+        return out, origin
     if isinstance(positions, wp.array):
-        if positions.dtype == wp.vec3 and positions.ndim == 1:
-            return positions.to(device)
         positions = positions.numpy()
     elif hasattr(positions, "detach"):  # torch
         positions = positions.detach().cpu().numpy()
@@ -182,34 +229,76 @@ def to_warp_positions(positions, device: str) -> wp.array:
     if not np.issubdtype(p.dtype, np.floating):
         raise TypeError(f"positions must be floating point, got {p.dtype}")
     if not np.all(np.isfinite(p)):
-        bad = int((~np.isfinite(p)).any(1).sum())
-        raise ValueError(f"positions contain {bad} non-finite rows (NaN/inf)")
-    return wp.array(np.ascontiguousarray(p, np.float32), dtype=wp.vec3, device=device)
+        raise _non_finite(int((~np.isfinite(p)).any(1).sum()))
+    p = p.astype(np.float64)
+    if origin is None:
+        origin = np.zeros(3) if len(p) == 0 else 0.5 * (p.min(0) + p.max(0))
+    origin = np.asarray(origin, np.float64)
+    local = np.ascontiguousarray(p - origin, np.float32)
+    return wp.array(local, dtype=wp.vec3, device=device), origin
+
+
+def to_warp_positions(positions, device: str) -> wp.array:
+    """(N,3) float32 numpy / torch / warp array -> wp.array(dtype=wp.vec3) on `device` (world
+    coordinates, no re-centring)."""
+    return to_local_positions(positions, device, origin=np.zeros(3))[0]
 
 
 class ParticleBvh:
-    """Particles on `device` with a wp.Bvh over their support boxes p +- R (m).
+    """Particles on `device` in local coordinates (world minus `origin`, float64 (3,) m), a wp.Bvh
+    over their support boxes p +- R and a FieldGrid of field bounds (fluidgan.render.field_grid)
+    over them, shared by the ray cast and the ray tracer.
 
-    positions: (N,3) float32 numpy/torch/warp. `bvh.id` feeds kernels; `positions` is the warp array.
+    positions: (N,3) float numpy/torch/warp (world m); `bvh.id` and `grid` feed kernels; `positions`
+    is the local warp array. cell_size: the grid's cell edge in units of R. origin: default the
+    centre of the particles' bounding box (see to_local_positions); cameras and meshes are moved by
+    the same origin (`local_point`).
     """
 
-    def __init__(self, positions, support_radius: float, device: str = "cpu"):
+    def __init__(self, positions, support_radius: float, device: str = "cpu",
+                 cell_size: float | None = None, origin=None):
+        from fluidgan.render.field_grid import DEFAULT_CELL, build_field_grid, empty_field_grid
+
         if not (support_radius > 0.0 and np.isfinite(support_radius)):
             raise ValueError(f"support_radius must be a positive finite length, got {support_radius}")
+        if origin is not None:
+            origin = np.asarray(origin, np.float64)
+            if origin.shape != (3,) or not np.all(np.isfinite(origin)):
+                raise ValueError(f"origin must be a finite 3-vector (m), got {origin!r}")
         self.device = device
         self.support_radius = float(support_radius)
-        self.positions = to_warp_positions(positions, device)
+        self.positions, self.origin = to_local_positions(positions, device, origin)
         n = self.positions.shape[0]
         self.num_particles = n
+        self.cell_size = float(DEFAULT_CELL if cell_size is None else cell_size)
         if n == 0:
             self.bvh = None
+            self.grid = empty_field_grid(device)
             return
         self.lowers = wp.empty(n, dtype=wp.vec3, device=device)
         self.uppers = wp.empty(n, dtype=wp.vec3, device=device)
         wp.launch(_support_boxes, dim=n, inputs=[self.positions, self.support_radius],
                   outputs=[self.lowers, self.uppers], device=device)
         self.bvh = wp.Bvh(self.lowers, self.uppers)
+        lo, hi = _local_box(self.positions, device)
+        pad = self.support_radius * (1.0 + 1e-4)  # the whole support, float32 rounding included
+        self.grid = build_field_grid(self.positions, lo - pad, hi + pad,
+                                     self.support_radius, device, self.cell_size)
 
     @property
     def id(self) -> int:
         return 0 if self.bvh is None else self.bvh.id
+
+    def local_point(self, x) -> np.ndarray:
+        """World point(s) (...,3) -> local coordinates, float64."""
+        return np.asarray(x, np.float64) - self.origin
+
+
+def _local_box(positions: wp.array, device: str) -> tuple[np.ndarray, np.ndarray]:
+    lo = wp.full(3, np.inf, dtype=float, device=device)
+    hi = wp.full(3, -np.inf, dtype=float, device=device)
+    bad = wp.zeros(1, dtype=wp.int32, device=device)
+    wp.launch(_bounds_and_finite, dim=positions.shape[0], inputs=[positions], outputs=[lo, hi, bad],
+              device=device)
+    box = np.concatenate([lo.numpy(), hi.numpy()]).astype(np.float64)
+    return box[:3], box[3:]

@@ -11,30 +11,37 @@ import warp as wp
 from fluidgan.render.camera import Camera
 from fluidgan.render.encoding import encode_normals_depth
 from fluidgan.render.environment import Environment, env_lookup
-from fluidgan.render.field import ParticleBvh, field_at
+from fluidgan.render.field import ParticleBvh
+from fluidgan.render.field_grid import FieldGrid, first_hit_grid, starts_inside
 from fluidgan.render.fresnel import fresnel_dielectric_wp, refract_dir
 from fluidgan.render.polyroot import NO_ROOT
 from fluidgan.render.raycast import (DEFAULT_MAX_CANDIDATES, DEFAULT_STEP, DEFAULT_WINDOW,
-                                     camera_arrays, check_flags, check_settings,
-                                     first_hit_exact, first_hit_march, surface_normal)
+                                     camera_arrays, check_camera, check_flags, check_settings,
+                                     first_hit_march, surface_normal)
 from fluidgan.render.tonemap import tonemap
 
 MAX_DEPTH_LIMIT = 16
 STACK = MAX_DEPTH_LIMIT + 2  # depth-first: at most one pending sibling per level
 SECONDARY_T_MAX = wp.constant(1.0e6)
+PACKED = 10  # per pixel: radiance (3), depth, camera normal (3), hit, overflow flag, rays traced
 
 
 class SceneMeshes:
     """Opaque scene meshes merged into one wp.Mesh on `device`, with a Lambert albedo per face.
 
     meshes: fluidgan.sim.frame.MeshInstance (world-space vertices, `color`) or trimesh.Trimesh
-    (albedo from `default_color`)."""
+    (albedo from `default_color`). origin (3,) float64: subtracted from the vertices in float64 (the
+    particles' ParticleBvh.origin: the kernels work in its local coordinates)."""
 
-    def __init__(self, meshes, device: str = "cpu", default_color=(0.6, 0.6, 0.6)):
+    def __init__(self, meshes, device: str = "cpu", default_color=(0.6, 0.6, 0.6), origin=None):
         verts, faces, colors = [], [], []
         offset = 0
+        self.origin = np.zeros(3) if origin is None else np.asarray(origin, np.float64)
         for m in meshes:
-            v = np.asarray(m.vertices, np.float32)
+            v = np.asarray(m.vertices, np.float64)
+            if v.ndim == 2 and v.shape[1] == 3 and not np.all(np.isfinite(v)):
+                raise ValueError(f"mesh {getattr(m, 'name', '?')!r}: vertices contain NaN or inf")
+            v = (v - self.origin).astype(np.float32) if v.ndim == 2 and v.shape[1:] == (3,) else v
             f = np.asarray(m.faces, np.int64)
             if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
                 raise ValueError(f"mesh {getattr(m, 'name', '?')!r}: need (V,3) vertices and (F,3) "
@@ -83,6 +90,10 @@ class TraceSettings:
     ambient: float
     fluid_color: wp.vec3  # albedo of the opaque (refraction off) fluid's diffuse base
     has_fluid: int
+    # early termination: a ray inside the fluid stops where Beer-Lambert has taken its throughput
+    # below this (its remaining contribution is at most cutoff x the radiance it would reach);
+    # 0 never stops (default: the same threshold as min_throughput)
+    absorption_cutoff: float
 
 
 @wp.func
@@ -97,13 +108,11 @@ def trace_kernel(cap: int):
     """Ray-trace kernel with `cap` exact-method candidates and a STACK-deep ray stack per pixel."""
 
     @wp.kernel(module="unique")
-    def raytrace_kernel(bvh: wp.uint64, positions: wp.array(dtype=wp.vec3),
+    def raytrace_kernel(grid: FieldGrid, bvh: wp.uint64, positions: wp.array(dtype=wp.vec3),
                         dirs: wp.array(dtype=wp.vec3), eye: wp.vec3, basis: wp.mat33, near: float,
                         far: float, env: wp.array2d(dtype=wp.vec3),
                         face_color: wp.array(dtype=wp.vec3), s: TraceSettings,
-                        radiance: wp.array(dtype=wp.vec3), depth: wp.array(dtype=float),
-                        normal: wp.array(dtype=wp.vec3), hit: wp.array(dtype=wp.int32),
-                        overflow: wp.array(dtype=wp.int32), rays: wp.array(dtype=wp.int32)):
+                        out: wp.array2d(dtype=float)):
         tid = wp.tid()
         d0 = dirs[tid]
         dz = -wp.dot(wp.vec3(basis[2, 0], basis[2, 1], basis[2, 2]), d0)
@@ -127,11 +136,10 @@ def trace_kernel(cap: int):
         inv_r2 = 1.0 / (s.radius * s.radius)
         eps = 1.0e-3 * s.radius
         if s.has_fluid == 1:  # a camera under the fluid surface: its rays start inside
-            if field_at(bvh, positions, eye + (near / dz) * d0, inv_r2) >= s.iso:
-                st_in[0] = 1
-        depth[tid] = wp.inf
-        normal[tid] = wp.vec3(0.0)
-        hit[tid] = 0
+            st_in[0] = starts_inside(grid, bvh, positions, eye + (near / dz) * d0, inv_r2, s.iso)
+        depth = float(wp.inf)
+        n_prim = wp.vec3(0.0)
+        hit = float(0.0)
         while sp > 0:
             sp -= 1
             o = st_o[sp]
@@ -146,12 +154,28 @@ def trace_kernel(cap: int):
             if primary:
                 t_min = near / dz
                 t_max = far / dz
+            cut = int(0)
+            if inside == 1 and s.absorption_cutoff > 0.0:  # early termination by absorption
+                t_cut = float(0.0)
+                for c in range(3):
+                    if w[c] > s.absorption_cutoff:
+                        if s.absorption[c] > 0.0:
+                            t_cut = wp.max(t_cut, wp.log(w[c] / s.absorption_cutoff) / s.absorption[c])
+                        else:
+                            t_cut = float(SECONDARY_T_MAX)
+                if t_cut < t_max:
+                    t_max = wp.max(t_cut, t_min)
+                    cut = 1
             tf = float(NO_ROOT)
             if s.has_fluid == 0:
                 tf = float(NO_ROOT)
+            elif k >= s.max_depth and inside == 0 and s.has_mesh == 0 and not primary:
+                # past the depth limit a fluid hit from outside continues straight on, exactly as
+                # a miss does: no search needed
+                tf = float(NO_ROOT)
             elif s.method == 0:
-                tf, of = first_hit_exact(bvh, positions, o, d, t_min, t_max, inside, s.radius,
-                                         s.iso, s.window, c_tc, c_rr, c_in, c_out, cap)
+                tf, of = first_hit_grid(grid, bvh, positions, o, d, t_min, t_max, inside, s.radius,
+                                        s.iso, s.window, c_tc, c_rr, c_in, c_out, cap)
                 flag = wp.max(flag, of)
             else:
                 tf = first_hit_march(bvh, positions, o, d, t_min, t_max, inside, s.radius, s.iso,
@@ -179,14 +203,15 @@ def trace_kernel(cap: int):
                 L += wp.cw_mul(w, lambert(face_color[face], nm, env, s))
                 continue
             if tf >= NO_ROOT:  # escapes: environment
-                L += wp.cw_mul(w, env_lookup(env, d))
+                if cut == 0:  # (a cut ray was absorbed below the cutoff before it left: dropped)
+                    L += wp.cw_mul(w, env_lookup(env, d))
                 continue
             x = o + tf * d
             n_out = surface_normal(bvh, positions, x, inv_r2, d)
             if primary:
-                depth[tid] = tf * dz
-                normal[tid] = basis * n_out
-                hit[tid] = 1
+                depth = tf * dz
+                n_prim = basis * n_out
+                hit = 1.0
             if k >= s.max_depth:  # depth limit: continue straight into the environment
                 L += wp.cw_mul(w, env_lookup(env, d))
                 continue
@@ -226,9 +251,13 @@ def trace_kernel(cap: int):
                     sp += 1
             else:  # opaque fluid: diffuse base under the Fresnel-weighted coat
                 L += wp.cw_mul(w * (1.0 - fr), lambert(s.fluid_color, nf, env, s))
-        radiance[tid] = L
-        overflow[tid] = flag
-        rays[tid] = n_rays
+        for c in range(3):
+            out[tid, c] = L[c]
+            out[tid, 4 + c] = n_prim[c]
+        out[tid, 3] = depth
+        out[tid, 7] = hit
+        out[tid, 8] = float(flag)
+        out[tid, 9] = float(n_rays)
 
     return raytrace_kernel
 
@@ -269,48 +298,28 @@ def _vec3_setting(name, value, nonneg=True):
     return wp.vec3(*v.astype(np.float32))
 
 
-def raytrace(positions, camera: Camera, support_radius: float, environment: Environment | None = None,
-             iso_level: float = 0.5, ior: float = 1.33, absorption=(0.35, 0.06, 0.01),
-             max_depth: int = 4, min_throughput: float = 1e-3, meshes=(), refraction: bool = True,
-             device: str = "cpu", method: str = "exact", step: float | None = None,
-             window: float = DEFAULT_WINDOW, max_candidates: int = DEFAULT_MAX_CANDIDATES,
-             light_direction=(0.4, 0.75, -0.5), light_color=(1.0, 1.0, 1.0), ambient: float = 1.0,
-             fluid_color=(0.1, 0.3, 0.5), exposure: float = 1.0,
-             particles: ParticleBvh | None = None, scene_meshes: SceneMeshes | None = None
-             ) -> RaytraceResult:
-    """Ray-trace the fluid surface F = iso_level of particles `positions` (N,3) float32 (m).
-
-    At each fluid hit the ray splits into reflection and refraction weighted by the exact dielectric
-    Fresnel reflectance (index `ior` inside, 1 outside; total internal reflection gives R = 1);
-    light inside the fluid is attenuated by exp(-absorption * distance) (absorption per metre,
-    scalar or (r,g,b); the default is roughly pure water at 650/550/450 nm). A path stops after
-    `max_depth` fluid interactions (it then continues straight into the environment) or when its
-    throughput drops below `min_throughput` (pruned).
-    A camera whose near-plane point lies inside the fluid starts its rays inside (absorbed until
-    they leave; `mask`/`depth`/`normal` then describe that exit surface). Escaping rays read
-    `environment` (default Environment.default(), built once). `meshes` (MeshInstance or
-    trimesh, world space) are opaque Lambert surfaces lit by `light_direction`/`light_color` plus
-    `ambient` x environment in the normal direction; without meshes no mesh query runs.
-    refraction=False makes the fluid opaque: Fresnel reflection over a diffuse `fluid_color`.
-    method/step/window/max_candidates: the fluid intersection, as in `raycast`.
-    device: warp device ("cpu" or "cuda:N") the kernels run on (ignored when `particles` is given:
-    its device is used). Returns RaytraceResult with host numpy fields; `display` is tone-mapped
-    with ACES + sRGB (`exposure` scales the radiance first).
-    """
-    check_settings(iso_level, method, step, window, max_candidates)
+def settings_struct(pb: ParticleBvh, sm: SceneMeshes, iso_level: float = 0.5, method: str = "exact",
+                    step: float | None = None, window: float = DEFAULT_WINDOW, ior: float = 1.33,
+                    absorption=(0.35, 0.06, 0.01), max_depth: int = 4, min_throughput: float = 1e-3,
+                    absorption_cutoff: float | None = None, refraction: bool = True,
+                    light_direction=(0.4, 0.75, -0.5), light_color=(1.0, 1.0, 1.0),
+                    ambient: float = 1.0, fluid_color=(0.1, 0.3, 0.5)) -> TraceSettings:
+    """Checked TraceSettings for the trace kernel (see `raytrace` for the meaning of each)."""
+    check_settings(iso_level, method, step, window, DEFAULT_MAX_CANDIDATES)
     if not (isinstance(max_depth, (int, np.integer)) and 0 <= max_depth <= MAX_DEPTH_LIMIT):
         raise ValueError(f"max_depth must be an int in [0, {MAX_DEPTH_LIMIT}], got {max_depth!r}")
     if not (np.isfinite(ior) and ior > 0):
         raise ValueError(f"ior must be a positive refractive index, got {ior}")
     if not (np.isfinite(min_throughput) and 0 <= min_throughput < 1):
         raise ValueError(f"min_throughput must be in [0, 1), got {min_throughput}")
-    env = environment if environment is not None else default_environment()
-    pb = particles if particles is not None else ParticleBvh(positions, support_radius, device)
-    device = pb.device
-    sm = scene_meshes if scene_meshes is not None else SceneMeshes(meshes, device)
+    cutoff = min_throughput if absorption_cutoff is None else absorption_cutoff
+    if not (np.isfinite(cutoff) and 0 <= cutoff < 1):
+        raise ValueError(f"absorption_cutoff must be in [0, 1), got {absorption_cutoff}")
+    if not (np.isfinite(ambient) and ambient >= 0):
+        raise ValueError(f"ambient must be a finite non-negative factor, got {ambient}")
     ld = np.asarray(light_direction, np.float64)
-    if ld.shape != (3,) or not np.linalg.norm(ld) > 0:
-        raise ValueError(f"light_direction must be a non-zero 3-vector, got {light_direction!r}")
+    if ld.shape != (3,) or not np.all(np.isfinite(ld)) or not np.linalg.norm(ld) > 0:
+        raise ValueError(f"light_direction must be a finite non-zero 3-vector, got {light_direction!r}")
     s = TraceSettings()
     s.radius = pb.support_radius
     s.iso = float(iso_level)
@@ -330,26 +339,78 @@ def raytrace(positions, camera: Camera, support_radius: float, environment: Envi
     s.ambient = float(ambient)
     s.fluid_color = _vec3_setting("fluid_color", fluid_color)
     s.has_fluid = int(pb.num_particles > 0)
+    s.absorption_cutoff = float(cutoff)
+    return s
+
+
+def raytrace(positions, camera: Camera, support_radius: float, environment: Environment | None = None,
+             iso_level: float = 0.5, ior: float = 1.33, absorption=(0.35, 0.06, 0.01),
+             max_depth: int = 4, min_throughput: float = 1e-3, meshes=(), refraction: bool = True,
+             device: str = "cpu", method: str = "exact", step: float | None = None,
+             window: float = DEFAULT_WINDOW, max_candidates: int = DEFAULT_MAX_CANDIDATES,
+             light_direction=(0.4, 0.75, -0.5), light_color=(1.0, 1.0, 1.0), ambient: float = 1.0,
+             fluid_color=(0.1, 0.3, 0.5), exposure: float = 1.0,
+             absorption_cutoff: float | None = None,
+             particles: ParticleBvh | None = None, scene_meshes: SceneMeshes | None = None
+             ) -> RaytraceResult:
+    """Ray-trace the fluid surface F = iso_level of particles `positions` (N,3) float (world m).
+
+    At each fluid hit the ray splits into reflection and refraction weighted by the exact dielectric
+    Fresnel reflectance (index `ior` inside, 1 outside; total internal reflection gives R = 1);
+    light inside the fluid is attenuated by exp(-absorption * distance) (absorption per metre,
+    scalar or (r,g,b); the default is roughly pure water at 650/550/450 nm). A path stops after
+    `max_depth` fluid interactions (it then continues straight into the environment) or when its
+    throughput drops below `min_throughput` (pruned). Inside the fluid a ray also stops where
+    Beer-Lambert has taken its throughput below `absorption_cutoff` (default: min_throughput; 0
+    never): such a ray is dropped (it would add at most that fraction of the light it reaches).
+    A camera whose near-plane point lies inside the fluid starts its rays inside (absorbed until
+    they leave; `mask`/`depth`/`normal` then describe that exit surface). Escaping rays read
+    `environment` (default Environment.default(), built once). `meshes` (MeshInstance or
+    trimesh, world space) are opaque Lambert surfaces lit by `light_direction`/`light_color` plus
+    `ambient` x environment in the normal direction; without meshes no mesh query runs.
+    refraction=False makes the fluid opaque: Fresnel reflection over a diffuse `fluid_color`.
+    method/step/window/max_candidates: the fluid intersection, as in `raycast` (the exact method
+    walks the cells of the particles' field-bounds grid that may hold the surface).
+    Positions, camera and meshes are re-centred on the particles' bounding-box centre in float64
+    before the float32 kernels (a scene far from the world origin renders as at the origin).
+    device: warp device ("cpu" or "cuda:N") the kernels run on (ignored when `particles` is given:
+    its device is used). One kernel launch traces every ray tree; the results come back in one
+    device-to-host copy. Returns RaytraceResult with host numpy fields; `display` is tone-mapped
+    with ACES + sRGB (`exposure` scales the radiance first).
+    """
+    check_settings(iso_level, method, step, window, max_candidates)
+    check_camera(camera)
+    if not (np.isfinite(exposure) and exposure > 0):
+        raise ValueError(f"exposure must be a positive finite factor, got {exposure}")
+    env = environment if environment is not None else default_environment()
+    pb = particles if particles is not None else ParticleBvh(positions, support_radius, device)
+    device = pb.device
+    if (scene_meshes is not None and scene_meshes.mesh is not None
+            and not np.array_equal(scene_meshes.origin, pb.origin)):
+        raise ValueError(f"scene_meshes were built for origin {scene_meshes.origin.tolist()}, the "
+                         f"particles use {pb.origin.tolist()}: pass origin=particles.origin")
+    sm = scene_meshes if scene_meshes is not None else SceneMeshes(meshes, device, origin=pb.origin)
+    s = settings_struct(pb, sm, iso_level=iso_level, method=method, step=step, window=window,
+                        ior=ior, absorption=absorption, max_depth=max_depth,
+                        min_throughput=min_throughput, absorption_cutoff=absorption_cutoff,
+                        refraction=refraction, light_direction=light_direction,
+                        light_color=light_color, ambient=ambient, fluid_color=fluid_color)
     H, W = camera.height, camera.width
     n = H * W
-    out = dict(radiance=wp.zeros(n, dtype=wp.vec3, device=device),
-               depth=wp.zeros(n, dtype=float, device=device),
-               normal=wp.zeros(n, dtype=wp.vec3, device=device),
-               hit=wp.zeros(n, dtype=wp.int32, device=device),
-               overflow=wp.zeros(n, dtype=wp.int32, device=device),
-               rays=wp.zeros(n, dtype=wp.int32, device=device))
-    dirs, eye, basis = camera_arrays(camera, device)
+    out = wp.zeros((n, PACKED), dtype=float, device=device)
+    dirs, eye, basis = camera_arrays(camera, device, tuple(pb.origin))
     wp.launch(trace_kernel(int(max_candidates)), dim=n,
-              inputs=[pb.id, pb.positions, dirs, eye, basis, camera.near, camera.far,
+              inputs=[pb.grid, pb.id, pb.positions, dirs, eye, basis, camera.near, camera.far,
                       env.to_warp(device), sm.face_color, s],
-              outputs=list(out.values()), device=device)
-    check_flags(out["overflow"].numpy(), max_candidates, window, pb.support_radius, camera)
-    radiance = out["radiance"].numpy().reshape(H, W, 3).astype(np.float32)
+              outputs=[out], device=device)
+    o = out.numpy()  # (n, PACKED): radiance 3, depth, normal 3, hit, overflow flag, rays
+    check_flags(o[:, 8].astype(np.int32), max_candidates, window, pb.support_radius, camera)
+    radiance = np.ascontiguousarray(o[:, 0:3].reshape(H, W, 3))
     if not np.all(np.isfinite(radiance)):
         raise FloatingPointError(f"ray tracer produced {int((~np.isfinite(radiance)).sum())} "
                                  f"non-finite radiance values (ior={ior}, max_depth={max_depth})")
     return RaytraceResult(radiance=radiance, display=tonemap(radiance, exposure),
-                          depth=out["depth"].numpy().reshape(H, W).astype(np.float32),
-                          normal=out["normal"].numpy().reshape(H, W, 3).astype(np.float32),
-                          mask=out["hit"].numpy().reshape(H, W).astype(bool), camera=camera,
-                          rays_traced=int(out["rays"].numpy().sum()))
+                          depth=np.ascontiguousarray(o[:, 3].reshape(H, W)),
+                          normal=np.ascontiguousarray(o[:, 4:7].reshape(H, W, 3)),
+                          mask=o[:, 7].reshape(H, W) > 0.5, camera=camera,
+                          rays_traced=int(o[:, 9].astype(np.int64).sum()))
