@@ -1,6 +1,7 @@
 """Benchmarks: run time against error, side by side, per device present.
 
     python -m fluidgan.bench suite=sim        # SPH throughput and density error
+    python -m fluidgan.bench suite=stress     # long SPH stability runs: density error, energy, escapes
     python -m fluidgan.bench suite=render     # time per image against depth/normal/image error
     python -m fluidgan.bench suite=data       # samples per second, cache and on the fly
     python -m fluidgan.bench suite=train      # training images/s against a reference-style loop

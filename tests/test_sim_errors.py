@@ -90,7 +90,7 @@ def test_diverged_non_finite():
     solver.v.assign(v)
     with pytest.raises(SimulationDiverged, match="non-finite") as info:
         solver.step_to(0.01)
-    assert info.value.particle == 5
+    assert info.value.particle == 5 and info.value.setting is None  # the input, not a solver setting
 
 
 def test_diverged_min_dt():

@@ -29,10 +29,13 @@ speed 1.3 % of sqrt(gH), bottom pressure within 1.5 % of rho g H).
 Guards. SceneError before the first step (empty scene, fluid outside the domain, mesh overlap beyond
 Scene.overlap_tolerance, open mesh with closed=True, non-positive spacing/duration/fps);
 SimulationDiverged during the run (NaN/inf, speed > max_speed, dt < min_dt) naming step, time,
-particle and the setting to change.
+particle and the setting that caused it (None when a NaN came in from outside); CompressionExceeded
+(a SimulationDiverged naming `stiffness`) when the mean compression of a substep passes
+SolverSettings.max_compression (3 %; CompressionWarning with compression_action="warn"). The default
+max_speed is 5 v_ref, from the scene's physical speeds, not from the speed of sound.
 """
 from .animation import RigidAnimation, VertexAnimation, axis_angle_quat
-from .errors import SceneError, SimulationDiverged
+from .errors import CompressionExceeded, CompressionWarning, SceneError, SimulationDiverged
 from .frame import Frame, MeshInstance
 from .scene import FluidBox, FluidSphere, MeshBody, Scene
 from .settings import SolverSettings
@@ -41,4 +44,5 @@ from .solver import Solver
 
 __all__ = ["Frame", "MeshInstance", "Scene", "FluidBox", "FluidSphere", "MeshBody", "RigidAnimation",
            "VertexAnimation", "SolverSettings", "simulate", "SimulationDiverged", "SceneError", "Solver",
+           "CompressionExceeded", "CompressionWarning",
            "axis_angle_quat"]
