@@ -152,3 +152,26 @@ def test_bad_positions_raise():
         ParticleBvh(np.array([[0, 0, np.nan]], np.float32), 0.1)
     with pytest.raises(ValueError, match="support_radius"):
         ParticleBvh(np.zeros((4, 3), np.float32), -1.0)
+
+
+def test_field_grid_bounds_enclose_float64_field():
+    """Every cell's stored [F_lo, F_hi] must contain F (float64, brute force) at points sampled inside
+    the cell, corners included; the bounds are what lets the walk skip a cell."""
+    rng = np.random.default_rng(6)
+    R = 0.1
+    p = rng.uniform(0, 0.25, (150, 3))
+    pb = ParticleBvh(p, R, cell_size=0.3)
+    g = pb.grid
+    lo, hi = g.f_lo.numpy(), g.f_hi.numpy()
+    corner0 = np.array(g.lower, np.float64) + pb.origin
+    idx = np.stack([rng.integers(0, s, 400) for s in lo.shape], 1)
+    frac = rng.uniform(0, 1, (400, 3))
+    frac[:50] = rng.integers(0, 2, (50, 3))  # cell corners, where the far/near distances are attained
+    x = corner0 + (idx + frac) * g.cell
+    f = field_value(x, p, R)
+    l, h = lo[tuple(idx.T)], hi[tuple(idx.T)]
+    assert np.all(f >= l - 1e-5 * (1 + f)) and np.all(f <= h + 1e-5 * (1 + f))
+    assert (l > 0.5).any() and (h < 0.5).any()  # both kinds of skip occur
+    assert (h - l).mean() < 3.0  # and the bounds are not vacuous
+    x_out = corner0 - 0.5 * R * rng.uniform(0.01, 1, (20, 3))  # outside the grid, F = 0 there
+    assert np.all(field_value(x_out, p, R) == 0.0)

@@ -177,3 +177,40 @@ def test_render_bench_rows_on_a_tiny_scene():
     skips = {r["setting"] for r in rows if r["task"] == "skip"}
     assert {"normals_target_vs_raytrace", "refraction_off_vs_on", "no_meshes_vs_unhit_mesh",
             "empty_view_raycast", "empty_view_raytrace"} <= skips
+
+
+@pytest.mark.parametrize("offset", [1e5, 1e6])
+def test_scene_far_from_origin_casts_as_at_origin(sphere_scene, offset):
+    """float64 positions and camera 1e5-1e6 m from the world origin: the same depths (to 1e-4 R) and
+    normals as the analytic sphere at the origin (re-centring happens in float64)."""
+    R, cam, centre, (depth, normal, mask) = sphere_scene
+    shift = np.array([offset, 0.3 * offset, -offset])
+    far_cam = Camera.look_at(eye=np.add(cam.eye, shift), target=np.add(cam.target, shift),
+                             width=cam.width, height=cam.height, fov_y=cam.fov_y, near=cam.near,
+                             far=cam.far)
+    s = raycast((centre + shift)[None], far_cam, R)
+    both = s.mask & mask
+    assert (s.mask != mask).sum() <= 2
+    assert np.abs(s.depth[both] - depth[both]).max() < 1e-4 * R
+    assert angle_deg(s.normal[both], normal[both]).max() < 0.1
+
+
+@pytest.mark.parametrize("method", ["exact", "march"])
+def test_camera_inside_fluid_sees_the_surface_from_inside(method):
+    """Camera inside an isolated particle's sphere (radius r = R/2), off centre: each ray reports where
+    it leaves the sphere (the analytic chord from inside, along -z), with the outward normal there;
+    not a hit at the near plane."""
+    R, r = 0.1, 0.05
+    eye = np.array([0.012, -0.008, 0.01])
+    cam = Camera.look_at(eye=eye, target=eye + np.array([0.3, 0.1, -1.0]), width=24, height=24,
+                         fov_y=90.0, near=1e-3, far=2.0)
+    s = raycast(np.zeros((1, 3), np.float32), cam, R, method=method)
+    d = cam.ray_directions(np.float64).reshape(-1, 3)
+    b = d @ eye
+    t = -b + np.sqrt(b * b - (eye @ eye - r * r))  # exit distance
+    x = eye + t[:, None] * d
+    dz = -(d @ cam.basis()[2])
+    assert s.mask.all()
+    np.testing.assert_allclose(s.depth.reshape(-1), t * dz, atol=1e-4 * R)
+    assert angle_deg(s.normal.reshape(-1, 3), (x / r) @ cam.basis().T).max() < 0.1
+    assert s.depth.min() > 10 * cam.near

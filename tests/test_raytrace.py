@@ -221,3 +221,62 @@ def test_total_internal_reflection_seen_from_inside_a_sphere():
     # rays: primary + reflected for every pixel, + refracted where no TIR
     assert abs(res.rays_traced - (2 * len(d) + int((~tir).sum()))) <= int(near_critical.sum())
     assert res.mask.all()
+
+
+@pytest.mark.parametrize("kind,n", [("block", 343), ("cluster", 200)])
+def test_tracer_equals_pre_grid_reference(kind, n):
+    """The field-bounds grid only skips cells that cannot hold the surface, so the tracer must equal
+    the pre-grid implementation (fluidgan.benchmarks.render_legacy, checked by the float64 and furnace
+    tests before the change) up to float32 rounding: same masks and ray counts, depth within 1e-5 R,
+    radiance within 1e-4 relative (to max(|L|, 1))."""
+    from fluidgan.benchmarks.render import make_scene
+    from fluidgan.benchmarks.render_legacy import legacy_raycast, legacy_raytrace
+    from fluidgan.render.field import ParticleBvh
+
+    p, R, cam, _ = make_scene(kind, n, 32, 32)
+    pb = ParticleBvh(p, R)
+    env = Environment.default()
+    old_d, _, old_m, _ = legacy_raycast(cam, pb)
+    old_rad, old_rays = legacy_raytrace(cam, pb, env, max_depth=4)
+    new = raytrace(None, cam, R, particles=pb, environment=env, max_depth=4)
+    assert old_m.sum() > 150
+    np.testing.assert_array_equal(new.mask, old_m)
+    assert np.abs(new.depth[old_m] - old_d[old_m]).max() <= 1e-5 * R
+    assert new.rays_traced == old_rays
+    rel = np.abs(new.radiance - old_rad) / np.maximum(np.abs(old_rad), 1.0)
+    assert rel.max() <= 1e-4
+
+
+def test_absorption_cutoff_drops_only_faint_rays():
+    """Strong absorption, uniform unit environment: a ray cut inside the fluid has throughput below
+    the cutoff c where it stops, and every ray it would have spawned carries less, so each pixel loses
+    at most c per cut ray (<= c x rays traced there); without a cutoff nothing is lost (furnace)."""
+    rng = np.random.default_rng(3)
+    p = (rng.normal(size=(60, 3)) * 0.06).astype(np.float32)
+    cam = Camera.look_at(eye=(0.1, 0.2, 1.0), target=(0, 0, 0), width=20, height=20, fov_y=30.0)
+    kw = dict(environment=_uniform_env(1.0), absorption=40.0, max_depth=4, min_throughput=0.0)
+    full = raytrace(p, cam, 0.1, absorption_cutoff=0.0, **kw)
+    cut = raytrace(p, cam, 0.1, absorption_cutoff=0.02, **kw)
+    assert cut.rays_traced < full.rays_traced  # some rays were stopped
+    loss = full.radiance - cut.radiance
+    assert loss.min() >= -1e-6 and loss.max() > 1e-4
+    assert loss.max() <= 0.02 * full.rays_traced / full.mask.sum()  # loose per-pixel budget
+    assert np.all(loss <= 0.02 * (1 + 2 * 4) + 1e-6)  # at most one cut per ray of a pixel's tree
+
+
+@pytest.mark.parametrize("offset", [1e5, 1e6])
+def test_scene_far_from_origin_traces_as_at_origin(offset):
+    """Positions and camera are re-centred in float64 before the float32 kernels: a scene moved by
+    1e5-1e6 m (float64 input) gives the image it gives at the origin (float32 at 1e6 m would have a
+    resolution of 0.06 m, above the particle radius)."""
+    rng = np.random.default_rng(4)
+    p = rng.normal(size=(30, 3)) * 0.05
+    shift = np.array([offset, -0.5 * offset, 0.25 * offset])
+    cam0 = Camera.look_at(eye=(0.2, 0.3, 1.0), target=(0, 0, 0), width=24, height=24, fov_y=25.0)
+    cam1 = Camera.look_at(eye=np.add(cam0.eye, shift), target=shift, width=24, height=24, fov_y=25.0)
+    a = raytrace(p, cam0, 0.1, max_depth=3)
+    b = raytrace(p + shift, cam1, 0.1, max_depth=3)
+    assert a.mask.sum() > 100
+    np.testing.assert_array_equal(a.mask, b.mask)
+    np.testing.assert_allclose(b.depth[a.mask], a.depth[a.mask], rtol=0, atol=1e-5 * 0.1)
+    np.testing.assert_allclose(b.radiance, a.radiance, rtol=1e-3, atol=1e-3)
