@@ -15,6 +15,21 @@ sizes:
     scenes:
       - {kind: block, particles: 29791}    # 31^3
       - {kind: block, particles: 250047}   # 63^3
+speedup:                  # pre-grid (benchmarks/render_legacy.py) vs current, timed interleaved
+  depth: 4
+  repeats: 3
+  cpu:
+    width: 128
+    height: 128
+    scenes:
+      - {kind: block, particles: 4096}
+      - {kind: cluster, particles: 3000}
+  cuda:
+    width: 512
+    height: 512
+    scenes:
+      - {kind: block, particles: 29791}
+      - {kind: block, particles: 250047}
 steps: [0.4, 0.2, 0.1, 0.05, 0.025]       # march steps in units of R
 depths: [1, 2, 3, 4]                      # ray-trace max depths
 repeats: 3

@@ -4,6 +4,8 @@
 
 Writes experiments/data_<tag>/results.csv (one row per measurement), results.png and README.md.
 Rows: mode "simulate" (s per sequence -> frames/s), "render" (pairs/s from frames in memory),
+"impostor" and "target" (pairs/s of each render stage alone), "total" (pairs/s of simulation, both
+renders and the cache write, the simulation shared by the cameras of a frame),
 "on_the_fly" (pairs/s through the DataLoader, simulation included), "cached" (pairs/s through the
 DataLoader from the cache, crc32 checks on or off), plus "train_step" rows copied from
 experiments/train_*/results.csv when the training benchmark has written them.
@@ -38,6 +40,34 @@ def _sync(device: str) -> None:
         import warp as wp
 
         wp.synchronize_device(device)
+
+
+class StageTimer:
+    """Renderers wrapper that adds up the seconds spent in each stage (impostor, target), with a
+    device synchronize after each call so asynchronous CUDA work is counted where it ran."""
+
+    def __init__(self, renderers, device: str):
+        from fluidgan.data.pairs import Renderers
+
+        self.base = renderers if renderers is not None else Renderers()
+        self.device = device
+        self.seconds = {"impostor": 0.0, "target": 0.0}
+
+    def _timed(self, stage, fn, *args, **kw):
+        t0 = time.perf_counter()
+        out = fn(*args, **kw)
+        _sync(self.device)
+        self.seconds[stage] += time.perf_counter() - t0
+        return out
+
+    def impostors(self, *args, **kw):
+        return self._timed("impostor", self.base.impostors, *args, **kw)
+
+    def raycast(self, *args, **kw):
+        return self._timed("target", self.base.raycast, *args, **kw)
+
+    def raytrace(self, *args, **kw):
+        return self._timed("target", self.base.raytrace, *args, **kw)
 
 
 def steady_rate(loader, min_seconds: float = 1.0, max_passes: int = 50) -> tuple[int, float, int]:
@@ -83,13 +113,23 @@ def bench_device(scene: Any, settings: PairSettings, device: str, num_sequences:
                      unit="frames", note=f"{n_part} particles", **base))
 
     cache = PairCache(cache_root, cache_config(scene, settings))
-    f = PairFactory(source, settings, cache.hash, renderers, device)
+    timer = StageTimer(renderers, device)
+    f = PairFactory(source, settings, cache.hash, timer, device)
     t0 = time.perf_counter()
     for k in keys:
         cache.write(sample_key(*k), f.render(k))
     _sync(device)
-    rows.append(_row(mode="render", samples=len(keys), seconds=time.perf_counter() - t0, unit="pairs",
+    t_render = time.perf_counter() - t0
+    rows.append(_row(mode="render", samples=len(keys), seconds=t_render, unit="pairs",
                      note="frames in memory; includes the cache write", **base))
+    for stage in ("impostor", "target"):  # the two renders of a pair, timed apart
+        rows.append(_row(mode=stage, samples=len(keys), seconds=max(timer.seconds[stage], 1e-9),
+                         unit="pairs", note=f"{settings.target} target" if stage == "target" else
+                         "stochastic impostor input", **base))
+    per_pair_sim = t_sim / (num_sequences * frames_per_sequence) / cameras_per_frame
+    rows.append(_row(mode="total", samples=len(keys), seconds=t_render + per_pair_sim * len(keys),
+                     unit="pairs", note=f"simulation ({cameras_per_frame} cameras per frame) + "
+                     "impostor + target + cache write", **base))
     size = sum(e["bytes"] for e in cache.manifest().values()) / len(keys)
 
     cuda = str(device).startswith("cuda")
@@ -173,6 +213,11 @@ def conclusions(rows: list[dict]) -> list[str]:
                                  default=None)
     for dev in dict.fromkeys(r["device"] for r in rows if r["device"]):
         cached, fly, sim = best("cached", dev), best("on_the_fly", dev), best("simulate", dev)
+        imp, tgt, tot = best("impostor", dev), best("target", dev), best("total", dev)
+        if imp and tgt and tot:
+            out.append(f"- {dev}: per stage, impostor {imp:.1f} pairs/s, target {tgt:.1f} pairs/s, "
+                       f"simulation {sim:.2f} frames/s; all stages and the cache write together "
+                       f"{tot:.2f} pairs/s.")
         if cached and fly:
             out.append(f"- {dev}: the cache serves {cached:.1f} pairs/s, {cached / fly:.0f}x the "
                        f"{fly:.2f} pairs/s of on-the-fly generation (simulation {sim:.2f} frames/s).")

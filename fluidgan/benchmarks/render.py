@@ -7,7 +7,9 @@ Writes experiments/render_<tag>/results.csv (one row per measurement), results.p
 Rows: task "raycast" (method exact / march step, with and without (setting no_refine) bisection of
 the bracketing step; errors against a float64 exact reference caster on sampled pixels),
 "raytrace" (max depth 1..4 and march steps; display-sRGB RMSE against the
-tightest setting: exact, depth 8, pruning below 1e-4), "skip" (ms with and without each skip).
+tightest setting: exact, depth 8, pruning below 1e-4), "skip" (ms with and without each skip),
+"speedup" (the pre-grid exact ray cast and tracer of fluidgan/benchmarks/render_legacy.py against
+the current ones, same scene, same run: ms of each and the difference of their images).
 """
 from __future__ import annotations
 
@@ -329,6 +331,14 @@ def run(cfg) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
     devices = available_devices(cfg.devices)
+    sp = cfg.get("speedup")
+    for dev in devices if sp else []:  # pre-grid vs current implementation, same run and machine
+        sizes = sp.cuda if dev.startswith("cuda") else sp.cpu
+        for sc in sizes.scenes:
+            print(f"[render bench] speedup {dev} {sc.kind} N~{sc.particles} {sizes.width}x{sizes.height}")
+            rows += measure_speedup(dev, sc.kind, int(sc.particles), int(sizes.width),
+                                    int(sizes.height), int(sp.depth), int(sp.repeats), int(cfg.seed))
+            write_csv_atomic(out / "results.csv", rows)
     for dev in devices:
         sizes = cfg.sizes.cuda if dev.startswith("cuda") else cfg.sizes.cpu
         for sc in sizes.scenes:

@@ -93,7 +93,18 @@ def write_readme(path: Path, rows: list[dict], devices, cfg) -> None:
     cast = [r for r in rows if r["task"] == "raycast"]
     trace = [r for r in rows if r["task"] == "raytrace"]
     skip = [r for r in rows if r["task"] == "skip"]
+    speed = [r for r in rows if r["task"] == "speedup"]
     concl = []
+    for r in speed:
+        if r["method"] in ("raycast", "raytrace"):
+            err = (f"depth max |diff| {_f(r['depth_err_p99_R']):.2g} R, mask mismatch "
+                   f"{_f(r['missed_pct']):.2g} %" if r["method"] == "raycast" else
+                   f"display RMSE {_f(r['image_rmse']):.2g}")
+            concl.append(f"- {r['device']}, {r['scene']} N={r['particles']} {r['width']}x{r['height']}: "
+                         f"{r['method']}{' depth ' + str(r['max_depth']) if r['max_depth'] != '' else ''}"
+                         f" {_f(r['baseline_ms']):.3g} ms (pre-grid) -> {_f(r['ms_per_image']):.3g} ms, "
+                         f"{_f(r['baseline_ms']) / _f(r['ms_per_image']):.2f}x; {err} against the "
+                         f"pre-grid image.")
     for dev in devices:
         for scene in sorted({r["scene"] for r in cast if r["device"] == dev}):
             c = [r for r in cast if r["device"] == dev and r["scene"] == scene]
@@ -153,6 +164,15 @@ from other processes on the machine disturbs both alike.
 
 ## Conclusion
 {chr(10).join(concl)}
+
+## Speedup against the pre-grid implementation (same run, same machine)
+{_table(speed, ['device', 'scene', 'particles', 'method', 'max_depth', 'baseline_ms', 'ms_per_image',
+                'depth_err_p99_R', 'missed_pct', 'image_rmse', 'rays_per_pixel'])}
+
+baseline_ms: fluidgan/benchmarks/render_legacy.py (before the field-bounds grid); ms_per_image: now;
+method "build" is the ParticleBvh build (BVH + grid, not included in the other rows). Errors compare
+the two implementations' images: depth_err_p99_R holds the max |depth diff| in R, missed_pct the % of
+pixels whose masks differ.
 
 ## Ray cast
 {_table(cast, CAST_COLS)}
