@@ -12,31 +12,32 @@ from fluidgan.sim.frame import Frame
 
 def as_domain(domain) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """((x0,y0,z0),(x1,y1,z1)) as float tuples; ValueError unless both corners are 3-vectors, lo < hi."""
+    from fluidgan.validate import vector
+
     try:
-        lo, hi = (tuple(float(x) for x in b) for b in domain)
+        lo_in, hi_in = domain
     except (TypeError, ValueError) as err:
         raise ValueError(f"domain must be ((x0,y0,z0),(x1,y1,z1)), got {domain!r}") from err
-    if len(lo) != 3 or len(hi) != 3 or not all(a < b for a, b in zip(lo, hi)):
+    lo, hi = vector(lo_in, "domain[0]"), vector(hi_in, "domain[1]")
+    if not all(a < b for a, b in zip(lo, hi)):
         raise ValueError(f"domain must be ((x0,y0,z0),(x1,y1,z1)) with lo < hi, got {domain!r}")
     return lo, hi
 
 
 def as_range(value, name: str, lo: float = -math.inf, hi: float = math.inf) -> tuple[float, float]:
     """A (min, max) pair with lo <= min <= max <= hi; ValueError naming `name` otherwise."""
-    try:
-        a, b = (float(v) for v in value)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{name} must be a (min, max) pair, got {value!r}") from err
+    from fluidgan.validate import vector
+
+    a, b = vector(value, name, n=2)
     if not lo <= a <= b <= hi:
         raise ValueError(f"{name} must satisfy {lo} <= min <= max <= {hi}, got {value!r}")
     return a, b
 
 
 def positive(value, name: str) -> float:
-    value = float(value)
-    if not (value > 0 and math.isfinite(value)):
-        raise ValueError(f"{name} must be a finite number > 0, got {value}")
-    return value
+    from fluidgan.validate import number
+
+    return number(value, name, gt=0)
 
 
 class SimulatedScene:
@@ -53,12 +54,10 @@ class SimulatedScene:
         self._domain = as_domain(domain)
         self.spacing = positive(spacing, "spacing (m)")
         self.fps = positive(fps, "fps")
-        if isinstance(num_frames, bool) or int(num_frames) != num_frames or num_frames < 1:
-            raise ValueError(f"num_frames must be an integer >= 1, got {num_frames!r}")
-        self.num_frames = int(num_frames)
-        warmup = float(warmup)
-        if not (warmup >= 0 and math.isfinite(warmup)):
-            raise ValueError(f"warmup must be >= 0 s, got {warmup}")
+        from fluidgan.validate import integer, number
+
+        self.num_frames = integer(num_frames, "num_frames", ge=1)
+        warmup = number(warmup, "warmup (s)", ge=0)
         self.warmup_frames = int(round(warmup * self.fps))   # warm-up in whole output frames
         self.warmup = self.warmup_frames / self.fps
         self.support_radius = None if support_radius is None else positive(support_radius, "support_radius (m)")

@@ -34,6 +34,7 @@ import numpy as np
 import torch
 
 from fluidgan import metrics
+from fluidgan import validate as v
 from fluidgan.baselines import ScreenSpaceFilter
 from fluidgan.checkpoints import LoadedGenerator, load_generator
 from fluidgan.chain import conditioning
@@ -182,13 +183,33 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
     from fluidgan.data.testsets import heldout_sequence_seed, make_testset
     from fluidgan.generate import SceneSource
 
-    if not ckpts:
-        raise ValueError("ckpts must list at least one checkpoint, got none")
+    from fluidgan.data.testsets import TESTSETS
+    from fluidgan.pretrained import PREFIX, resolve_generator  # "pretrained:<name>" or a .ckpt path
+
+    # every setting checked before a checkpoint is read or a frame simulated
+    if not ckpts or isinstance(ckpts, str):
+        raise v.ConfigError(f"ckpts must list at least one checkpoint, got {ckpts!r}")
+    for k, p in enumerate(ckpts):
+        if not str(p).startswith(PREFIX):
+            v.existing_file(p, f"ckpts[{k}]")
+    testsets = v.choices(testsets, "testsets", sorted(TESTSETS))
+    num_frames = v.integer(num_frames, "num_frames", ge=1)
+    width, height = v.resolution(resolution)
+    v.device(str(device))
+    v.choice(precision, "precision", ("fp32", "bf16", "fp16"))
+    seed = v.integer(seed, "seed", ge=0)
+    discard_probability = v.number(discard_probability, "discard_probability", ge=0.0, lt=1.0, none=True)
+    latency_repeats = v.integer(latency_repeats, "latency_repeats", ge=1)
+    grid_frames = v.integer(grid_frames, "grid_frames", ge=1)
+    v.boolean(with_flip, "flip")
+    v.boolean(animation, "animation")
+    v.boolean(include_reference, "include_reference")
     out = Path(out)
     cache_dir = Path(cache_dir) if cache_dir is not None else out / "cache"
-    from fluidgan.pretrained import resolve_generator  # "pretrained:<name>" or a .ckpt path
 
     loaded = [resolve_generator(p) for p in ckpts]
+    for p, lg in zip(ckpts, loaded):  # before any test set is simulated
+        v.network_resolution(lg.generator, width, height, f"ckpt {p} ({lg.model} generator)")
     labels = _labels(loaded)
     chained = {lab for lab, lg in zip(labels, loaded) if conditioning(lg)[1] is not None}
     dp = discard_probability if discard_probability is not None else loaded[0].discard_probability
@@ -379,21 +400,26 @@ def main_from_config(cfg) -> dict:
 
     c = OmegaConf.to_container(cfg, resolve=True) if not isinstance(cfg, dict) else cfg
     if c.get("ckpts") in (None, "???") or not c.get("ckpts"):
-        raise ValueError("ckpts is required: python -m fluidgan.compare ckpts=[a.ckpt,b.ckpt]")
+        raise v.ConfigError("ckpts is required: python -m fluidgan.compare ckpts=[a.ckpt,b.ckpt]")
     renderers = instantiate(c["renderers"]) if c.get("renderers") else None
-    return compare(list(c["ckpts"]), c["scene"], c["out"], testsets=list(c["testsets"]),
-                   num_frames=int(c["num_frames"]), resolution=c["resolution"], device=c["device"],
-                   precision=c["precision"], include_reference=bool(c["include_reference"]),
-                   seed=int(c["seed"]), discard_probability=c.get("discard_probability"),
-                   filter=dict(c.get("filter") or {}), latency_repeats=int(c["latency_repeats"]),
-                   with_flip=bool(c["flip"]), grid_frames=int(c["grid_frames"]),
+    ckpts = c["ckpts"] if isinstance(c["ckpts"], (list, tuple)) else [c["ckpts"]]
+    return compare(list(ckpts), c["scene"], c["out"], testsets=c["testsets"],
+                   num_frames=c["num_frames"], resolution=c["resolution"], device=c["device"],
+                   precision=c["precision"], include_reference=c["include_reference"],
+                   seed=c["seed"], discard_probability=c.get("discard_probability"),
+                   filter=dict(c.get("filter") or {}), latency_repeats=c["latency_repeats"],
+                   with_flip=c["flip"], grid_frames=c["grid_frames"],
                    renderers=renderers, cache_dir=c.get("cache_dir"),
-                   animation=bool(c.get("animation", False)))
+                   animation=c.get("animation", False))
 
 
 @hydra.main(config_path="../conf", config_name="compare", version_base="1.3")
 def main(cfg) -> None:
-    doc = main_from_config(cfg)
+    from fluidgan.checkpoints import CheckpointError
+    from fluidgan.sim.errors import SceneError
+
+    with v.app_errors("fluidgan.compare", CheckpointError, SceneError, FileNotFoundError):
+        doc = main_from_config(cfg)
     print(markdown_table(doc["rows"], COLUMNS))
     print(f"[fluidgan.compare] report in {cfg.out}/report.md")
 

@@ -22,9 +22,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from fluidgan import validate as v
 from fluidgan.report import atomic_path, write_atomic
 
 DEFAULT_ATOL = 1e-4
+FORMATS = ("torchscript", "onnx")
 
 
 class ExportMismatchError(RuntimeError):
@@ -160,7 +162,10 @@ def export_generator(generator: torch.nn.Module, example: torch.Tensor, out_dir:
                      name: str = "generator") -> list[ExportCheck]:
     """Export `generator` to each of `formats` under `out_dir` (<name>.pt, <name>.onnx), check each
     against the eager model on `example` (fp32, raises ExportMismatchError beyond `atol`), and write
-    <name>.export.json with the checks. Returns the checks."""
+    <name>.export.json with the checks. Returns the checks. `formats` is checked before anything is
+    written (an unknown entry raises ConfigError naming it)."""
+    formats = v.choices(formats, "formats", FORMATS)
+    _check_example(generator, example)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     checks = []
@@ -168,11 +173,9 @@ def export_generator(generator: torch.nn.Module, example: torch.Tensor, out_dir:
         if fmt == "torchscript":
             p = export_torchscript(generator, example, out / f"{name}.pt")
             checks.append(check_torchscript(p, generator, example, atol))
-        elif fmt == "onnx":
+        else:
             p = export_onnx(generator, example, out / f"{name}.onnx")
             checks.append(check_onnx(p, generator, example, atol))
-        else:
-            raise ValueError(f"unknown export format {fmt!r}; expected 'torchscript' or 'onnx'")
     meta = {"input_shape": list(example.shape), "checks": [asdict(c) for c in checks]}
     write_atomic(out / f"{name}.export.json", json.dumps(meta, indent=2))
     return checks
@@ -184,10 +187,17 @@ def export_checkpoint(ckpt: str | os.PathLike, out_dir: str | os.PathLike, resol
     """Export the A-to-B generator of a Pix2Pix/CycleGAN checkpoint (fluidgan.checkpoints) at
     `resolution` (int or [width, height]) and check each file against the eager generator on a
     seeded random input in [-1,1] (fp32, CPU). Files: <out_dir>/generator.{pt,onnx,export.json}."""
-    from fluidgan.pretrained import resolve_generator
+    from fluidgan.pretrained import PREFIX, resolve_generator
 
+    # every argument checked before the checkpoint is read and anything is written
+    formats = v.choices(formats, "formats", FORMATS)
+    w, h = v.resolution(resolution)
+    atol = v.number(atol, "atol", gt=0)
+    seed = v.integer(seed, "seed", ge=0)
+    if not str(ckpt).startswith(PREFIX):
+        v.existing_file(ckpt, "ckpt")
     loaded = resolve_generator(ckpt, map_location="cpu")  # a .ckpt path or "pretrained:<name>"
-    w, h = (resolution, resolution) if isinstance(resolution, int) else map(int, resolution)
+    v.network_resolution(loaded.generator, w, h, f"ckpt {ckpt} ({loaded.model} generator)")
     g = torch.Generator().manual_seed(int(seed))
     example = torch.rand(1, 3, int(h), int(w), generator=g) * 2 - 1
     checks = export_generator(loaded.generator, example, out_dir, formats, atol)
@@ -199,17 +209,30 @@ def export_checkpoint(ckpt: str | os.PathLike, out_dir: str | os.PathLike, resol
     return checks
 
 
+def main_from_config(cfg) -> list[ExportCheck]:
+    """The export app on a composed conf/export.yaml (DictConfig or mapping); a bad setting raises
+    ConfigError naming it before anything is read or written."""
+    from omegaconf import OmegaConf
+
+    c = OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
+    if not c.get("ckpt") or c["ckpt"] == "???":
+        raise v.ConfigError("ckpt is required: python -m fluidgan.export ckpt=path/to/last.ckpt")
+    checks = export_checkpoint(c["ckpt"], c["out"], c["resolution"], c["formats"], c["atol"])
+    for ch in checks:
+        print(f"[fluidgan.export] {ch.format}: {ch.path}  max |exported - eager| = "
+              f"{ch.max_abs_error:.3g} ({ch.evaluator})")
+    return checks
+
+
 def _main() -> None:
     import hydra
 
     @hydra.main(config_path="../conf", config_name="export", version_base="1.3")
     def run(cfg) -> None:
-        if not cfg.ckpt:
-            raise ValueError("ckpt is required: python -m fluidgan.export ckpt=path/to/last.ckpt")
-        res = cfg.resolution if isinstance(cfg.resolution, int) else list(cfg.resolution)
-        for c in export_checkpoint(cfg.ckpt, cfg.out, res, list(cfg.formats), float(cfg.atol)):
-            print(f"[fluidgan.export] {c.format}: {c.path}  max |exported - eager| = "
-                  f"{c.max_abs_error:.3g} ({c.evaluator})")
+        from fluidgan.checkpoints import CheckpointError
+
+        with v.app_errors("fluidgan.export", CheckpointError, FileNotFoundError):
+            main_from_config(cfg)
 
     run()
 

@@ -22,7 +22,9 @@ from typing import Any, Iterable
 from fluidgan.data.cache import CacheError, CorruptSample, PairCache
 from fluidgan.data.pairs import (Pair, PairSettings, Renderers, canonical_json, config_hash, make_pair,
                                  plain, sample_key)
+from fluidgan import validate as v
 from fluidgan.sim.frame import Frame
+from fluidgan.validate import ConfigError
 
 Key = tuple[int, int, int]  # (sequence seed, frame number, camera index)
 
@@ -68,9 +70,14 @@ def build_generator(scene: Any):
         return scene
     cfg = scene_config(scene)
     if "_target_" in cfg:
+        from hydra.errors import InstantiationException
         from hydra.utils import instantiate
 
-        return instantiate(cfg)
+        try:
+            return instantiate(cfg)
+        except InstantiationException as e:  # name the scene and the parameter, not Hydra's frames
+            cause = e.__cause__ if e.__cause__ is not None else e
+            raise ConfigError(f"scene ({cfg['_target_']}): {cause}") from e
     from fluidgan.data.generator import create_generator
 
     params = {k: v for k, v in cfg.items() if k != "name"}
@@ -260,18 +267,49 @@ def _missing_or_corrupt(cache: PairCache, keys: list[Key], verify: bool, refresh
     return todo, repaired
 
 
+def check_config(cfg: dict) -> dict:
+    """Every setting of conf/generate.yaml checked for type and range before any work (ConfigError
+    naming the key); returns the config with integers as int."""
+    from fluidgan.data.testsets import TESTSET_SEED_BASE, TESTSETS
+
+    cfg = dict(cfg)
+    for key, lo in (("seed", 0), ("first_sequence", 0), ("num_sequences", 1), ("cameras_per_frame", 1),
+                    ("shard", 0), ("num_shards", 1), ("testset_frames", 1)):
+        cfg[key] = v.integer(cfg.get(key, lo if key != "testset_frames" else 1), key, ge=lo)
+    cfg["frames_per_sequence"] = v.integer(cfg.get("frames_per_sequence"), "frames_per_sequence", ge=1,
+                                           none=True)
+    cfg["compresslevel"] = v.integer(cfg.get("compresslevel", 0), "compresslevel", ge=0, le=9)
+    if not (cfg["shard"] < cfg["num_shards"]):
+        raise v.ConfigError(f"need 0 <= shard < num_shards, got shard={cfg['shard']}, "
+                            f"num_shards={cfg['num_shards']}")
+    last = cfg["seed"] + cfg["first_sequence"] + cfg["num_sequences"]
+    if last > TESTSET_SEED_BASE:
+        raise v.ConfigError(f"sequence seeds seed+first_sequence .. +num_sequences must stay below "
+                            f"{TESTSET_SEED_BASE} (test sets own the rest), got up to {last - 1}")
+    v.device(cfg.get("device", "cpu"))
+    for key in ("verify", "progress"):
+        v.boolean(cfg.get(key, True), key)
+    if not isinstance(cfg.get("cache_dir"), str) or not cfg["cache_dir"]:
+        raise v.ConfigError(f"cache_dir must be a directory path, got {cfg.get('cache_dir')!r}")
+    cfg["testsets"] = v.choices(cfg.get("testsets") or [], "testsets", sorted(TESTSETS))
+    return cfg
+
+
 def run(cfg) -> dict[str, int]:
-    """The generate app without Hydra's main (cfg: mapping shaped like conf/generate.yaml)."""
+    """The generate app without Hydra's main (cfg: mapping shaped like conf/generate.yaml). Checks
+    the whole config, builds the scene generator (its parameters checked) and the cache before any
+    simulation."""
     from hydra.utils import instantiate
 
-    cfg = plain(cfg)
+    cfg = check_config(plain(cfg))
     settings = PairSettings.from_config(cfg["target"], cfg["resolution"], cfg.get("input"),
                                         cfg.get("camera"))
     ccfg = cache_config(cfg["scene"], settings)
-    cache = PairCache(cfg["cache_dir"], ccfg, compresslevel=int(cfg.get("compresslevel", 0)))
-    renderers = instantiate(cfg["renderers"]) if cfg.get("renderers") else None
     source = SceneSource(cfg["scene"], cfg["frames_per_sequence"],
                          frame_cache_dir=Path(cfg["cache_dir"]) / "frames", device=cfg["device"])
+    source.generator  # noqa: B018 - build it now: a bad scene parameter fails before anything is written
+    cache = PairCache(cfg["cache_dir"], ccfg, compresslevel=cfg["compresslevel"])
+    renderers = instantiate(cfg["renderers"]) if cfg.get("renderers") else None
     factory = PairFactory(source, settings, cache.hash, renderers, cfg["device"])
     first = int(cfg["seed"]) + int(cfg.get("first_sequence", 0))
     keys = sample_keys(range(first, first + int(cfg["num_sequences"])), source.num_frames,
@@ -300,7 +338,10 @@ def _hydra_main():
 
     @hydra.main(config_path="../conf", config_name="generate", version_base="1.3")
     def main(cfg) -> None:
-        run(cfg)
+        from fluidgan.sim.errors import SceneError
+
+        with v.app_errors("fluidgan.generate", CacheError, SceneError, FileNotFoundError):
+            run(cfg)
 
     main()
 

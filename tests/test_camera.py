@@ -79,7 +79,7 @@ def test_ray_directions_pass_through_pixel_centres():
 def test_bad_cameras_raise():
     with pytest.raises(ValueError, match="fov_y"):
         _cam(fov_y=0.0)
-    with pytest.raises(ValueError, match="resolution"):
+    with pytest.raises(ValueError, match="Camera.width"):
         _cam(width=0)
     with pytest.raises(ValueError, match="near"):
         _cam(near=2.0, far=1.0)

@@ -176,7 +176,7 @@ def test_raytrace_target_keeps_radiance_in_the_cache(tmp_path):
 def test_bad_settings_and_renders_raise_specific_errors(tmp_path):
     with pytest.raises(ValueError, match="target must be one of"):
         PairSettings(target="depth")
-    with pytest.raises(ValueError, match=r"discard_probability must be in \[0, 1\)"):
+    with pytest.raises(ValueError, match=r"discard_probability must be < 1.0"):
         PairSettings(discard_probability=1.0)
     with pytest.raises(ValueError, match=r"unknown normals target options \['iso'\]"):
         PairFactory(SceneSource(FakeScene(50, 2)), PairSettings.from_config({"kind": "normals", "iso": 0.4}, 32),

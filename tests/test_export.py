@@ -57,13 +57,14 @@ def test_mismatch_is_caught(tmp_path):
         check_onnx(tmp_path / "a.onnx", other, x)
 
 
-def test_bad_input_named():
+def test_bad_input_named(tmp_path):
     with pytest.raises(ValueError, match=r"\(B,C,H,W\)"):
         export_torchscript(_net(), torch.rand(3, 16, 16), "/tmp/never.pt")
     with pytest.raises(ValueError, match="fp32"):
         export_torchscript(_net(), torch.rand(1, 3, 16, 16, dtype=torch.float64), "/tmp/never.pt")
-    with pytest.raises(ValueError, match="unknown export format"):
-        export_generator(_net(), torch.rand(1, 3, 16, 16), "/tmp/never_dir", formats=("tflite",))
+    with pytest.raises(ValueError, match=r"formats has unknown entries \['tflite'\]"):
+        export_generator(_net(), torch.rand(1, 3, 16, 16), tmp_path / "out", formats=("torchscript", "tflite"))
+    assert not (tmp_path / "out").exists()  # refused before anything was written
 
 
 def test_export_checkpoint_both_module_kinds(tmp_path):

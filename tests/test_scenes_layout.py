@@ -106,11 +106,13 @@ def test_drop_layout_clearances():
 
 
 @pytest.mark.parametrize("cls, kwargs, message", [
-    (DamBreak, dict(spacing=0.0), "spacing .* must be a finite number > 0"),
-    (DamBreak, dict(num_frames=0), "num_frames must be an integer >= 1"),
-    (DamBreak, dict(num_frames=2.5), "num_frames must be an integer >= 1"),
+    (DamBreak, dict(spacing=0.0), r"spacing \(m\) must be > 0, got 0.0"),
+    (DamBreak, dict(spacing="abc"), r"spacing \(m\) must be a number, got the string 'abc'"),
+    (DamBreak, dict(num_frames=0), "num_frames must be >= 1"),
+    (DamBreak, dict(num_frames=2.5), "num_frames must be an integer, got 2.5"),
     (DamBreak, dict(fps=-1), "fps must be"),
-    (DamBreak, dict(warmup=-0.1), "warmup must be >= 0"),
+    (DamBreak, dict(warmup=-0.1), r"warmup \(s\) must be >= 0"),
+    (DamBreak, dict(domain=((0, 0, 0), (1, float("inf"), 1))), r"domain\[1\]\[1\] must be a finite number"),
     (DamBreak, dict(domain=((0, 0, 0), (1, 0, 1))), "lo < hi"),
     (DamBreak, dict(width_range=(0.6, 0.4)), "width_range must satisfy"),
     (DamBreak, dict(height_range=(0.01, 0.02)), "under two particle spacings"),

@@ -15,7 +15,8 @@ from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, S
 from fluidgan.data.cache import CacheError, PairCache
 from fluidgan.data.datasets import CachedPairs, EpochLoader, OnTheFlyPairs, collate_pairs, to_tensors
 from fluidgan.data.pairs import PairSettings, Renderers, sample_key
-from fluidgan.data.testsets import TESTSET_SEED_BASE, make_testset
+from fluidgan import validate as v
+from fluidgan.data.testsets import TESTSET_SEED_BASE, TESTSETS, make_testset
 from fluidgan.generate import PairFactory, SceneSource, cache_config, fill_cache, sample_keys
 from fluidgan.render.camera import Camera
 from fluidgan.render.shading import environment_background
@@ -111,8 +112,24 @@ class FluidPairDataModule(L.LightningDataModule):
         if str(device).startswith("cuda") and mode == "on_the_fly" and num_workers > 0:
             raise ValueError(f"on-the-fly generation on {device} runs in the main process (no CUDA "
                              f"context in forked workers): set num_workers=0, got {num_workers}")
-        if num_sequences < 1 or val_sequences < 0:
-            raise ValueError(f"need num_sequences >= 1 and val_sequences >= 0, got {num_sequences}, {val_sequences}")
+        # every setting typed and in range before any work, named as in conf/data (data.<key>)
+        batch_size = v.integer(batch_size, "data.batch_size", ge=1)
+        num_workers = v.integer(num_workers, "data.num_workers", ge=0)
+        num_sequences = v.integer(num_sequences, "data.num_sequences", ge=1)
+        val_sequences = v.integer(val_sequences, "data.val_sequences", ge=0)
+        frames_per_sequence = v.integer(frames_per_sequence, "data.frames_per_sequence", ge=1, none=True)
+        cameras_per_frame = v.integer(cameras_per_frame, "data.cameras_per_frame", ge=1)
+        seed = v.integer(seed, "data.seed", ge=0)
+        testset_frames = v.integer(testset_frames, "data.testset_frames", ge=1)
+        compresslevel = v.integer(compresslevel, "data.compresslevel", ge=0, le=9)
+        for name, flag in (("paired", paired), ("shuffle", shuffle), ("verify", verify),
+                           ("generate_missing", generate_missing), ("pin_memory", pin_memory),
+                           ("progress", progress), ("preload", preload),
+                           ("background_input", background_input)):
+            v.boolean(flag, f"data.{name}")
+        testsets = v.choices(testsets, "data.testsets", sorted(TESTSETS))
+        # a complete cache read without generating needs no render device (a GPU config on a CPU host)
+        v.device(str(device), "data.device", present=mode == "on_the_fly" or bool(generate_missing))
         if seed < 0 or seed + num_sequences + val_sequences > TESTSET_SEED_BASE:
             raise ValueError(f"train/val sequence seeds must stay in [0, {TESTSET_SEED_BASE}) (test sets "
                              f"own the rest), got seed={seed} with {num_sequences + val_sequences} sequences")
@@ -122,9 +139,10 @@ class FluidPairDataModule(L.LightningDataModule):
         # any other object (e.g. a callable input_transform) the name of its class.
         from fluidgan.checkpoints import find_unplain, to_plain
         from fluidgan.generate import scene_config
-        for k, v in list(self.hparams.items()):
-            v = scene_config(v) if k == "scene" and hasattr(v, "frames") else to_plain(v)
-            self.hparams[k] = v if find_unplain(v) is None else f"<{type(v).__module__}.{type(v).__qualname__}>"
+        for k, val in list(self.hparams.items()):
+            val = scene_config(val) if k == "scene" and hasattr(val, "frames") else to_plain(val)
+            self.hparams[k] = (val if find_unplain(val) is None
+                               else f"<{type(val).__module__}.{type(val).__qualname__}>")
         self.scene, self.mode, self.paired, self.device = scene, mode, paired, device
         self.settings = PairSettings.from_config(target, resolution, input, camera)
         self.batch_size, self.num_workers, self.pin_memory = batch_size, num_workers, pin_memory
@@ -147,6 +165,7 @@ class FluidPairDataModule(L.LightningDataModule):
         self.source = SceneSource(scene, frames_per_sequence,
                                   frame_cache_dir=self.cache_dir / "frames" if self.cache_dir else None,
                                   device=device)
+        self.source.generator  # noqa: B018 - built now: a bad scene parameter fails before any work
         fps = frames_per_sequence or self.source.num_frames
         self.train_keys = sample_keys(range(seed, seed + num_sequences), fps, cameras_per_frame)
         self.val_keys = sample_keys(range(seed + num_sequences, seed + num_sequences + val_sequences),

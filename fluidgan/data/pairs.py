@@ -14,6 +14,18 @@ from fluidgan.render.camera import Camera, random_camera
 from fluidgan.sim.frame import Frame
 
 TARGETS = ("normals", "raytrace")
+# target options that take numbers: a string for one is refused with its key (floats must be finite)
+_NUMERIC_OPTIONS = {"ior", "absorption", "exposure", "step"}
+
+
+def _check_option(key: str, value) -> None:
+    from fluidgan.validate import number
+
+    if isinstance(value, (list, tuple)):
+        for i, x in enumerate(value):
+            _check_option(f"{key}[{i}]", x)
+    elif isinstance(value, float) or (isinstance(value, str) and key.split("[")[0] in _NUMERIC_OPTIONS):
+        number(value, f"target.{key}")
 PAIR_FORMAT_VERSION = 1  # bump when pair contents change meaning; it is part of every cache hash
 
 
@@ -83,16 +95,25 @@ class PairSettings:
     options: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        if self.target not in TARGETS:
-            raise ValueError(f"target must be one of {TARGETS}, got {self.target!r}")
-        if int(self.width) <= 0 or int(self.height) <= 0:
-            raise ValueError(f"resolution must be positive, got {self.width}x{self.height}")
-        if not (0.0 <= self.discard_probability < 1.0):
-            raise ValueError(f"discard_probability must be in [0, 1), got {self.discard_probability}")
-        if not (self.iso_level > 0.0):
-            raise ValueError(f"iso_level must be > 0, got {self.iso_level}")
-        if int(self.max_depth) < 1:
-            raise ValueError(f"max_depth must be >= 1, got {self.max_depth}")
+        from fluidgan.render.camera import BYTES_PER_PIXEL
+        from fluidgan.validate import boolean, check_memory, choice, integer, number
+
+        put = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
+        choice(self.target, "target", TARGETS)
+        put("width", integer(self.width, "resolution (width)", ge=1))
+        put("height", integer(self.height, "resolution (height)", ge=1))
+        put("discard_probability", number(self.discard_probability, "input.discard_probability", ge=0.0,
+                                          lt=1.0))
+        choice(self.impostor_hash, "input.hash", ("pcg", "gold"))
+        put("iso_level", number(self.iso_level, "target.iso_level", gt=0.0, lt=1.0))
+        choice(self.method, "target.method", ("exact", "march"))
+        put("max_depth", integer(self.max_depth, "target.max_depth", ge=1))
+        choice(self.environment, "target.environment", ("default",))
+        boolean(self.keep_radiance, "target.keep_radiance")
+        for k, v in self.options.items():
+            _check_option(k, v)
+        check_memory(self.width * self.height * BYTES_PER_PIXEL,
+                     f"a {self.width}x{self.height} pair ({BYTES_PER_PIXEL} B per pixel)", "lower resolution")
 
     @classmethod
     def from_config(cls, target: Any = "normals", resolution: Any = 64, input: dict | None = None,
@@ -100,17 +121,15 @@ class PairSettings:
         """Build from the Hydra groups: `target` is a name or a conf/target/*.yaml mapping (key `kind`),
         `resolution` an int (square) or [width, height], `input` holds impostor settings."""
         target, resolution, input, camera = (plain(x) for x in (target, resolution, input, camera))
+        if not isinstance(target, (str, dict)):
+            raise ValueError(f"target must be a name {TARGETS} or a conf/target mapping, got {target!r}")
         t = {"kind": target} if isinstance(target, str) else dict(target)
         if "kind" not in t:
             raise ValueError(f"target config needs a 'kind' ({TARGETS}), got keys {sorted(t)}")
         kind = t.pop("kind")
-        if isinstance(resolution, (int, np.integer)):
-            w = h = int(resolution)
-        else:
-            res = list(resolution)
-            if len(res) != 2:
-                raise ValueError(f"resolution must be an int or [width, height], got {resolution!r}")
-            w, h = int(res[0]), int(res[1])
+        from fluidgan.validate import resolution as check_resolution
+
+        w, h = check_resolution(resolution)
         fields = {"iso_level", "method", "max_depth", "environment", "keep_radiance"}
         options = dict(t.pop("options", None) or {})
         options.update({k: t.pop(k) for k in list(t) if k not in fields})

@@ -27,6 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from fluidgan.render.camera import Camera, random_camera
 from fluidgan.render.image_io import write_image
+from fluidgan import validate as v
 from fluidgan.report import write_atomic
 from fluidgan.sim.frame import Frame
 
@@ -38,7 +39,12 @@ def build_scene(scene_cfg):
     cfg = OmegaConf.to_container(scene_cfg, resolve=True) if isinstance(scene_cfg, DictConfig) \
         else dict(scene_cfg)
     if "_target_" in cfg:
-        return hydra.utils.instantiate(cfg)
+        from hydra.errors import InstantiationException
+
+        try:
+            return hydra.utils.instantiate(cfg)
+        except InstantiationException as e:  # name the scene and its parameter, not Hydra's frames
+            raise v.ConfigError(f"scene ({cfg['_target_']}): {e.__cause__ or e}") from e
     if "name" in cfg:
         from importlib.metadata import entry_points
 
@@ -54,8 +60,8 @@ def load_frame(cfg: DictConfig, console=print) -> Frame:
     """Frame `cfg.frame` of sequence `cfg.seed` of `cfg.scene` (simulated up to it on cfg.device),
     or the Frame saved in `cfg.frame_file`."""
     if cfg.get("frame_file"):
-        return Frame.load_npz(cfg.frame_file)
-    k = int(cfg.frame)
+        return Frame.load_npz(v.existing_file(cfg.frame_file, "frame_file"))
+    k = v.integer(cfg.frame, "frame", ge=0)
     gen = build_scene(cfg.scene)
     if not (0 <= k < gen.num_frames):
         raise ValueError(f"frame must be in [0, {gen.num_frames}) for scene {gen.name!r}, got {k}")
@@ -161,15 +167,28 @@ def render_frame(frame: Frame, camera: Camera, out, impostor_seed: int = 0,
     return record
 
 
+def check_config(cfg: DictConfig) -> None:
+    """Types and ranges of conf/render_frame.yaml, checked before anything is simulated."""
+    for key in ("seed", "camera_seed", "impostor_seed"):
+        v.integer(cfg.get(key), key, ge=0, none=key != "seed")
+    v.integer(cfg.frame, "frame", ge=0)
+    v.resolution([cfg.width, cfg.height], "[width, height]")
+    v.number(cfg.discard_probability, "discard_probability", ge=0.0, le=1.0)
+    v.integer(cfg.max_depth, "max_depth", ge=1)
+    v.choices(cfg.targets, "targets", TARGETS)
+    v.boolean(cfg.preview, "preview")
+    v.device(str(cfg.device))
+
+
 def run(cfg: DictConfig, console=print) -> dict:
     """The app: frame from cfg, camera from cfg (random around the frame's domain), render_frame."""
+    check_config(cfg)
     frame = load_frame(cfg, console)
     cam_seed, imp_seed = derived_seeds(int(cfg.seed), int(frame.index))
     cam_seed = cam_seed if cfg.get("camera_seed") is None else int(cfg.camera_seed)
     imp_seed = imp_seed if cfg.get("impostor_seed") is None else int(cfg.impostor_seed)
     cam_kw = OmegaConf.to_container(cfg.camera, resolve=True) if cfg.get("camera") else {}
-    camera = random_camera(frame.domain, seed=cam_seed, width=int(cfg.width),
-                           height=int(cfg.height), **cam_kw)
+    camera = random_camera(frame.domain, seed=cam_seed, width=cfg.width, height=cfg.height, **cam_kw)
     rec = render_frame(frame, camera, cfg.out, impostor_seed=imp_seed,
                        discard_probability=float(cfg.discard_probability), hash=str(cfg.render.hash),
                        iso_level=float(cfg.render.iso_level), targets=list(cfg.targets),
@@ -185,7 +204,10 @@ def run(cfg: DictConfig, console=print) -> dict:
 
 @hydra.main(config_path="../../conf", config_name="render_frame", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    run(cfg)
+    from fluidgan.sim.errors import SceneError
+
+    with v.app_errors("fluidgan.render", SceneError, FileNotFoundError):
+        run(cfg)
 
 
 if __name__ == "__main__":

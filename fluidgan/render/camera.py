@@ -7,6 +7,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from fluidgan.validate import check_memory, integer, number, vector
+
+# Memory estimate of one rendered image: the ray tracer's per-pixel float32 buffers (ray origins and
+# directions, throughput, radiance, depth, normals, masks) of a few bounces, rounded up.
+BYTES_PER_PIXEL = 256
+
 
 @dataclass(frozen=True)
 class Camera:
@@ -28,12 +34,19 @@ class Camera:
     far: float = 10.0
 
     def __post_init__(self):
-        if not (0.0 < self.fov_y < 180.0):
-            raise ValueError(f"fov_y must be in (0, 180) degrees, got {self.fov_y}")
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"resolution must be positive, got {self.width}x{self.height}")
-        if not (0.0 < self.near < self.far):
+        put = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
+        for k in ("eye", "target", "up"):
+            put(k, vector(getattr(self, k), f"Camera.{k}"))
+        put("fov_y", number(self.fov_y, "Camera.fov_y (degrees)", gt=0.0, lt=180.0))
+        put("width", integer(self.width, "Camera.width (pixels)", ge=1))
+        put("height", integer(self.height, "Camera.height (pixels)", ge=1))
+        put("near", number(self.near, "Camera.near (m)", gt=0.0))
+        put("far", number(self.far, "Camera.far (m)", gt=0.0))
+        if not self.near < self.far:
             raise ValueError(f"need 0 < near < far, got near={self.near}, far={self.far}")
+        check_memory(self.width * self.height * BYTES_PER_PIXEL,
+                     f"a {self.width}x{self.height} image ({BYTES_PER_PIXEL} B per pixel for the render "
+                     "buffers)", "lower Camera.width/height (resolution=...)")
         f = np.asarray(self.target, float) - np.asarray(self.eye, float)
         if np.linalg.norm(f) < 1e-12:
             raise ValueError("camera eye and target coincide")
@@ -43,9 +56,7 @@ class Camera:
     @classmethod
     def look_at(cls, eye, target, up=(0.0, 1.0, 0.0), fov_y=45.0, width=512, height=512,
                 near=0.05, far=10.0) -> "Camera":
-        t3 = lambda v: tuple(float(x) for x in v)  # noqa: E731
-        return cls(t3(eye), t3(target), t3(up), float(fov_y), int(width), int(height),
-                   float(near), float(far))
+        return cls(eye, target, up, fov_y, width, height, near, far)  # checked in __post_init__
 
     # --- matrices -------------------------------------------------------------------------
     def basis(self) -> np.ndarray:
@@ -157,6 +168,10 @@ def random_camera(bounds, seed: int, width=512, height=512, fov_y=45.0,
     """Camera drawn from `seed` around the box `bounds` ((lo),(hi)): distance in multiples of the
     bounding-sphere radius, azimuth uniform in [0, 360), elevation in degrees, target jittered by
     `target_jitter` x radius. far defaults to reach past the whole box."""
+    seed = integer(seed, "random_camera seed", ge=0)
+    distance = vector(distance, "camera.distance (bounding radii)", n=2)
+    elevation_deg = vector(elevation_deg, "camera.elevation_deg", n=2)
+    target_jitter = number(target_jitter, "camera.target_jitter", ge=0.0)
     if not (0.0 < distance[0] <= distance[1]):
         raise ValueError(f"distance range must satisfy 0 < lo <= hi (bounding radii), got {distance}")
     if not (-90.0 < elevation_deg[0] <= elevation_deg[1] < 90.0):

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from fluidgan.validate import integer, number, vector
+
 # Direction -> equirect texture coordinates (row 0 = +y, up):
 #   u = 0.5 + atan2(d.x, -d.z) / (2 pi)   (u = 0.5 looks along -z, the default camera view)
 #   v = acos(d.y) / pi
@@ -70,6 +72,16 @@ class Environment:
                 ground=(0.22, 0.2, 0.18)) -> "Environment":
         """Procedural sky: zenith-to-horizon gradient above, a darker ground below (with a soft
         horizon band), and a sun disk of `sun_radiance` (HDR) around `sun_direction`."""
+        width = integer(width, "Environment.default width", ge=2)
+        height = integer(height, "Environment.default height", ge=2)
+        sun_direction = vector(sun_direction, "Environment.default sun_direction")
+        if not any(sun_direction):
+            raise ValueError("Environment.default sun_direction must be non-zero, got (0, 0, 0)")
+        sun_radiance = number(sun_radiance, "Environment.default sun_radiance", ge=0.0)
+        sun_angular_radius_deg = number(sun_angular_radius_deg, "Environment.default sun_angular_radius_deg",
+                                        gt=0.0, lt=90.0)
+        zenith, horizon, ground = (vector(c, f"Environment.default {n}", ge=0.0)
+                                   for c, n in ((zenith, "zenith"), (horizon, "horizon"), (ground, "ground")))
         dirs = equirect_directions(width, height)  # (H,W,3)
         y = dirs[..., 1:2]
         t = np.clip(y, 0.0, 1.0) ** 0.5

@@ -220,10 +220,16 @@ def render_impostors(positions, camera: Camera, support_radius: float, iso_level
     result is copied to the host.
     Returns an ImpostorImage (numpy fields on the host; depth +inf where empty).
     """
-    if hash not in HASH_IDS:
-        raise ValueError(f"hash must be one of {sorted(HASH_IDS)}, got {hash!r}")
-    if int(seed) != seed or not (0 <= int(seed) < 2 ** 32):
-        raise ValueError(f"seed must be an integer in [0, 2^32), got {seed!r}")
+    from fluidgan.validate import choice, device as check_device, integer, number
+
+    choice(hash, "hash", sorted(HASH_IDS))
+    seed = integer(seed, "seed", ge=0, le=2 ** 32 - 1)
+    discard_probability = number(discard_probability, "discard_probability", ge=0.0, le=1.0)
+    support_radius = number(support_radius, "support_radius (m)", gt=0.0)
+    iso_level = number(iso_level, "iso_level", gt=0.0, lt=1.0)
+    if not isinstance(camera, Camera):
+        raise TypeError(f"camera must be a fluidgan.render.Camera, got {type(camera).__name__}")
+    check_device(str(device))
     threshold = discard_threshold(discard_probability)
     radius = isolated_radius(support_radius, iso_level)
     pos = as_warp_positions(positions, device)

@@ -33,6 +33,17 @@ class ShadingSettings:
     exposure: float = 1.0
     mask_threshold: float = 0.07
 
+    def __post_init__(self):
+        from fluidgan.validate import number, vector
+
+        put = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (works frozen or not)
+        for k in ("light_direction", "light_radiance", "base_color", "transmission_tint"):
+            put(k, vector(getattr(self, k), f"ShadingSettings.{k}", ge=None if k == "light_direction" else 0.0))
+        for k, lo in (("ambient", 0.0), ("diffuse_weight", 0.0), ("specular_exponent", 0.0),
+                      ("exposure", 0.0), ("mask_threshold", 0.0)):
+            put(k, number(getattr(self, k), f"ShadingSettings.{k}", ge=lo))
+        put("ior", number(self.ior, "ShadingSettings.ior", gt=0.0))
+
 
 def aces_tonemap(x: torch.Tensor) -> torch.Tensor:
     """Narkowicz's ACES filmic fit, then the sRGB OETF: linear HDR -> display sRGB in [0,1]."""

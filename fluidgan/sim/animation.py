@@ -16,6 +16,14 @@ def _segment(times: np.ndarray, t: float) -> tuple[int, float]:
     return k, float((t - times[k]) / (times[k + 1] - times[k]))
 
 
+def _finite(a: np.ndarray, name: str) -> None:
+    bad = ~np.isfinite(a)
+    if bad.any():
+        first = np.unravel_index(int(np.argmax(bad)), a.shape)
+        raise ValueError(f"{name} must be finite: {int(bad.sum())} values are not, first at index "
+                         f"{tuple(int(i) for i in first)} = {a[first]}")
+
+
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """Unit quaternion (w,x,y,z) -> 3x3 rotation matrix (float64)."""
     w, x, y, z = np.asarray(q, np.float64) / np.linalg.norm(q)
@@ -61,6 +69,8 @@ class RigidAnimation:
         if k < 1 or self.translations.shape != (k, 3) or self.rotations.shape != (k, 4):
             raise ValueError(f"RigidAnimation needs times (K,), translations (K,3), rotations (K,4); got "
                              f"{self.times.shape}, {self.translations.shape}, {self.rotations.shape}")
+        for name in ("times", "translations", "rotations"):
+            _finite(getattr(self, name), f"RigidAnimation.{name}")
         if k > 1 and not np.all(np.diff(self.times) > 0):
             raise ValueError(f"RigidAnimation.times must be strictly increasing, got {self.times}")
         norms = np.linalg.norm(self.rotations, axis=1)
@@ -100,6 +110,8 @@ class VertexAnimation:
         if self.frames.ndim != 3 or self.frames.shape[0] != len(self.times) or self.frames.shape[2] != 3:
             raise ValueError(f"VertexAnimation needs times (T,) and vertices (T,V,3); got "
                              f"{self.times.shape} and {self.frames.shape}")
+        _finite(self.times, "VertexAnimation.times")
+        _finite(self.frames, "VertexAnimation.vertices")
         if len(self.times) > 1 and not np.all(np.diff(self.times) > 0):
             raise ValueError(f"VertexAnimation.times must be strictly increasing, got {self.times}")
 

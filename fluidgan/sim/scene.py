@@ -7,9 +7,20 @@ from typing import Sequence
 
 import numpy as np
 
+from fluidgan.validate import check_memory, number, vector
+
 from .animation import RigidAnimation, VertexAnimation
 from .errors import SceneError
 from .settings import SolverSettings
+
+# Memory estimate of a scene (bytes per particle): the lattice build (int64 indices, float64 positions
+# and velocities, the uniqueness sort) and the solver's per-particle arrays, rounded up.
+BYTES_PER_FLUID_PARTICLE = 256
+BYTES_PER_BOUNDARY_PARTICLE = 96
+
+
+def _vec(value, name):
+    return vector(value, name, error=SceneError)
 
 
 @dataclass
@@ -20,8 +31,15 @@ class FluidBox:
     hi: tuple[float, float, float]
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
+    def __post_init__(self):
+        self.lo, self.hi = _vec(self.lo, "FluidBox.lo"), _vec(self.hi, "FluidBox.hi")
+        self.velocity = _vec(self.velocity, "FluidBox.velocity")
+
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return np.asarray(self.lo, np.float64), np.asarray(self.hi, np.float64)
+
+    def volume(self) -> float:
+        return float(np.prod(np.maximum(np.subtract(self.hi, self.lo), 0.0)))
 
     def contains(self, p: np.ndarray) -> np.ndarray:
         lo, hi = self.bounds()
@@ -36,9 +54,17 @@ class FluidSphere:
     radius: float
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
+    def __post_init__(self):
+        self.centre = _vec(self.centre, "FluidSphere.centre")
+        self.radius = number(self.radius, "FluidSphere.radius (m)", gt=0, error=SceneError)
+        self.velocity = _vec(self.velocity, "FluidSphere.velocity")
+
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         c = np.asarray(self.centre, np.float64)
         return c - self.radius, c + self.radius
+
+    def volume(self) -> float:
+        return 4.0 / 3.0 * np.pi * self.radius ** 3
 
     def contains(self, p: np.ndarray) -> np.ndarray:
         return np.linalg.norm(p - np.asarray(self.centre, np.float64), axis=1) <= self.radius
@@ -56,11 +82,24 @@ class MeshBody:
         import trimesh
 
         if isinstance(mesh, (str, bytes)) or hasattr(mesh, "__fspath__"):
-            mesh = trimesh.load(mesh, force="mesh")
+            import os
+
+            path = os.fsdecode(mesh)
+            if not os.path.isfile(path):
+                raise SceneError(f"MeshBody {name!r}: mesh file {path!r} does not exist")
+            try:
+                mesh = trimesh.load(path, force="mesh")
+            except Exception as e:  # noqa: BLE001 - any loader failure names the file
+                raise SceneError(f"MeshBody {name!r}: cannot read mesh file {path!r}: "
+                                 f"{type(e).__name__}: {e}") from e
         if not isinstance(mesh, trimesh.Trimesh):
             raise SceneError(f"MeshBody {name!r}: expected a trimesh.Trimesh or a mesh file path, got {type(mesh).__name__}")
         if len(mesh.faces) == 0:
             raise SceneError(f"MeshBody {name!r}: mesh has no faces")
+        bad = ~np.isfinite(np.asarray(mesh.vertices, np.float64)).all(axis=1)
+        if bad.any():
+            raise SceneError(f"MeshBody {name!r}: {int(bad.sum())} mesh vertices are not finite (first: "
+                             f"vertex {int(np.argmax(bad))} = {np.asarray(mesh.vertices)[np.argmax(bad)].tolist()})")
         if closed and not mesh.is_watertight:
             raise SceneError(f"MeshBody {name!r}: closed=True but the mesh is not watertight "
                              f"({len(mesh.vertices)} vertices, {len(mesh.faces)} faces); repair it or pass closed=False")
@@ -111,14 +150,19 @@ class Scene:
     name: str = ""
 
     def __post_init__(self):
-        if not (np.isfinite(self.spacing) and self.spacing > 0):
-            raise SceneError(f"Scene.spacing must be a positive length in metres, got {self.spacing!r}")
-        lo, hi = (np.asarray(b, np.float64) for b in self.domain)
-        if lo.shape != (3,) or hi.shape != (3,) or not np.all(hi > lo):
+        self.spacing = number(self.spacing, "Scene.spacing (m)", gt=0, error=SceneError)
+        try:
+            lo_in, hi_in = self.domain
+        except (TypeError, ValueError):
+            raise SceneError(f"Scene.domain must be ((x0,y0,z0),(x1,y1,z1)), got {self.domain!r}") from None
+        lo, hi = (np.asarray(_vec(b, f"Scene.domain[{k}]"), np.float64) for k, b in enumerate((lo_in, hi_in)))
+        if not np.all(hi > lo):
             raise SceneError(f"Scene.domain must be ((x0,y0,z0),(x1,y1,z1)) with x1>x0 etc., got {self.domain!r}")
         self.domain = (tuple(map(float, lo)), tuple(map(float, hi)))
-        if self.metaball_radius is None:
-            self.metaball_radius = 2.0 * self.spacing
+        self.metaball_radius = (2.0 * self.spacing if self.metaball_radius is None else
+                                number(self.metaball_radius, "Scene.metaball_radius (m)", gt=0, error=SceneError))
+        self.overlap_tolerance = number(self.overlap_tolerance, "Scene.overlap_tolerance", ge=0, le=1,
+                                        error=SceneError)
         if not isinstance(self.settings, SolverSettings):
             raise SceneError(f"Scene.settings must be a SolverSettings, got {type(self.settings).__name__}")
         for m in self.meshes:
@@ -140,6 +184,26 @@ class Scene:
             if np.any(flo < lo - tol) or np.any(fhi > hi + tol):
                 raise SceneError(f"Scene.fluids[{k}] ({type(f).__name__} {flo.tolist()}..{fhi.tolist()}) lies outside "
                                  f"the domain {self.domain}; move it inside or enlarge the domain")
+        self.check_memory()
+
+    def estimated_particles(self) -> tuple[float, float]:
+        """(fluid, boundary) particle counts expected from the fluid volumes and the domain walls,
+        computed without building anything (float: a 10 m box at 1 mm holds 1e12)."""
+        fluid = sum(f.volume() for f in self.fluids) / self.spacing ** 3
+        ext = np.subtract(self.domain[1], self.domain[0])
+        step = self.spacing * float(self.settings.boundary_sampling)
+        walls = 2.0 * (ext[0] * ext[1] + ext[1] * ext[2] + ext[0] * ext[2]) / step ** 2
+        return float(fluid), float(walls)
+
+    def check_memory(self) -> None:
+        """MemoryLimitError (a SceneError's sibling: ValueError and MemoryError) when the particles
+        this scene would create exceed `fluidgan.validate.memory_limit()`, before any allocation."""
+        fluid, walls = self.estimated_particles()
+        need = fluid * BYTES_PER_FLUID_PARTICLE + walls * BYTES_PER_BOUNDARY_PARTICLE
+        check_memory(need, f"Scene {self.name or ''!s}: about {fluid:.3g} fluid and {walls:.3g} boundary "
+                     f"particles at spacing {self.spacing:g} m ({BYTES_PER_FLUID_PARTICLE} B per fluid and "
+                     f"{BYTES_PER_BOUNDARY_PARTICLE} B per boundary particle)",
+                     "raise Scene.spacing (scene.spacing=...) or shrink the fluids and the domain")
 
     def fluid_particles(self) -> tuple[np.ndarray, np.ndarray]:
         """Initial fluid particles on the domain-aligned lattice x = lo + spacing*(k + 1/2), so the
