@@ -386,9 +386,10 @@ class PairCache:
         checked against its manifest length and checksum (CorruptSample if not). check: "sha256"
         (cryptographic, ~1.5 GB/s), "crc32" (~5 GB/s: every training read; catches every error burst
         of up to 32 bits, so every changed byte, and any other damage but with probability 2**-32; a
-        mismatch is confirmed against the sha256 before it is raised) or "full" (both must match the
-        manifest line: `verify`, `fluidgan.generate` and prepare_data, so a line whose crc32 field is
-        damaged is found there and repaired, not at every training read)."""
+        mismatch is confirmed against the sha256 before it is raised) or "full" (crc32, sha256 and the
+        content hash of the decoded arrays must all match the manifest line: `verify`,
+        `fluidgan.generate` and prepare_data, so a line with any damaged field is found there and
+        repaired, not at every training read)."""
         if check not in ("sha256", "crc32", "full"):
             raise ValueError(f"check must be 'sha256', 'crc32' or 'full', got {check!r}")
         entry = self.manifest().get(key)
@@ -423,6 +424,11 @@ class PairCache:
             if crc != "" and crc != entry.get("crc32"):
                 raise CorruptSample(key, path, f"crc32 {crc:08x}, manifest says {entry['crc32']:08x} "
                                     "(sha256 matches: the manifest line is damaged)")
+            if check == "full":
+                content = content_hash(decode_sample(bytes(data)))
+                if content != entry["content"]:
+                    raise CorruptSample(key, path, f"content {content}, manifest says {entry['content']} "
+                                        "(sha256 matches: the manifest line is damaged)")
         return data
 
     def read(self, key: str, verify: bool = True, check: str = "crc32") -> Pair:
