@@ -10,7 +10,8 @@ import warp as wp
 from fluidgan.render.camera import Camera
 from fluidgan.render.encoding import SurfaceImage
 from fluidgan.render.field import ParticleBvh, field_at, field_grad_at
-from fluidgan.render.field_grid import FieldGrid, first_hit_grid, starts_inside
+from fluidgan.render.field_grid import FieldGrid, starts_inside
+from fluidgan.render.surface_walk import first_hit_grid
 from fluidgan.render.polyroot import NO_ROOT
 
 METHODS = ("exact", "march")
@@ -155,10 +156,18 @@ def exact_kernel(cap: int):
         c_rr = wp.zeros(shape=cap, dtype=float)
         c_in = wp.zeros(shape=cap, dtype=float)
         c_out = wp.zeros(shape=cap, dtype=float)
-        t, flag = first_hit_grid(grid, bvh, positions, eye, d, t_min, t_max, inside, radius, iso,
-                                 window, c_tc, c_rr, c_in, c_out, cap)
+        c_id = wp.zeros(shape=cap, dtype=int)
+        t, flag, n = first_hit_grid(grid, eye, d, t_min, t_max, inside, radius, iso,
+                                    window, c_tc, c_rr, c_in, c_out, c_id, cap)
         overflow[tid] = flag
-        _write_hit(tid, t, t_max, eye, d, dz, basis, bvh, positions, inv_r2, depth, normal, hit)
+        if t < t_max:  # the normal comes from the particles the walk gathered (no BVH query)
+            depth[tid] = t * dz
+            normal[tid] = basis * n
+            hit[tid] = 1
+        else:
+            depth[tid] = wp.inf
+            normal[tid] = wp.vec3(0.0)
+            hit[tid] = 0
 
     return raycast_exact
 

@@ -12,7 +12,8 @@ from fluidgan.render.camera import Camera
 from fluidgan.render.encoding import encode_normals_depth
 from fluidgan.render.environment import Environment, env_lookup
 from fluidgan.render.field import ParticleBvh
-from fluidgan.render.field_grid import FieldGrid, first_hit_grid, starts_inside
+from fluidgan.render.field_grid import FieldGrid, starts_inside
+from fluidgan.render.surface_walk import first_hit_grid
 from fluidgan.render.fresnel import fresnel_dielectric_wp, refract_dir
 from fluidgan.render.polyroot import NO_ROOT
 from fluidgan.render.raycast import (DEFAULT_MAX_CANDIDATES, DEFAULT_STEP, DEFAULT_WINDOW,
@@ -120,6 +121,7 @@ def trace_kernel(cap: int):
         c_rr = wp.zeros(shape=cap, dtype=float)
         c_in = wp.zeros(shape=cap, dtype=float)
         c_out = wp.zeros(shape=cap, dtype=float)
+        c_id = wp.zeros(shape=cap, dtype=int)
         st_o = wp.zeros(shape=STACK, dtype=wp.vec3)
         st_d = wp.zeros(shape=STACK, dtype=wp.vec3)
         st_w = wp.zeros(shape=STACK, dtype=wp.vec3)
@@ -167,6 +169,7 @@ def trace_kernel(cap: int):
                     t_max = wp.max(t_cut, t_min)
                     cut = 1
             tf = float(NO_ROOT)
+            n_out = wp.vec3(0.0)
             if s.has_fluid == 0:
                 tf = float(NO_ROOT)
             elif k >= s.max_depth and inside == 0 and s.has_mesh == 0 and not primary:
@@ -174,8 +177,9 @@ def trace_kernel(cap: int):
                 # a miss does: no search needed
                 tf = float(NO_ROOT)
             elif s.method == 0:
-                tf, of = first_hit_grid(grid, bvh, positions, o, d, t_min, t_max, inside, s.radius,
-                                        s.iso, s.window, c_tc, c_rr, c_in, c_out, cap)
+                tf, of, n_out = first_hit_grid(grid, o, d, t_min, t_max, inside,
+                                               s.radius, s.iso, s.window, c_tc, c_rr, c_in, c_out,
+                                               c_id, cap)
                 flag = wp.max(flag, of)
             else:
                 tf = first_hit_march(bvh, positions, o, d, t_min, t_max, inside, s.radius, s.iso,
@@ -207,7 +211,8 @@ def trace_kernel(cap: int):
                     L += wp.cw_mul(w, env_lookup(env, d))
                 continue
             x = o + tf * d
-            n_out = surface_normal(bvh, positions, x, inv_r2, d)
+            if s.method == 1:  # (the exact walk returns the normal from its gathered particles)
+                n_out = surface_normal(bvh, positions, x, inv_r2, d)
             if primary:
                 depth = tf * dz
                 n_prim = basis * n_out
