@@ -62,21 +62,40 @@ def bernstein_may_have_root(c: vec7, lo: float, hi: float, tol: float):
 
 @wp.func
 def bisect_root(c: vec7, x0: float, x1: float, f0: float):
-    """Bisection of c on [x0, x1] given f0 = c(x0) and a sign change; runs to float32 resolution."""
+    """Root of c in [x0, x1] given f0 = c(x0) and a sign change, to float32 resolution: Newton steps
+    from inside the bracket where they stay inside it and shrink fast, bisection otherwise (rtsafe,
+    Numerical Recipes sec. 9.4); the bracket is kept, so the result never leaves [x0, x1]."""
+    dc = poly_deriv(c)
     a = x0
     b = x1
     fa = f0
-    for _it in range(40):
-        m = 0.5 * (a + b)
-        if m <= a or m >= b:
-            break
-        fm = poly_eval(c, m)
-        if (fm < 0.0) == (fa < 0.0):
-            a = m
-            fa = fm
+    x = 0.5 * (a + b)
+    step_old = b - a
+    for _it in range(60):
+        fx = poly_eval(c, x)
+        if fx == 0.0:
+            return x
+        if (fx < 0.0) == (fa < 0.0):
+            a = x
+            fa = fx
         else:
-            b = m
-    return 0.5 * (a + b)
+            b = x
+        dfx = poly_eval(dc, x)
+        xn = float(0.5) * (a + b)
+        use_newton = False
+        if dfx != 0.0:
+            xt = x - fx / dfx
+            if xt > a and xt < b and wp.abs(xt - x) < 0.5 * step_old:
+                xn = xt
+                use_newton = True
+        step = wp.abs(xn - x)
+        if not use_newton:
+            step = 0.5 * (b - a)
+        step_old = step
+        if xn <= a or xn >= b or xn == x:  # float32 resolution reached
+            return xn
+        x = xn
+    return x
 
 
 @wp.func
