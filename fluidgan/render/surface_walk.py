@@ -4,8 +4,8 @@
 
 Along o + t d the walk visits the cells of the FieldGrid (fluidgan.render.field_grid); a run of
 cells that may hold the surface (F_hi >= T looking from outside, F_lo <= T from inside) is a span.
-For a span, the particle intervals [t_in, t_out] of a window of `window` R are gathered from the
-particle bins within reach, and reused by later spans inside the same window; blocks of BLOCK R
+For a span, the particle intervals [t_in, t_out] of the span (in windows of at most `window` R)
+are gathered from the particle bins within reach of it; blocks of BLOCK R
 whose bounds clear them are skipped, the rest is cut at the interval end points and each segment's
 degree-6 polynomial (about its midpoint, in R) is root-searched (fluidgan.render.polyroot), the
 root polished by Newton steps on the summed kernels. The normal at the hit comes from the same
@@ -270,14 +270,14 @@ def first_hit_grid(grid: FieldGrid, o: wp.vec3, d: wp.vec3, t_min: float, t_max:
             while t_lo < span_b:
                 if not (t_lo >= g_lo and t_lo < g_hi):  # outside the gathered window
                     wl = w_len
-                    g_hi = wp.min(t_lo + wl, t_max)
+                    g_hi = wp.min(t_lo + wl, span_b)
                     if g_hi <= t_lo:  # R below the float32 resolution of t here: never spin
                         return float(NO_ROOT), 2, wp.vec3(0.0)
                     n = _gather(grid, o, d, t_lo, g_hi, radius, c_tc, c_rr, c_in, c_out, c_id, cap)
                     halvings = int(0)
                     while n > cap and halvings < 6:  # too dense: a shorter window
                         wl = 0.5 * wl
-                        g_hi = wp.min(t_lo + wl, t_max)
+                        g_hi = wp.min(t_lo + wl, span_b)
                         n = _gather(grid, o, d, t_lo, g_hi, radius, c_tc, c_rr, c_in,
                                     c_out, c_id, cap)
                         halvings += 1
