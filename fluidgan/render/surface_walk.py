@@ -192,15 +192,18 @@ def _axis_next(o: float, d: float, lower: float, cell: float, idx: int):
 
 
 @wp.func
-def first_hit_grid(grid: FieldGrid, o: wp.vec3, d: wp.vec3, t_min: float, t_max: float, inside: int, radius: float, iso: float,
-                   window: float, c_tc: wp.array(dtype=float), c_rr: wp.array(dtype=float),
+def first_hit_grid(grid: FieldGrid, o: wp.vec3, d: wp.vec3, t_min: float, t_max: float,
+                   inside: int, radius: float, iso: float, window: float,
+                   c_tc: wp.array(dtype=float), c_rr: wp.array(dtype=float),
                    c_in: wp.array(dtype=float), c_out: wp.array(dtype=float),
                    c_id: wp.array(dtype=int), cap: int):
     """First t in [t_min, t_max) where F(o + t d) - T changes sign (entering the fluid when
     inside == 0, leaving it when inside == 1; the start itself counts). Returns (t or NO_ROOT,
-    flag, outward unit normal at the hit from the gathered particles): flag 1 = more than `cap` intervals in a window even after halving it 6 times, 2 = a
-    window below the float32 resolution of t. Same results as the per-window exact walk over the
-    whole ray, with the cells whose bounds exclude the surface never searched."""
+    flag, outward unit normal at the hit from the gathered particles): flag 1 = more than `cap`
+    intervals in a window even after halving it 6 times, 2 = a window below the float32
+    resolution of t. The same crossing as the per-window exact walk over the whole ray, with the
+    cells whose bounds exclude the surface never searched. The c_* arrays (cap long) are the
+    caller's scratch for the gathered intervals."""
     if t_max <= t_min:
         return float(NO_ROOT), 0, wp.vec3(0.0)
     # the ray against the grid box (slabs)
@@ -294,8 +297,8 @@ def first_hit_grid(grid: FieldGrid, o: wp.vec3, d: wp.vec3, t_min: float, t_max:
                     t = _search(t_lo, e, first, inside, radius, iso, n, c_tc, c_rr, c_in, c_out)
                     if t < NO_ROOT:
                         if t < t_max:
-                            nrm = _candidate_normal(grid.sorted_pos, o + t * d, d, n, 1.0 / (radius * radius),
-                                                    c_id)
+                            nrm = _candidate_normal(grid.sorted_pos, o + t * d, d, n,
+                                                    1.0 / (radius * radius), c_id)
                             return t, 0, nrm
                         return float(NO_ROOT), 0, wp.vec3(0.0)
                 first = 0
