@@ -192,9 +192,10 @@ def _non_finite(bad: int) -> ValueError:
                       f"must be finite")
 
 
-def to_local_positions(positions, device: str, origin=None) -> tuple[wp.array, np.ndarray]:
+def to_local_positions(positions, device: str, origin=None) -> tuple[wp.array, np.ndarray, float]:
     """(N,3) float numpy / torch / warp positions (world m) -> (wp.array(vec3) on `device` of
-    positions - origin, origin (3,) float64). origin None: the centre of the particles' bounding box,
+    positions - origin, origin (3,) float64, spacing of the input's representable coordinates at its
+    largest |coordinate| (m; 0 for float64 input)). origin None: the centre of the particles' bounding box,
     so the float32 kernels see coordinates of the scene's size, not of its distance from the world
     origin. numpy/torch input is re-centred in float64 before the float32 conversion; a warp vec3
     array is re-centred on its device (origin rounded to float32: the difference of two float32
@@ -213,12 +214,13 @@ def to_local_positions(positions, device: str, origin=None) -> tuple[wp.array, n
         if origin is None:
             origin = np.zeros(3) if n == 0 else 0.5 * (box[:3].astype(np.float64) + box[3:6])
         origin = np.asarray(origin, np.float64).astype(np.float32).astype(np.float64)
+        quantum = float(np.spacing(np.float32(np.abs(box[:6]).max()))) if n else 0.0
         if n == 0 or not np.any(origin):
-            return src, origin
+            return src, origin, quantum
         out = wp.empty(n, dtype=wp.vec3, device=device)
         wp.launch(_shift, dim=n, inputs=[src, wp.vec3(*origin.astype(np.float32))], outputs=[out],
                   device=device)
-        return out, origin
+        return out, origin, quantum
     if isinstance(positions, wp.array):
         positions = positions.numpy()
     elif hasattr(positions, "detach"):  # torch
@@ -230,18 +232,24 @@ def to_local_positions(positions, device: str, origin=None) -> tuple[wp.array, n
         raise TypeError(f"positions must be floating point, got {p.dtype}")
     if not np.all(np.isfinite(p)):
         raise _non_finite(int((~np.isfinite(p)).any(1).sum()))
+    quantum = 0.0
+    if p.dtype.itemsize < 8 and p.size:
+        quantum = float(np.spacing(np.abs(p).max()))
     p = p.astype(np.float64)
     if origin is None:
         origin = np.zeros(3) if len(p) == 0 else 0.5 * (p.min(0) + p.max(0))
     origin = np.asarray(origin, np.float64)
     local = np.ascontiguousarray(p - origin, np.float32)
-    return wp.array(local, dtype=wp.vec3, device=device), origin
+    return wp.array(local, dtype=wp.vec3, device=device), origin, quantum
 
 
 def to_warp_positions(positions, device: str) -> wp.array:
     """(N,3) float32 numpy / torch / warp array -> wp.array(dtype=wp.vec3) on `device` (world
     coordinates, no re-centring)."""
     return to_local_positions(positions, device, origin=np.zeros(3))[0]
+
+
+MAX_QUANTUM = 1e-3  # refuse float32 positions whose coordinate spacing exceeds this x R
 
 
 class ParticleBvh:
@@ -252,7 +260,8 @@ class ParticleBvh:
     positions: (N,3) float numpy/torch/warp (world m); `bvh.id` and `grid` feed kernels; `positions`
     is the local warp array. cell_size: the grid's cell edge in units of R. origin: default the
     centre of the particles' bounding box (see to_local_positions); cameras and meshes are moved by
-    the same origin (`local_point`).
+    the same origin (`local_point`). float32 (or coarser) positions so far from the world origin
+    that their coordinate spacing exceeds MAX_QUANTUM x R are refused (ValueError with the reason).
     """
 
     def __init__(self, positions, support_radius: float, device: str = "cpu",
@@ -267,7 +276,13 @@ class ParticleBvh:
                 raise ValueError(f"origin must be a finite 3-vector (m), got {origin!r}")
         self.device = device
         self.support_radius = float(support_radius)
-        self.positions, self.origin = to_local_positions(positions, device, origin)
+        self.positions, self.origin, quantum = to_local_positions(positions, device, origin)
+        if quantum > MAX_QUANTUM * self.support_radius:
+            raise ValueError(
+                f"positions are {quantum:.3g} m apart at their distance from the world origin "
+                f"(float32 coordinates up to {quantum * 2**23:.3g} m), more than {MAX_QUANTUM:g} x "
+                f"support_radius={self.support_radius:g}: the surface cannot render as it would at the "
+                f"origin; pass float64 positions (re-centred in float64) or move the scene")
         n = self.positions.shape[0]
         self.num_particles = n
         self.cell_size = float(DEFAULT_CELL if cell_size is None else cell_size)

@@ -124,3 +124,14 @@ def test_bad_particle_origin(origin):
 def test_bad_grid_cell_size():
     with pytest.raises(ValueError, match="cell_size must be a positive multiple of R"):
         ParticleBvh(P, 0.1, cell_size=0.0)
+
+
+def test_float32_positions_too_far_from_origin_are_refused():
+    """float32 at 1e5 m has a coordinate spacing of 0.0078 m, 8 % of R: refused with the reason;
+    the same positions as float64 render (re-centred in float64)."""
+    far = (P.astype(np.float64) + 1e5).astype(np.float32)
+    cam = Camera.look_at(eye=(1e5, 1e5, 1e5 + 1), target=(1e5, 1e5, 1e5), width=4, height=4,
+                         fov_y=20.0)
+    with pytest.raises(ValueError, match="float32 coordinates.*pass float64 positions"):
+        raycast(far, cam, 0.1)
+    assert raycast(P.astype(np.float64) + 1e5, cam, 0.1).mask.any()
