@@ -229,24 +229,20 @@ def measure_speedup(device: str, kind: str, particles: int, width: int, height: 
     interleaved), the build of the particle structures (BVH + field-bounds grid), and the
     difference of their images (depth max |diff| in R, mask mismatches, radiance max |diff|,
     display RMSE)."""
-    from fluidgan.benchmarks.render_legacy import legacy_raycast, legacy_raytrace
+    from fluidgan.benchmarks.render_legacy import legacy_build, legacy_raycast, legacy_raytrace
     from fluidgan.render.raytrace import default_environment
 
+    wp.init()  # (synchronize_device below needs the runtime)
     p, R, cam, _ = make_scene(kind, particles, width, height, seed)
     base = dict(device=device, scene=kind, particles=len(p), width=width, height=height)
-    clock = _clock(device)
-    builds = []
-    for _ in range(max(repeats, 1) + 1):
-        wp.synchronize_device(device)
-        t0 = clock()
-        pb = ParticleBvh(p, R, device)
-        wp.synchronize_device(device)
-        builds.append(1e3 * (clock() - t0))
-    build_ms = float(np.min(builds[1:]))
+    build_old, build_ms = time_pair(lambda: legacy_build(p, R, device),
+                                    lambda: ParticleBvh(p, R, device), device, repeats)
+    pb = ParticleBvh(p, R, device)
     env = default_environment()
     sm = SceneMeshes([], device, origin=pb.origin)
-    rows = [_row(**base, task="speedup", method="build", ms_per_image=build_ms,
-                 note="ParticleBvh: BVH + field-bounds grid (the legacy build is the BVH alone)")]
+    rows = [_row(**base, task="speedup", method="build", ms_per_image=build_ms, baseline_ms=build_old,
+                 note="ParticleBvh: BVH + field-bounds grid + particle bins (legacy: the BVH alone)")]
+    log(f"  speedup build {build_old:9.2f} -> {build_ms:9.2f} ms (BVH -> BVH + grid + bins)")
     old_ms, new_ms = time_pair(lambda: legacy_raycast(cam, pb), lambda: raycast(None, cam, R, particles=pb),
                                device, repeats)
     od, on, om, _ = legacy_raycast(cam, pb)

@@ -372,6 +372,20 @@ def legacy_trace_kernel(cap: int):
 
 
 
+def legacy_build(positions, support_radius: float, device: str) -> wp.Bvh:
+    """What the pre-grid ParticleBvh built: the float32 upload and a wp.Bvh over the support boxes
+    (for timing the build the legacy renderers needed; they run on a current ParticleBvh)."""
+    from fluidgan.render.field import _support_boxes, to_warp_positions
+
+    pos = to_warp_positions(positions, device)
+    n = pos.shape[0]
+    lowers = wp.empty(n, dtype=wp.vec3, device=device)
+    uppers = wp.empty(n, dtype=wp.vec3, device=device)
+    wp.launch(_support_boxes, dim=n, inputs=[pos, float(support_radius)], outputs=[lowers, uppers],
+              device=device)
+    return wp.Bvh(lowers, uppers)
+
+
 def legacy_raycast(camera, particles: ParticleBvh, iso_level: float = 0.5, window: float = 2.0,
                    max_candidates: int = 256):
     """Exact ray cast of the pre-grid implementation: (depth (H,W), normal (H,W,3), mask (H,W),

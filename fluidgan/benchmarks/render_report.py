@@ -83,7 +83,7 @@ def _table(rows, cols) -> str:
         return f"{x:.3g}"
 
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join(fmt(r[c]) if c not in ("device", "scene", "method", "setting")
+    lines += ["| " + " | ".join(fmt(r[c]) if c not in ("device", "scene", "method", "setting", "particles")
                                 else str(r[c]) for c in cols) + " |" for r in rows]
     return "\n".join(lines)
 
@@ -95,7 +95,14 @@ def write_readme(path: Path, rows: list[dict], devices, cfg) -> None:
     skip = [r for r in rows if r["task"] == "skip"]
     speed = [r for r in rows if r["task"] == "speedup"]
     concl = []
+    builds = {(r["device"], r["scene"], r["particles"]): r for r in speed if r["method"] == "build"}
     for r in speed:
+        b = builds.get((r["device"], r["scene"], r["particles"]))
+        if r["method"] == "raytrace" and b is not None:
+            old = _f(r["baseline_ms"]) + _f(b["baseline_ms"])
+            new = _f(r["ms_per_image"]) + _f(b["ms_per_image"])
+            concl.append(f"- {r['device']}, {r['scene']} N={r['particles']}: one frame ray-traced from "
+                         f"scratch (build + trace) {old:.3g} ms -> {new:.3g} ms, {old / new:.2f}x.")
         if r["method"] in ("raycast", "raytrace"):
             err = (f"depth max |diff| {_f(r['depth_err_p99_R']):.2g} R, mask mismatch "
                    f"{_f(r['missed_pct']):.2g} %" if r["method"] == "raycast" else
