@@ -10,4 +10,5 @@ height_range: [0.4, 0.7]
 depth_range: [1.0, 1.0]
 mirror: true
 support_radius: null
-settings: null
+settings:                # fluidgan.sim.SolverSettings keywords, e.g. scene.settings.solver=dfsph
+  solver: wcsph

@@ -12,4 +12,5 @@ fill_range: [0.15, 0.25]
 speed_range: [0.0, 0.5]
 max_tries: 1000
 support_radius: null
-settings: null
+settings:                # fluidgan.sim.SolverSettings keywords, e.g. scene.settings.solver=dfsph
+  solver: wcsph

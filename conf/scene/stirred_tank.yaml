@@ -14,4 +14,5 @@ revolutions_range: [0.3, 0.6]
 spin_up: 0.3
 keyframes_per_turn: 24
 support_radius: null
-settings: null
+settings:                # fluidgan.sim.SolverSettings keywords, e.g. scene.settings.solver=dfsph
+  solver: wcsph

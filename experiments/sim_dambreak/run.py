@@ -1,6 +1,7 @@
 # Dam-break study: (1) 3 s run, particle count / finiteness / solver statistics per frame, plotted;
 # (2) surge-front position against Martin & Moyce (1952) and the Ritter dry-bed bound 2 sqrt(g H).
 """python experiments/sim_dambreak/run.py [--out experiments/sim_dambreak] [--spacing 0.02] [--front-spacing 0.01]
+       [--solver wcsph|dfsph] [--set key=value ...] [--front-only]
 
 Writes stats.csv, front.csv, dambreak.png and prints a summary (README.md holds the conclusion).
 """
@@ -13,7 +14,7 @@ import time
 
 import numpy as np
 
-from fluidgan.sim import FluidBox, Scene, simulate
+from fluidgan.sim import FluidBox, Scene, SolverSettings, simulate
 
 # Martin & Moyce (1952), square column a x 2a (n^2 = 2): T = t sqrt(2 g / a), Z = front / a
 MARTIN_MOYCE = np.array([[0.41, 1.11], [0.84, 1.22], [1.19, 1.44], [1.43, 1.67], [1.63, 1.89], [1.83, 2.11],
@@ -38,14 +39,21 @@ def main():
     ap.add_argument("--duration", type=float, default=3.0)
     ap.add_argument("--front-depth", type=int, default=3, help="particle layers between the side walls")
     ap.add_argument("--front-only", action="store_true", help="skip the 3 s run (front.csv only)")
+    ap.add_argument("--solver", default="wcsph", choices=("wcsph", "dfsph"))
+    ap.add_argument("--set", nargs="*", default=[], help="SolverSettings overrides key=value (python literals)")
+    ap.add_argument("--tag", default="", help="suffix of the front csv name")
     args = ap.parse_args()
+    import ast
+
+    overrides = {k: ast.literal_eval(v) for k, v in (kv.split("=", 1) for kv in args.set)}
+    args.settings = SolverSettings(solver=args.solver, **overrides)
 
     # (1) 3 s dam break in a 0.6 x 0.4 x 0.15 m tank
     if args.front_only:
         front_study(args)
         return
     scene = Scene(domain=((0, 0, 0), (0.6, 0.4, 0.15)), fluids=[FluidBox((0, 0, 0), (0.2, 0.3, 0.15))],
-                  spacing=args.spacing, name="dam_break")
+                  spacing=args.spacing, name="dam_break", settings=args.settings)
     stats, t0 = [], time.time()
     for f in simulate(scene, duration=args.duration, fps=20):
         stats.append(dict(time=round(f.time, 4), num_particles=f.num_particles,
@@ -67,12 +75,15 @@ def front_study(args):
     dx = args.front_spacing
     depth = args.front_depth * dx
     front_scene = Scene(domain=((0, 0, 0), (0.8, 0.4, depth)), fluids=[FluidBox((0, 0, 0), (a, 2 * a, depth))],
-                        spacing=dx, name="dam_break_front")
-    front = []
+                        spacing=dx, name="dam_break_front", settings=args.settings)
+    front, t0 = [], time.time()
     for f in simulate(front_scene, duration=0.4, fps=50):
         front.append(dict(time=round(f.time, 4), T=f.time * np.sqrt(2 * 9.81 / a),
                           Z=(float(f.positions[:, 0].max()) + 0.5 * dx) / a))
+    wall = time.time() - t0
     name = "front.csv" if args.front_depth == 3 else f"front_depth{args.front_depth}.csv"
+    if args.tag:
+        name = name.replace(".csv", f"_{args.tag}.csv")
     write_csv(front, os.path.join(args.out, name))
 
     T = np.array([r["T"] for r in front])
@@ -81,7 +92,7 @@ def front_study(args):
     ref = np.interp(T[ok], MARTIN_MOYCE[:, 0], MARTIN_MOYCE[:, 1])
     rel = np.abs(Z[ok] - ref) / ref
     print(f"front ({front_scene.fluid_particles()[0].shape[0]} particles, {args.front_depth} deep) vs Martin & Moyce over T in [{T[ok].min():.2f}, {T[ok].max():.2f}]: mean rel diff {rel.mean():.3f}, "
-          f"max {rel.max():.3f}")
+          f"max {rel.max():.3f}, wall {wall:.1f} s ({args.settings.solver})")
     return T, Z, dx
 
 

@@ -1,19 +1,47 @@
-# SolverSettings: the WCSPH knobs (Tait EOS stiffness, CFL number, viscosity, kernel, guards).
-# One frozen dataclass; every field documents its unit and how it trades accuracy against time.
+# SolverSettings: the solver choice (WCSPH or DFSPH) and its knobs (Tait stiffness or DFSPH tolerances,
+# CFL number, viscosity, kernel, guards). One frozen dataclass; every field documents its unit.
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
 KERNELS = ("cubic", "wendland")
+SOLVERS = ("wcsph", "dfsph")
 COMPRESSION_ACTIONS = ("raise", "warn")
 MAX_SPEED_FACTOR = 5.0  # default max_speed = MAX_SPEED_FACTOR * v_ref (v_ref >= sqrt(2 g H_fall))
 
 
 @dataclass(frozen=True)
 class SolverSettings:
-    """Weakly compressible SPH settings (Becker & Teschner 2007; Monaghan 1992/2005).
+    """SPH settings: weakly compressible SPH (Becker & Teschner 2007; Monaghan 1992/2005) or divergence-free
+    SPH (Bender & Koschier 2015, 2017).
 
+    solver: "wcsph" (Tait equation of state, explicit) or "dfsph" (incompressible: a divergence-free
+        solve and a constant-density solve per substep, both Jacobi iterations on neighbour lists built
+        once per substep, warm-started from the previous substep). DFSPH ignores the WCSPH-only fields
+        gamma, speed_of_sound, stiffness, viscosity (alpha), hydrostatic_init and settle: its lattice
+        start is already the incompressible equilibrium (every interior particle at rho0).
+    density_tolerance: DFSPH stopping criterion of the constant-density solve: the mean predicted
+        compression mean_i max(rho*_i/rho0 - 1, 0) <= density_tolerance (fraction; 1e-4 = 0.01 %, the
+        SPlisHSPlasH default maxError = 0.01 %). Halving it costs ~1.5-2x iterations.
+    divergence_tolerance: DFSPH stopping criterion of the divergence-free solve: the mean positive
+        density rate mean_i max(Drho_i/Dt, 0) / rho0 <= divergence_tolerance / dt (fraction per step;
+        1e-3 = 0.1 %, the SPlisHSPlasH default maxErrorV = 0.1 %).
+    min_iterations, max_iterations: DFSPH constant-density solve iteration bounds (2, 100 as published).
+    max_iterations_divergence: DFSPH divergence-free solve iteration cap (100); divergence_solve = False
+        switches that solve off (Bender & Koschier 2015 show it lets the step grow; off = plain
+        constant-density solve as in their 2017 comparison).
+    warm_start: DFSPH warm start, the fraction of the previous substep's pressure each solve starts from
+        (1 = Bender & Koschier 2017; SPlisHSPlasH uses 0.5). Below 1 a resting column re-solves part of its
+        hydrostatic pressure every substep and sinks by the allowed compression.
+    max_dt: s, DFSPH step cap (the CFL step h / v_max is unbounded at rest).
+    kinematic_viscosity: nu in m^2/s, DFSPH's viscosity (WCSPH uses the artificial alpha `viscosity`),
+        None -> 0.01 m^2/s, SPlisHSPlasH's default: on the initial lattice DFSPH has a divergence-free
+        odd-even velocity mode that its pressure solve cannot see and that water's 1e-6 does not damp
+        (a resting 0.25 m column then moves at ~5 % of sqrt(gH) with nu = 1e-3, ~1 % with 1e-2). Discretised as a_i = 2 (d+2) nu sum_j (m_j/rho_j) (v_ij . x_ij)/(|x_ij|^2 + 0.01 h^2) grad W_ij
+        (Monaghan 2005 eq. 6.7 / Morris 1997; the "standard" model of SPlisHSPlasH), d = 3.
+    boundary_viscosity: nu_b in m^2/s, the same operator between fluid and boundary particles (wall
+        friction); 0 (default) = free-slip walls.
     rest_density: rho0 in kg/m^3. gamma: Tait exponent (7 for water).
     speed_of_sound: c in m/s; None -> stiffness * v_ref with v_ref = max(sqrt(2 |g| H_fall), initial
         fluid speeds, mesh speeds), H_fall = height of the highest fluid particle above the domain floor.
@@ -21,7 +49,7 @@ class SolverSettings:
         scales like (v/c)^2 ~ 1/stiffness^2 while the step scales like dt ~ h/c ~ 1/stiffness:
         halving stiffness halves the substeps and roughly quadruples the density error.
     cfl: Courant number lambda in dt <= cfl * h / (c + v_max) (h = spacing = support / 2).
-    viscosity: Monaghan artificial-viscosity alpha (dimensionless, fluid-fluid and fluid-boundary).
+    viscosity: WCSPH Monaghan artificial-viscosity alpha (dimensionless, fluid-fluid and fluid-boundary).
     xsph: XSPH viscosity epsilon (dimensionless, 0 disables): each substep v_i += eps sum_j
         m/rho_ij (v_j - v_i) W_ij, which damps particle-scale rattling.
     gravity: (gx, gy, gz) m/s^2.
@@ -48,6 +76,7 @@ class SolverSettings:
     jitter: initial random displacement as a fraction of spacing (uses the seed; 0 = lattice).
     """
 
+    solver: str = "wcsph"
     rest_density: float = 1000.0
     gamma: float = 7.0
     speed_of_sound: float | None = None
@@ -66,17 +95,29 @@ class SolverSettings:
     jitter: float = 0.0
     hydrostatic_init: bool = True
     settle: float = 3.0
+    density_tolerance: float = 1e-4
+    divergence_tolerance: float = 1e-3
+    min_iterations: int = 2
+    max_iterations: int = 100
+    max_iterations_divergence: int = 100
+    divergence_solve: bool = True
+    warm_start: float = 1.0
+    max_dt: float = 0.005
+    kinematic_viscosity: float | None = None
+    boundary_viscosity: float = 0.0
 
     def __post_init__(self):
         for name in ("rest_density", "gamma", "speed_of_sound", "stiffness", "cfl", "viscosity", "xsph", "max_speed",
-                     "max_compression", "min_dt", "boundary_sampling", "mesh_margin", "jitter", "settle"):
+                     "max_compression", "min_dt", "boundary_sampling", "mesh_margin", "jitter", "settle", "density_tolerance",
+                     "divergence_tolerance", "max_dt", "warm_start", "kinematic_viscosity", "boundary_viscosity"):
             val = getattr(self, name)
-            if val is None and name in ("speed_of_sound", "max_speed", "max_compression", "min_dt"):
+            if val is None and name in ("speed_of_sound", "max_speed", "max_compression", "min_dt", "kinematic_viscosity"):
                 continue
             if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
                 raise ValueError(f"SolverSettings.{name} must be a finite number, got {val!r}")
         positive = dict(rest_density=self.rest_density, gamma=self.gamma, stiffness=self.stiffness,
-                        cfl=self.cfl, boundary_sampling=self.boundary_sampling)
+                        cfl=self.cfl, boundary_sampling=self.boundary_sampling, density_tolerance=self.density_tolerance,
+                        divergence_tolerance=self.divergence_tolerance, max_dt=self.max_dt)
         for name, val in positive.items():
             if not (val > 0):
                 raise ValueError(f"SolverSettings.{name} must be > 0, got {val!r}")
@@ -84,9 +125,24 @@ class SolverSettings:
             val = getattr(self, name)
             if val is not None and not (val > 0):
                 raise ValueError(f"SolverSettings.{name} must be > 0 or None, got {val!r}")
-        for name in ("viscosity", "xsph", "mesh_margin", "jitter", "settle"):
+        for name in ("viscosity", "xsph", "mesh_margin", "jitter", "settle", "boundary_viscosity", "warm_start"):
             if not (getattr(self, name) >= 0):
                 raise ValueError(f"SolverSettings.{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.kinematic_viscosity is not None and not self.kinematic_viscosity >= 0:
+            raise ValueError(f"SolverSettings.kinematic_viscosity must be >= 0 (m^2/s) or None, got "
+                             f"{self.kinematic_viscosity!r}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"SolverSettings.solver must be one of {SOLVERS}, got {self.solver!r}")
+        for name in ("min_iterations", "max_iterations", "max_iterations_divergence"):
+            val = getattr(self, name)
+            if isinstance(val, bool) or not isinstance(val, int) or val < (0 if name == "min_iterations" else 1):
+                raise ValueError(f"SolverSettings.{name} must be an integer >= {0 if name == 'min_iterations' else 1}, "
+                                 f"got {val!r}")
+        if self.min_iterations > self.max_iterations:
+            raise ValueError(f"SolverSettings.min_iterations ({self.min_iterations}) must be <= max_iterations "
+                             f"({self.max_iterations})")
+        if not isinstance(self.divergence_solve, bool):
+            raise ValueError(f"SolverSettings.divergence_solve must be True or False, got {self.divergence_solve!r}")
         if self.kernel not in KERNELS:
             raise ValueError(f"SolverSettings.kernel must be one of {KERNELS}, got {self.kernel!r}")
         gravity = tuple(self.gravity)

@@ -1,4 +1,4 @@
-# simulate(): run a Scene with the WCSPH solver and yield one Frame per output time k / fps,
+# simulate(): run a Scene with its solver (WCSPH or DFSPH) and yield one Frame per output time k / fps,
 # with solver statistics (substeps, dt, density error, max speed) attached to each frame.
 from __future__ import annotations
 
@@ -17,7 +17,10 @@ def frame_stats(solver: Solver, rho: np.ndarray, vel: np.ndarray) -> dict:
     """Per-frame statistics. density_error = max(rho/rho0 - 1, 0) (compression only: free-surface
     particles are under-dense by construction), mean and max over all fluid particles at the frame;
     substep_density_error_mean / _max: the largest mean / max over the substeps since the previous
-    frame (from the solver's per-substep reduction, float64 sums of float32 densities)."""
+    frame (from the solver's per-substep reduction, float64 sums of float32 densities). DFSPH adds
+    density_iterations / divergence_iterations: the mean Jacobi iterations per substep of its two solves
+    since the previous frame, and *_max their maximum (all 0 for WCSPH; speed_of_sound is 0 for DFSPH)."""
+    its = np.asarray(getattr(solver, "frame_iterations", None) or [(0, 0)], np.float64)
     err = np.maximum(rho.astype(np.float64) / solver.settings.rest_density - 1.0, 0.0)
     dts = solver.frame_dts
     return dict(substeps=len(dts), dt_min=float(min(dts)) if dts else 0.0, dt_mean=float(np.mean(dts)) if dts else 0.0,
@@ -25,7 +28,9 @@ def frame_stats(solver: Solver, rho: np.ndarray, vel: np.ndarray) -> dict:
                 max_speed=float(np.max(np.linalg.norm(vel, axis=1))), num_particles=int(len(rho)),
                 speed_of_sound=float(solver.sound), total_substeps=int(solver.substep),
                 substep_density_error_mean=float(solver.frame_compression[0]),
-                substep_density_error_max=float(solver.frame_compression[1]))
+                substep_density_error_max=float(solver.frame_compression[1]),
+                density_iterations=float(its[:, 0].mean()), density_iterations_max=int(its[:, 0].max()),
+                divergence_iterations=float(its[:, 1].mean()), divergence_iterations_max=int(its[:, 1].max()))
 
 
 def make_frame(solver: Solver, index: int) -> Frame:
@@ -40,6 +45,8 @@ def make_frame(solver: Solver, index: int) -> Frame:
         meshes.append(MeshInstance(m.name, m.vertices_at(t).astype(np.float32), m.faces, m.transform_at(t), vv, m.color))
     stats = frame_stats(solver, rho, vel)
     solver.frame_dts, solver.frame_compression = [], [0.0, 0.0]
+    if hasattr(solver, "frame_iterations"):
+        solver.frame_iterations = []
     return Frame(positions=pos, spacing=scene.spacing, support_radius=float(scene.metaball_radius), time=t, index=index,
                  domain=scene.domain, velocities=vel, densities=rho, meshes=meshes, stats=stats, scene=scene.name)
 

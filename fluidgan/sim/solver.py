@@ -1,5 +1,5 @@
-# WCSPH solver state on one warp device: setup (lattice, boundary particles, calibration, scene
-# checks), the adaptive substep (CFL, viscosity, force conditions) and divergence guards.
+# SPH solver state on one warp device: setup (lattice, boundary particles, calibration, scene checks),
+# the WCSPH adaptive substep (CFL, viscosity, force conditions) and the divergence guards both solvers share.
 from __future__ import annotations
 
 import math
@@ -55,8 +55,17 @@ def _face_index(faces: np.ndarray, ids: np.ndarray) -> np.ndarray:
 class Solver:
     """One scene on one device. `step_to(t_end)` advances with adaptive substeps to exactly t_end.
 
+    `Solver(scene)` builds the solver that scene.settings.solver names: this class (WCSPH) or
+    `fluidgan.sim.dfsph.DFSPHSolver` (a subclass that replaces the substep).
     Arrays (warp, on `device`): x, v (N,) vec3 m, m/s; rho, p (N,) kg/m^3, Pa; boundary xb, vb, vol.
     Host state: time (float64 s), substep counter, per-frame dt statistics."""
+
+    def __new__(cls, scene: Scene, *args, **kwargs):
+        if cls is Solver and getattr(getattr(scene, "settings", None), "solver", "wcsph") == "dfsph":
+            from .dfsph import DFSPHSolver
+
+            cls = DFSPHSolver
+        return super().__new__(cls)
 
     def __init__(self, scene: Scene, device: str = "cpu", seed: int = 0, duration: float = 1.0):
         wp.init()
@@ -85,13 +94,11 @@ class Solver:
                     float(np.max(np.linalg.norm(vel, axis=1))) if len(vel) else 0.0,
                     max([m.max_speed(duration) for m in self.meshes], default=0.0))
         self.v_ref = v_ref
-        self.sound = float(s.speed_of_sound) if s.speed_of_sound is not None else s.stiffness * v_ref
-        self.tait_b = s.rest_density * self.sound ** 2 / s.gamma
+        self._stiffness(v_ref)
         # the speed guard bounds the scene's physical speeds, independent of the stiffness
         self.max_speed = float(s.max_speed) if s.max_speed is not None else MAX_SPEED_FACTOR * v_ref
-        self.dt_nominal = s.cfl * self.h / self.sound
         columns = []
-        if s.hydrostatic_init:
+        if s.hydrostatic_init and self.tait_b > 0:  # WCSPH only: DFSPH's lattice start is its equilibrium
             pos, columns = hydrostatic_positions(pos, lo, dx, s.rest_density, g, self.tait_b, s.gamma)
         if s.jitter > 0:
             pos = pos + np.random.default_rng(seed).uniform(-1, 1, pos.shape) * s.jitter * dx
@@ -135,6 +142,13 @@ class Solver:
         self._compute_density()
 
     # ---- setup helpers -------------------------------------------------------------------------
+    def _stiffness(self, v_ref: float) -> None:
+        """Speed of sound c (m/s), Tait B (Pa) and the nominal step cfl h / c (s)."""
+        s = self.settings
+        self.sound = float(s.speed_of_sound) if s.speed_of_sound is not None else s.stiffness * v_ref
+        self.tait_b = s.rest_density * self.sound ** 2 / s.gamma
+        self.dt_nominal = s.cfl * self.h / self.sound
+
     def _sample_boundaries(self, step: float) -> np.ndarray:
         """Boundary particles (Nb,3) float64 at pitch `step`: the domain walls set back outwards, then one
         block per mesh (closed meshes set back inwards); builds the warp meshes and sample tables."""
@@ -275,12 +289,7 @@ class Solver:
         if s.max_compression is None or not mean > s.max_compression or self.compression_exceeded is not None:
             return
         setting = self._soft_setting()
-        if setting == "stiffness":
-            need = s.stiffness * math.sqrt(mean / s.max_compression) * 1.2  # compression ~ 1/stiffness^2
-            hint = (f"stiffness {s.stiffness:g} gives c = {self.sound:.3g} m/s; the compression scales like "
-                    f"1/stiffness^2, try stiffness >= {need:.3g}, or raise max_compression")
-        else:
-            hint = f"speed_of_sound = {self.sound:.3g} m/s is too low for this scene; raise it or max_compression"
+        hint = self._compression_hint(mean)
         reason = (f"mean compression {100 * mean:.3g} % (peak {100 * peak:.3g} %) above "
                   f"max_compression = {100 * s.max_compression:.3g} %")
         self.compression_exceeded = (self.time, mean)
@@ -290,6 +299,46 @@ class Solver:
         warnings.warn(CompressionWarning(f"t={self.time:.6g} s, substep {self.substep}: {reason}; raise "
                                          f"SolverSettings.{setting} ({hint}); the run goes on "
                                          f"(compression_action='warn')"), stacklevel=3)
+
+    def _compression_hint(self, mean: float) -> str:
+        s = self.settings
+        if self._soft_setting() == "stiffness":
+            need = s.stiffness * math.sqrt(mean / s.max_compression) * 1.2  # compression ~ 1/stiffness^2
+            return (f"stiffness {s.stiffness:g} gives c = {self.sound:.3g} m/s; the compression scales like "
+                    f"1/stiffness^2, try stiffness >= {need:.3g}, or raise max_compression")
+        return f"speed_of_sound = {self.sound:.3g} m/s is too low for this scene; raise it or max_compression"
+
+    def _check_motion(self, red: np.ndarray) -> None:
+        """Raise for what the last integrate found (incoming non-finite state, a non-finite or too fast
+        particle); take its max speed. red: the host copy of `reduce`."""
+        if self.substep == 0:
+            return
+        if red[4] < sph.BIG:
+            self._input_fault(red[4])
+        if red[2] < sph.BIG:
+            setting, hint = self._blow_up_setting()
+            self._diverged("non-finite position or velocity produced by the step", red[2], setting, hint)
+        if red[3] < sph.BIG:
+            self._overspeed(red[3])
+        self.v_max = float(red[0])
+
+    def _advance_positions(self, dt: float, t_end: float, acc: wp.array, dv: wp.array) -> None:
+        """v += dt acc + dv, x += dt v inside the walls, guards into `reduce`; time, meshes, closed meshes."""
+        s, dev = self.settings, self.device
+        margin = s.mesh_margin * self.spacing
+        wp.launch(sph.reset_reduce, dim=1, inputs=[self.reduce, 0], device=dev)
+        wp.launch(sph.integrate, dim=self.n,
+                  inputs=[self.x, self.v, acc, dv, float(dt), wp.vec3(*self.lo), wp.vec3(*self.hi), margin,
+                          self.max_speed, self.reduce], device=dev)
+        self.time = t_end if dt == t_end - self.time else self.time + dt
+        self.substep += 1
+        self.frame_dts.append(dt)
+        if self.moving:
+            self._pose_meshes(self.time, dt)
+        for m, wm in zip(self.meshes, self.wp_meshes):
+            if m.closed:
+                wp.launch(sph.keep_outside_mesh, dim=self.n, inputs=[wm.id, self.x, self.v, self.spacing, margin],
+                          device=dev)
 
     def _nonfinite_acceleration(self):
         """Error path only (host reads allowed): name the input particle, or blame the blow-up."""
@@ -306,15 +355,7 @@ class Solver:
         self._compute_density()
         self._accelerations(wp.vec3(*map(float, s.gravity)))
         red = self.reduce.numpy()  # the one host sync per substep
-        if self.substep > 0:
-            if red[4] < sph.BIG:
-                self._input_fault(red[4])
-            if red[2] < sph.BIG:
-                setting, hint = self._blow_up_setting()
-                self._diverged("non-finite position or velocity produced by the step", red[2], setting, hint)
-            if red[3] < sph.BIG:
-                self._overspeed(red[3])
-            self.v_max = float(red[0])
+        self._check_motion(red)
         a_max = float(red[1])
         if not math.isfinite(a_max):
             self._nonfinite_acceleration()
@@ -336,20 +377,7 @@ class Solver:
             dt = remaining
         elif dt > 0.5 * remaining:
             dt = 0.5 * remaining
-        margin = s.mesh_margin * self.spacing
-        wp.launch(sph.reset_reduce, dim=1, inputs=[self.reduce, 0], device=dev)
-        wp.launch(sph.integrate, dim=self.n,
-                  inputs=[self.x, self.v, self.acc, self.dv, float(dt), wp.vec3(*self.lo), wp.vec3(*self.hi), margin,
-                          self.max_speed, self.reduce], device=dev)
-        self.time = t_end if dt == remaining else self.time + dt
-        self.substep += 1
-        self.frame_dts.append(dt)
-        if self.moving:
-            self._pose_meshes(self.time, dt)
-        for m, wm in zip(self.meshes, self.wp_meshes):
-            if m.closed:
-                wp.launch(sph.keep_outside_mesh, dim=self.n, inputs=[wm.id, self.x, self.v, self.spacing, margin],
-                          device=dev)
+        self._advance_positions(dt, t_end, self.acc, self.dv)
 
     def step_to(self, t_end: float) -> None:
         while self.time < t_end:

@@ -1,0 +1,320 @@
+# Divergence-free SPH (Bender & Koschier 2015, 2017) on warp: the DFSPH factor, the divergence-free and
+# constant-density Jacobi solves on per-substep neighbour lists (warm-started), physical viscosity.
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from . import sph
+from .kernels import kernel_w
+from .neighbours import NeighbourLists
+from .solver import Solver
+
+MIN_NEIGHBOURS = 20  # divergence solve skips particle-deficient particles (3-D, as SPlisHSPlasH does)
+FACTOR_EPS = 1.0e-9
+DIVERGENCE, DENSITY = 0, 1  # solve modes
+DEFAULT_VISCOSITY = 0.01  # m^2/s when SolverSettings.kinematic_viscosity is None (SPlisHSPlasH's default)
+
+
+@wp.kernel
+def dfsph_factor(start_f: wp.array(dtype=wp.int32), count_f: wp.array(dtype=wp.int32), grad_f: wp.array(dtype=wp.vec3),
+                 start_b: wp.array(dtype=wp.int32), count_b: wp.array(dtype=wp.int32), grad_b: wp.array(dtype=wp.vec3),
+                 density_ratio: wp.array(dtype=float), rest_density: float, factor: wp.array(dtype=float),
+                 rho: wp.array(dtype=float), reduce: wp.array(dtype=wp.float64)):
+    """alpha_i / rho_i in density-ratio form (Bender & Koschier 2017 eq. 11 with V_j = m_j / rho0):
+    factor_i = 1 / (|sum_j V_j grad W_ij + sum_b V_b grad W_ib|^2 + sum_j |V_j grad W_ij|^2), 0 for an
+    isolated particle. rho_i = rho0 * density_ratio_i; reduce[5], [6] <- sum and max of max(rho_i/rho0 - 1, 0)."""
+    i = wp.tid()
+    gsum = wp.vec3(0.0, 0.0, 0.0)
+    sq = float(0.0)
+    s = start_f[i]
+    for k in range(s, s + count_f[i]):
+        g = grad_f[k]
+        gsum += g
+        sq += wp.dot(g, g)
+    s = start_b[i]
+    for k in range(s, s + count_b[i]):
+        gsum += grad_b[k]
+    sq += wp.dot(gsum, gsum)
+    f = float(0.0)
+    if sq > FACTOR_EPS:
+        f = 1.0 / sq
+    factor[i] = f
+    ratio = density_ratio[i]
+    rho[i] = rest_density * ratio
+    compression = wp.float64(wp.max(ratio - 1.0, 0.0))
+    wp.atomic_add(reduce, 5, compression)
+    wp.atomic_max(reduce, 6, compression)
+
+
+@wp.kernel
+def density_rate(start_f: wp.array(dtype=wp.int32), count_f: wp.array(dtype=wp.int32), nbr_f: wp.array(dtype=wp.int32),
+                 grad_f: wp.array(dtype=wp.vec3), start_b: wp.array(dtype=wp.int32), count_b: wp.array(dtype=wp.int32),
+                 nbr_b: wp.array(dtype=wp.int32), grad_b: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                 vb: wp.array(dtype=wp.vec3), rate: wp.array(dtype=float)):
+    """D(rho_i/rho0)/Dt = sum_j V_j (v_i - v_j) . grad W_ij + sum_b V_b (v_i - v_b) . grad W_ib (1/s;
+    Bender & Koschier 2017 eq. 9, boundary particles move with their mesh)."""
+    i = wp.tid()
+    vi = v[i]
+    d = float(0.0)
+    s = start_f[i]
+    for k in range(s, s + count_f[i]):
+        d += wp.dot(vi - v[nbr_f[k]], grad_f[k])
+    s = start_b[i]
+    for k in range(s, s + count_b[i]):
+        d += wp.dot(vi - vb[nbr_b[k]], grad_b[k])
+    rate[i] = d
+
+
+@wp.kernel
+def solve_init(mode: int, rate: wp.array(dtype=float), density_ratio: wp.array(dtype=float),
+               count_f: wp.array(dtype=wp.int32), count_b: wp.array(dtype=wp.int32), dt: float, warm: float,
+               kappa: wp.array(dtype=float), source: wp.array(dtype=float)):
+    """Source terms and warm start. DIVERGENCE: source = max(Drho/Dt, 0) (0 for particle-deficient
+    particles); DENSITY: source = rho*/rho0 = rho/rho0 + dt Drho/Dt (predicted density, BK17 sec. 3.3).
+    kappa holds the previous substep's value times dt (divergence) or dt^2 (density): it restarts at
+    `warm` times that, divided back by the new step, where the particle is compressing, else at 0."""
+    i = wp.tid()
+    k = float(0.0)
+    if mode == 0:
+        src = wp.max(rate[i], 0.0)
+        if count_f[i] + count_b[i] < MIN_NEIGHBOURS:
+            src = 0.0
+        source[i] = src
+        if src > 0.0:
+            k = warm * kappa[i] / dt
+    else:
+        adv = density_ratio[i] + dt * rate[i]
+        source[i] = adv
+        if adv > 1.0:
+            k = warm * kappa[i] / (dt * dt)
+    kappa[i] = k
+
+
+@wp.kernel
+def pressure_accel(start_f: wp.array(dtype=wp.int32), count_f: wp.array(dtype=wp.int32), nbr_f: wp.array(dtype=wp.int32),
+                   grad_f: wp.array(dtype=wp.vec3), start_b: wp.array(dtype=wp.int32), count_b: wp.array(dtype=wp.int32),
+                   grad_b: wp.array(dtype=wp.vec3), kappa: wp.array(dtype=float), acc: wp.array(dtype=wp.vec3)):
+    """a_i = -sum_j V_j (kappa_i + kappa_j) grad W_ij - kappa_i sum_b V_b grad W_ib (kappa = rho0 p / rho^2,
+    m^2/s^2: the symmetric SPH pressure gradient; boundaries mirror the particle's own pressure)."""
+    i = wp.tid()
+    ki = kappa[i]
+    a = wp.vec3(0.0, 0.0, 0.0)
+    s = start_f[i]
+    for k in range(s, s + count_f[i]):
+        a -= (ki + kappa[nbr_f[k]]) * grad_f[k]
+    s = start_b[i]
+    for k in range(s, s + count_b[i]):
+        a -= ki * grad_b[k]
+    acc[i] = a
+
+
+@wp.kernel
+def jacobi_update(mode: int, start_f: wp.array(dtype=wp.int32), count_f: wp.array(dtype=wp.int32),
+                  nbr_f: wp.array(dtype=wp.int32), grad_f: wp.array(dtype=wp.vec3), start_b: wp.array(dtype=wp.int32),
+                  count_b: wp.array(dtype=wp.int32), grad_b: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3),
+                  source: wp.array(dtype=float), factor: wp.array(dtype=float), dt: float,
+                  kappa: wp.array(dtype=float), err: wp.array(dtype=wp.float64)):
+    """One relaxed Jacobi step (omega = 1/2) of BK17 Algorithms 2/3 in SPlisHSPlasH's form:
+    (A kappa)_i = dt^m sum_j V_j (a_i - a_j) . grad W_ij + dt^m sum_b V_b a_i . grad W_ib (m = 1 divergence,
+    2 density), s_i = -Drho_i/Dt resp. 1 - rho*_i/rho0, kappa_i <- max(kappa_i - (s_i - (A kappa)_i) factor_i
+    / (2 dt^m), 0); err[0] += max((A kappa)_i - s_i, 0), the remaining compression (rate)."""
+    i = wp.tid()
+    ai = acc[i]
+    aij = float(0.0)
+    s = start_f[i]
+    for k in range(s, s + count_f[i]):
+        aij += wp.dot(ai - acc[nbr_f[k]], grad_f[k])
+    s = start_b[i]
+    for k in range(s, s + count_b[i]):
+        aij += wp.dot(ai, grad_b[k])
+    hm = dt
+    src = -source[i]
+    if mode == 1:
+        hm = dt * dt
+        src = 1.0 - source[i]
+    aij *= hm
+    resid = wp.min(src - aij, 0.0)
+    if mode == 0 and count_f[i] + count_b[i] < MIN_NEIGHBOURS:
+        resid = 0.0
+    kappa[i] = wp.max(kappa[i] - 0.5 * (src - aij) * factor[i] / hm, 0.0)
+    wp.atomic_add(err, 0, wp.float64(-resid))
+
+
+@wp.kernel
+def apply_pressure(acc: wp.array(dtype=wp.vec3), dt: float, scale: float, density_ratio: wp.array(dtype=float),
+                   rest_density: float, write_pressure: int, v: wp.array(dtype=wp.vec3), kappa: wp.array(dtype=float),
+                   p: wp.array(dtype=float)):
+    """v_i += dt a_i; p_i = rho0 (rho_i/rho0)^2 kappa_i (Pa) when write_pressure; kappa_i *= scale (dt or
+    dt^2: the warm start is stored independent of the step)."""
+    i = wp.tid()
+    v[i] = v[i] + dt * acc[i]
+    if write_pressure != 0:
+        r = density_ratio[i]
+        p[i] = rest_density * r * r * kappa[i]
+    kappa[i] = kappa[i] * scale
+
+
+@wp.kernel
+def non_pressure(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), xb: wp.array(dtype=wp.vec3),
+                 vb: wp.array(dtype=wp.vec3), start_f: wp.array(dtype=wp.int32), count_f: wp.array(dtype=wp.int32),
+                 nbr_f: wp.array(dtype=wp.int32), grad_f: wp.array(dtype=wp.vec3), start_b: wp.array(dtype=wp.int32),
+                 count_b: wp.array(dtype=wp.int32), nbr_b: wp.array(dtype=wp.int32), grad_b: wp.array(dtype=wp.vec3),
+                 density_ratio: wp.array(dtype=float), fluid_volume: float, support: float, kind: int, nu: float,
+                 nu_b: float, xsph: float, gravity: wp.vec3, acc: wp.array(dtype=wp.vec3), dv: wp.array(dtype=wp.vec3),
+                 reduce: wp.array(dtype=wp.float64)):
+    """a_i = g + 10 nu sum_j (V_j / rho_j*) (v_ij . x_ij) / (r^2 + 0.01 h^2) grad W_ij
+             + 10 nu_b sum_b (V_b / rho_i*) (v_ib . x_ib) / (r^2 + 0.01 h^2) grad W_ib
+    (Monaghan 2005 eq. 6.7, 2 (d+2) = 10; rho* = rho/rho0; V grad W as stored in the lists) and the XSPH
+    correction dv_i = eps sum_j V_j / rho*_ij (v_j - v_i) W_ij. reduce[1] <- max |a_i|."""
+    i = wp.tid()
+    xi = x[i]
+    vi = v[i]
+    ri = density_ratio[i]
+    h = 0.5 * support
+    eps_h2 = 0.01 * h * h
+    a = gravity
+    d = wp.vec3(0.0, 0.0, 0.0)
+    s = start_f[i]
+    for k in range(s, s + count_f[i]):
+        j = nbr_f[k]
+        xij = xi - x[j]
+        vij = vi - v[j]
+        r2 = wp.dot(xij, xij)
+        if nu > 0.0:
+            a += (10.0 * nu / density_ratio[j] * wp.dot(vij, xij) / (r2 + eps_h2)) * grad_f[k]
+        if xsph > 0.0:
+            d -= (fluid_volume * 2.0 / (ri + density_ratio[j]) * kernel_w(wp.sqrt(r2), support, kind)) * vij
+    if nu_b > 0.0:
+        s = start_b[i]
+        for k in range(s, s + count_b[i]):
+            j = nbr_b[k]
+            xib = xi - xb[j]
+            a += (10.0 * nu_b / ri * wp.dot(vi - vb[j], xib) / (wp.dot(xib, xib) + eps_h2)) * grad_b[k]
+    acc[i] = a
+    dv[i] = xsph * d
+    wp.atomic_max(reduce, 1, wp.float64(wp.length(a)))
+
+
+@wp.kernel
+def advance_velocity(v: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), dv: wp.array(dtype=wp.vec3), dt: float):
+    """v* = v + dt a_nonpressure + dv_xsph (the predicted velocity of the constant-density solve)."""
+    i = wp.tid()
+    v[i] = v[i] + dt * acc[i] + dv[i]
+
+
+class DFSPHSolver(Solver):
+    """DFSPH substeps (Bender & Koschier 2017, Algorithm 1 with SPlisHSPlasH's ordering): neighbour lists,
+    densities and factors at x; divergence-free solve of v (tolerance divergence_tolerance / dt);
+    non-pressure accelerations (gravity, viscosity, XSPH); constant-density solve of the predicted
+    velocities (tolerance density_tolerance); x += dt v. The step is dt = min(max_dt, cfl h / v_max).
+
+    Extra arrays: kappa, kappa_v (N,) warm starts; p (N,) the constant-density solve's pressure (Pa).
+    Per substep: iterations of both solves in `frame_iterations` (density, divergence)."""
+
+    def _stiffness(self, v_ref: float) -> None:
+        s = self.settings
+        self.sound, self.tait_b = 0.0, 0.0  # incompressible: no equation of state
+        self.dt_nominal = min(s.max_dt, s.cfl * self.h / v_ref)
+        self.nu = DEFAULT_VISCOSITY if s.kinematic_viscosity is None else float(s.kinematic_viscosity)
+
+    def _lists(self) -> NeighbourLists:
+        if getattr(self, "nbrs", None) is None:
+            dev = self.device
+            self.nbrs = NeighbourLists(self.n, self.fgrid, self.bgrid, self.nb, self.mass / self.settings.rest_density,
+                                       self.support, self.kind, dev)
+            f = dict(dtype=float, device=dev)
+            self.factor, self.kappa, self.kappa_v = wp.zeros(self.n, **f), wp.zeros(self.n, **f), wp.zeros(self.n, **f)
+            self.rate, self.source = wp.zeros(self.n, **f), wp.zeros(self.n, **f)
+            self.err = wp.zeros(1, dtype=wp.float64, device=dev)
+            self.zero3 = wp.zeros(self.n, dtype=wp.vec3, device=dev)
+            self.frame_iterations: list[tuple[int, int]] = []
+            self.hit_max_iterations = False
+        return self.nbrs
+
+    def _compute_density(self):
+        """Neighbour lists, densities (rho, kg/m^3) and DFSPH factors at the current positions; resets and
+        fills the compression slots of `reduce`."""
+        nl = self._lists()
+        nl.build(self.x, self.xb, self.vol)
+        wp.launch(sph.reset_reduce, dim=1, inputs=[self.reduce, 1], device=self.device)
+        wp.launch(dfsph_factor, dim=self.n, inputs=[nl.start_f, nl.count_f, nl.grad_f, nl.start_b, nl.count_b, nl.grad_b,
+                                                     nl.density_ratio, self.settings.rest_density, self.factor, self.rho,
+                                                     self.reduce], device=self.device)
+
+    def _soft_setting(self) -> str:
+        return "max_iterations" if self.hit_max_iterations else "density_tolerance"
+
+    def _compression_hint(self, mean: float) -> str:
+        s = self.settings
+        if self.hit_max_iterations:
+            return (f"the constant-density solve stopped at max_iterations = {s.max_iterations} before reaching "
+                    f"density_tolerance = {s.density_tolerance:g}; raise max_iterations or lower cfl / max_dt")
+        return f"density_tolerance = {s.density_tolerance:g} allows it; lower density_tolerance or raise max_compression"
+
+    def _solve(self, mode: int, dt: float, tolerance: float, min_it: int, max_it: int, kappa: wp.array) -> int:
+        """Jacobi iterations until the mean remaining compression (rate) <= tolerance (after min_it), at most
+        max_it; then v += dt a(kappa). Returns the iteration count."""
+        nl, dev, n = self.nbrs, self.device, self.n
+        wp.launch(density_rate, dim=n, inputs=[nl.start_f, nl.count_f, nl.nbr_f, nl.grad_f, nl.start_b, nl.count_b,
+                                               nl.nbr_b, nl.grad_b, self.v, self.vb, self.rate], device=dev)
+        wp.launch(solve_init, dim=n, inputs=[mode, self.rate, nl.density_ratio, nl.count_f, nl.count_b, dt,
+                                             float(self.settings.warm_start), kappa, self.source], device=dev)
+        lists = [nl.start_f, nl.count_f, nl.nbr_f, nl.grad_f, nl.start_b, nl.count_b]
+        it = 0
+        while it < max_it:
+            wp.launch(pressure_accel, dim=n, inputs=lists + [nl.grad_b, kappa, self.acc], device=dev)
+            self.err.zero_()
+            wp.launch(jacobi_update, dim=n, inputs=[mode] + lists + [nl.grad_b, self.acc, self.source, self.factor, dt,
+                                                                   kappa, self.err], device=dev)
+            it += 1
+            if it >= min_it and float(self.err.numpy()[0]) / n <= tolerance:
+                break
+        wp.launch(pressure_accel, dim=n, inputs=lists + [nl.grad_b, kappa, self.acc], device=dev)
+        wp.launch(apply_pressure, dim=n, inputs=[self.acc, dt, dt if mode == DIVERGENCE else dt * dt, nl.density_ratio,
+                                                 self.settings.rest_density, int(mode == DENSITY), self.v, kappa, self.p],
+                  device=dev)
+        return it
+
+    def _step_size(self, remaining: float) -> float:
+        s = self.settings
+        dt = s.max_dt if self.v_max <= 0 else min(s.max_dt, s.cfl * self.h / self.v_max)
+        nu = max(self.nu, s.boundary_viscosity)
+        if nu > 0:  # explicit viscosity: nu dt / h^2 <= 1/8
+            dt = min(dt, 0.125 * self.h ** 2 / nu)
+        if dt < self.min_dt:
+            reason = f"adaptive step {dt:.3g} s below min_dt = {self.min_dt:.3g} s (v_max = {self.v_max:.3g} m/s)"
+            if dt >= 0.5 * self.dt_nominal:
+                self._diverged(reason, -1, "min_dt", f"the healthy step is ~{self.dt_nominal:.3g} s; lower min_dt")
+            setting, hint = self._blow_up_setting()
+            self._diverged(reason, -1, setting, hint)
+        if dt >= remaining * (1 - 1e-9):
+            return remaining
+        return 0.5 * remaining if dt > 0.5 * remaining else dt
+
+    def substep_to(self, t_end: float) -> None:
+        """One DFSPH substep, never past t_end."""
+        s, dev, n = self.settings, self.device, self.n
+        nl = self._lists()
+        self._compute_density()
+        red = self.reduce.numpy()  # motion guards of the last integrate + this substep's compression
+        self._check_motion(red)
+        self._check_compression(float(red[5]) / n, float(red[6]))
+        remaining = t_end - self.time
+        dt = self._step_size(remaining)
+        it_v = 0
+        if s.divergence_solve:
+            it_v = self._solve(DIVERGENCE, dt, s.divergence_tolerance / dt, 1, s.max_iterations_divergence, self.kappa_v)
+        gravity = wp.vec3(*map(float, s.gravity))
+        wp.launch(non_pressure, dim=n,
+                  inputs=[self.x, self.v, self.xb, self.vb, nl.start_f, nl.count_f, nl.nbr_f, nl.grad_f, nl.start_b,
+                          nl.count_b, nl.nbr_b, nl.grad_b, nl.density_ratio, nl.fluid_volume, self.support, self.kind,
+                          self.nu, float(s.boundary_viscosity), float(s.xsph), gravity, self.acc,
+                          self.dv, self.reduce], device=dev)
+        wp.launch(advance_velocity, dim=n, inputs=[self.v, self.acc, self.dv, float(dt)], device=dev)
+        it = self._solve(DENSITY, dt, s.density_tolerance, s.min_iterations, s.max_iterations, self.kappa)
+        self.hit_max_iterations = it >= s.max_iterations
+        self.frame_iterations.append((it, it_v))
+        self._advance_positions(dt, t_end, self.zero3, self.zero3)  # v is final: only x moves
