@@ -212,3 +212,16 @@ def test_hydra_override_selects_the_solver():
         cfg = compose(config_name="simulate", overrides=["scene=dam_break", "scene.settings.solver=dfsph"])
     gen = instantiate(cfg.scene)
     assert gen.make_scene([]).settings.solver == "dfsph"
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs cuda:0")
+def test_cpu_cuda_parity_of_a_dfsph_dam_break():
+    scene = Scene(domain=((0, 0, 0), (0.6, 0.4, 0.15)), fluids=[FluidBox((0, 0, 0), (0.2, 0.3, 0.15))], spacing=0.025,
+                  settings=SolverSettings(solver="dfsph"))
+    last = {dev: list(simulate(scene, duration=0.5, fps=5, device=dev))[-1] for dev in ("cpu", "cuda:0")}
+    a, b = last["cpu"], last["cuda:0"]
+    assert a.num_particles == b.num_particles
+    assert b.stats["density_error_mean"] <= 1e-3 and a.stats["density_error_mean"] <= 1e-3
+    com_a, com_b = a.positions.astype(np.float64).mean(0), b.positions.astype(np.float64).mean(0)
+    assert np.all(np.abs(com_b - com_a) <= 0.01 * np.abs(com_a))

@@ -1,4 +1,5 @@
-"""fluidgan.sim: weakly compressible SPH (WCSPH) fluids in warp, on "cpu" or "cuda:N".
+"""fluidgan.sim: SPH fluids in warp, on "cpu" or "cuda:N": weakly compressible (WCSPH, default) or
+divergence-free (DFSPH, `SolverSettings(solver="dfsph")`, Hydra `scene.settings.solver=dfsph`).
 
     from fluidgan.sim import Scene, FluidBox, MeshBody, RigidAnimation, SolverSettings, simulate
     scene = Scene(domain=((0, 0, 0), (1, 1, 1)), fluids=[FluidBox((0, 0, 0), (0.4, 0.6, 0.4))], spacing=0.02)
@@ -13,6 +14,15 @@ h = spacing. Walls of the domain box and triangle meshes are boundary particles 
 psi = kappa rho0 V_b) with kappa calibrated on a planar wall so the first fluid layer, spacing/2 from
 a wall, starts at rest density; closed meshes also keep particles outside by winding number.
 Neighbours come from wp.HashGrid with cell = support (up to 256 cells per axis).
+
+DFSPH (fluidgan/sim/dfsph.py, Bender & Koschier 2015/2017 in SPlisHSPlasH's Jacobi form). Per substep the
+neighbour lists (fluidgan/sim/neighbours.py: count, scan, fill, with V_j grad W_ij stored) are built once
+and every iteration of the divergence-free solve (stops at mean positive density rate <=
+divergence_tolerance / dt) and of the constant-density solve (mean predicted compression <=
+density_tolerance, min/max_iterations) reads them; both warm-start from the previous substep
+(warm_start). dt = min(max_dt, cfl h / v_max). Viscosity: kinematic_viscosity / boundary_viscosity
+(m^2/s, Monaghan 2005 eq. 6.7; default 0.01 m^2/s for DFSPH, see SolverSettings). Known limit: a resting
+column keeps moving at ~2 % of sqrt(gH) (an odd-even lattice mode the solves cannot see).
 
 Stiffness. c = stiffness * v_ref (v_ref = max(sqrt(2 g H_fall), initial speeds, mesh speeds)) unless
 SolverSettings.speed_of_sound is given. The step scales like h / c ~ 1/stiffness and the density
