@@ -82,20 +82,53 @@ def ratio_bounds(cx: float, d: float, r: float) -> wp.vec2:
     return wp.vec2(lo, hi)
 
 
+@wp.struct
+class ImpostorView:
+    """Per-frame impostor settings, read by the kernels from device memory (so a captured CUDA graph
+    replays with a new camera, seed or radius): world->camera rotation and translation, sphere radius
+    (m), near/far clip (m, float32 and float64 for the depth encoding), tan of the half fields of view,
+    focal length (pixels), hash seed, hash id, 24-bit keep threshold, discard probability."""
+
+    rot: wp.mat33
+    trans: wp.vec3
+    radius: float
+    near: float
+    far: float
+    near64: wp.float64
+    far64: wp.float64
+    tan_x: float
+    tan_y: float
+    focal: float
+    seed: wp.uint32
+    hash_id: int
+    threshold: int
+    discard_probability: float
+
+
 @wp.kernel
-def splat_kernel(positions: wp.array(dtype=wp.vec3), rot: wp.mat33, trans: wp.vec3, radius: float,
-                 near: float, far: float, width: int, height: int, tan_x: float, tan_y: float,
-                 focal: float, seed: wp.uint32, hash_id: int, threshold: int,
-                 discard_probability: float, pass_index: int,
-                 depth_buf: wp.array2d(dtype=float), id_buf: wp.array2d(dtype=int),
+def clear_kernel(depth_buf: wp.array2d(dtype=float), id_buf: wp.array2d(dtype=int),
                  counters: wp.array(dtype=int)):
+    """One thread per pixel: empty depth and id buffers (and the statistics) before a frame."""
+    i, j = wp.tid()
+    depth_buf[i, j] = wp.inf
+    id_buf[i, j] = NO_PARTICLE
+    if i == 0 and j < 3:
+        counters[j] = 0
+
+
+@wp.kernel
+def splat_kernel(positions: wp.array(dtype=wp.vec3), views: wp.array(dtype=ImpostorView), width: int,
+                 height: int, pass_index: int, depth_buf: wp.array2d(dtype=float),
+                 id_buf: wp.array2d(dtype=int), counters: wp.array(dtype=int)):
     """One thread per particle. pass 0: atomic min of kept fragment depths (and statistics);
     pass 1: atomic min of the particle id among fragments whose depth equals the minimum."""
     pid = wp.tid()
-    c = rot * positions[pid] + trans
+    v = views[0]
+    radius = v.radius
+    c = v.rot * positions[pid] + v.trans
     d = -c[2]
     # entirely before near, past far, or around the eye (every front hit lies behind the eye)
-    if d + radius < near or d - radius > far or wp.dot(c, c) <= radius * radius:
+    if d + radius < v.near or d - radius > v.far or wp.dot(c, c) <= radius * radius:
         if pass_index == 0:
             wp.atomic_add(counters, 0, 1)
         return
@@ -106,10 +139,10 @@ def splat_kernel(positions: wp.array(dtype=wp.vec3), rot: wp.mat33, trans: wp.ve
     if d > radius:  # eye outside the sphere's slab: bound its screen rectangle
         bx = ratio_bounds(c[0], d, radius)
         by = ratio_bounds(c[1], d, radius)
-        col_lo = wp.max(float(width) * 0.5 + focal * bx[0], -2.0)
-        col_hi = wp.min(float(width) * 0.5 + focal * bx[1], float(width) + 2.0)
-        row_lo = wp.max(float(height) * 0.5 - focal * by[1], -2.0)
-        row_hi = wp.min(float(height) * 0.5 - focal * by[0], float(height) + 2.0)
+        col_lo = wp.max(float(width) * 0.5 + v.focal * bx[0], -2.0)
+        col_hi = wp.min(float(width) * 0.5 + v.focal * bx[1], float(width) + 2.0)
+        row_lo = wp.max(float(height) * 0.5 - v.focal * by[1], -2.0)
+        row_hi = wp.min(float(height) * 0.5 - v.focal * by[0], float(height) + 2.0)
         j0 = wp.max(int(wp.floor(col_lo - 0.5)), 0)  # one pixel of margin on each side
         j1 = wp.min(int(wp.ceil(col_hi - 0.5)), width - 1)
         i0 = wp.max(int(wp.floor(row_lo - 0.5)), 0)
@@ -118,17 +151,18 @@ def splat_kernel(positions: wp.array(dtype=wp.vec3), rot: wp.mat33, trans: wp.ve
         if pass_index == 0:
             wp.atomic_add(counters, 0, 1)
         return
-    key = particle_key(seed, wp.uint32(pid))
+    key = particle_key(v.seed, wp.uint32(pid))
     n_frag = int(0)
     n_kept = int(0)
     for i in range(i0, i1 + 1):
         for j in range(j0, j1 + 1):
-            f = sphere_fragment(c, radius, i, j, width, height, tan_x, tan_y)
+            f = sphere_fragment(c, radius, i, j, width, height, v.tan_x, v.tan_y)
             z = f[0]
-            if z < near or z > far:  # miss (-1) or clipped
+            if z < v.near or z > v.far:  # miss (-1) or clipped
                 continue
             n_frag += 1
-            if not keep_fragment(hash_id, key, i, j, width, height, threshold, discard_probability):
+            if not keep_fragment(v.hash_id, key, i, j, width, height, v.threshold,
+                                 v.discard_probability):
                 continue
             n_kept += 1
             if pass_index == 0:
@@ -141,21 +175,100 @@ def splat_kernel(positions: wp.array(dtype=wp.vec3), rot: wp.mat33, trans: wp.ve
 
 
 @wp.kernel
-def resolve_kernel(positions: wp.array(dtype=wp.vec3), rot: wp.mat33, trans: wp.vec3, radius: float,
-                   width: int, height: int, tan_x: float, tan_y: float,
-                   id_buf: wp.array2d(dtype=int), depth_out: wp.array2d(dtype=float),
-                   normal_out: wp.array2d(dtype=wp.vec3)):
-    """One thread per pixel: recompute the winning particle's fragment (same function, same bits)."""
+def resolve_kernel(positions: wp.array(dtype=wp.vec3), views: wp.array(dtype=ImpostorView), width: int,
+                   height: int, id_buf: wp.array2d(dtype=int), depth_out: wp.array2d(dtype=float),
+                   normal_out: wp.array2d(dtype=wp.vec3), encoded: wp.array3d(dtype=float),
+                   mask: wp.array2d(dtype=wp.bool)):
+    """One thread per pixel: recompute the winning particle's fragment (same function, same bits) and
+    write its normals/depth encoding (1,3,H,W)-style into `encoded` (3,H,W), operation for operation
+    `encode_normals_depth` (R, G in float32; B in float64, rounded once), and the coverage mask."""
     i, j = wp.tid()
+    v = views[0]
     pid = id_buf[i, j]
     if pid == NO_PARTICLE:
         depth_out[i, j] = wp.inf
         normal_out[i, j] = wp.vec3(0.0)
+        encoded[0, i, j] = 0.0
+        encoded[1, i, j] = 0.0
+        encoded[2, i, j] = 0.0
+        mask[i, j] = False
         return
-    c = rot * positions[pid] + trans
-    f = sphere_fragment(c, radius, i, j, width, height, tan_x, tan_y)
+    c = v.rot * positions[pid] + v.trans
+    f = sphere_fragment(c, v.radius, i, j, width, height, v.tan_x, v.tan_y)
     depth_out[i, j] = f[0]
     normal_out[i, j] = wp.vec3(f[1], f[2], f[3])
+    encoded[0, i, j] = (f[1] + 1.0) * 0.5
+    encoded[1, i, j] = (f[2] + 1.0) * 0.5
+    z = wp.float64(f[0])
+    encoded[2, i, j] = float(wp.float64(1.0) - (z - v.near64) / (v.far64 - v.near64))
+    mask[i, j] = True
+
+
+class ImpostorRenderer:
+    """Preallocated impostor buffers for one image size on one warp device, and the launches of a
+    frame. `set_view` writes the frame's settings to device memory; `launch` clears, splats (two
+    passes) and resolves with no host read, so it can be captured into a CUDA graph and replayed.
+
+        imp = ImpostorRenderer(width=512, height=512, device="cuda:0")
+        imp.set_view(camera, support_radius=0.04, seed=3)
+        imp.launch(positions_wp, encoded=wp.from_torch(t), mask=wp.from_torch(m))  # (3,H,W), (H,W)
+    """
+
+    def __init__(self, width: int, height: int, device: str = "cpu"):
+        self.width, self.height, self.device = int(width), int(height), str(device)
+        h, w = self.height, self.width
+        self.depth_buf = wp.empty((h, w), dtype=float, device=device)
+        self.id_buf = wp.empty((h, w), dtype=int, device=device)
+        self.counters = wp.zeros(3, dtype=int, device=device)
+        self.depth = wp.empty((h, w), dtype=float, device=device)
+        self.normal = wp.empty((h, w), dtype=wp.vec3, device=device)
+        self.encoded = wp.empty((3, h, w), dtype=float, device=device)
+        self.mask = wp.empty((h, w), dtype=wp.bool, device=device)
+        self.views = wp.empty(1, dtype=ImpostorView, device=device)
+        self._host_view = wp.empty(1, dtype=ImpostorView, device="cpu",
+                                   pinned=wp.get_device(device).is_cuda)
+
+    def set_view(self, camera: Camera, support_radius: float, iso_level: float = 0.5,
+                 discard_probability: float = 0.5, seed: int = 0, hash: str = "pcg") -> None:
+        """Write the frame's camera and impostor settings (checked by the caller) to device memory
+        (one 100-byte copy; on CUDA it is queued on the current stream)."""
+        if (camera.width, camera.height) != (self.width, self.height):
+            raise ValueError(f"camera is {camera.width}x{camera.height}, buffers are "
+                             f"{self.width}x{self.height}")
+        v = ImpostorView()
+        view = camera.view_matrix()
+        v.rot = wp.mat33(*view[:3, :3].astype(np.float32).ravel())
+        v.trans = wp.vec3(*view[:3, 3].astype(np.float32))
+        v.radius = float(isolated_radius(support_radius, iso_level))
+        v.near, v.far = float(camera.near), float(camera.far)
+        v.near64, v.far64 = wp.float64(camera.near), wp.float64(camera.far)
+        tan_y = camera.tan_half_fov
+        v.tan_x, v.tan_y = float(tan_y * camera.aspect), float(tan_y)
+        v.focal = float(camera.focal_pixels())
+        v.seed = wp.uint32(int(seed))
+        v.hash_id = HASH_IDS[hash]
+        v.threshold = discard_threshold(discard_probability)
+        v.discard_probability = float(discard_probability)
+        self._host_view.fill_(v)
+        wp.copy(self.views, self._host_view)
+
+    def launch(self, positions: wp.array, encoded: wp.array | None = None,
+               mask: wp.array | None = None) -> None:
+        """Render `positions` (N,) vec3 on this device into the buffers (and into `encoded` (3,H,W)
+        float32 / `mask` (H,W) bool when given, e.g. views of torch tensors). No host reads."""
+        h, w, dev = self.height, self.width, self.device
+        encoded = self.encoded if encoded is None else encoded
+        mask = self.mask if mask is None else mask
+        wp.launch(clear_kernel, dim=(h, w), inputs=[self.depth_buf, self.id_buf, self.counters],
+                  device=dev)
+        if positions.shape[0] > 0:
+            for pass_index in (0, 1):
+                wp.launch(splat_kernel, dim=positions.shape[0],
+                          inputs=[positions, self.views, w, h, pass_index, self.depth_buf,
+                                  self.id_buf, self.counters], device=dev)
+        wp.launch(resolve_kernel, dim=(h, w),
+                  inputs=[positions, self.views, w, h, self.id_buf, self.depth, self.normal,
+                          encoded, mask], device=dev)
 
 
 @dataclass
@@ -190,9 +303,8 @@ def as_warp_positions(positions, device: str) -> wp.array:
         if not bool(torch.isfinite(positions).all()):
             raise ValueError("positions contain NaN or inf")
         t = positions.detach().to(torch.float32).contiguous()
-        if t.device.type == "cpu" or str(wp.get_device(device)).startswith("cpu"):
-            return wp.array(t.cpu().numpy(), dtype=wp.vec3, device=device)
-        return wp.from_torch(t, dtype=wp.vec3).to(device)
+        a = wp.from_torch(t, dtype=wp.vec3)  # a view (no copy); keeps `t` alive
+        return a if a.device == wp.get_device(device) else a.to(device)
     p = np.asarray(positions)
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"positions must be (N,3), got shape {p.shape}")
@@ -230,32 +342,12 @@ def render_impostors(positions, camera: Camera, support_radius: float, iso_level
     if not isinstance(camera, Camera):
         raise TypeError(f"camera must be a fluidgan.render.Camera, got {type(camera).__name__}")
     check_device(str(device))
-    threshold = discard_threshold(discard_probability)
-    radius = isolated_radius(support_radius, iso_level)
     pos = as_warp_positions(positions, device)
+    imp = ImpostorRenderer(camera.width, camera.height, device)
+    imp.set_view(camera, support_radius, iso_level, discard_probability, seed, hash)
+    imp.launch(pos)
     h, w = camera.height, camera.width
-    depth_buf = wp.full((h, w), value=np.inf, dtype=float, device=device)
-    id_buf = wp.full((h, w), value=NO_PARTICLE, dtype=int, device=device)
-    counters = wp.zeros(3, dtype=int, device=device)
-    view = camera.view_matrix()
-    rot = wp.mat33(*view[:3, :3].astype(np.float32).ravel())
-    trans = wp.vec3(*view[:3, 3].astype(np.float32))
-    tan_y = camera.tan_half_fov
-    geom = [rot, trans, float(radius)]
-    frame = [float(camera.near), float(camera.far), w, h, float(tan_y * camera.aspect), float(tan_y),
-             float(camera.focal_pixels()), wp.uint32(int(seed)), HASH_IDS[hash], threshold,
-             float(discard_probability)]
-    n = pos.shape[0]
-    if n > 0:
-        for pass_index in (0, 1):
-            wp.launch(splat_kernel, dim=n, inputs=[pos, *geom, *frame, pass_index, depth_buf, id_buf,
-                                                   counters], device=device)
-    depth_out = wp.empty((h, w), dtype=float, device=device)
-    normal_out = wp.empty((h, w), dtype=wp.vec3, device=device)
-    wp.launch(resolve_kernel, dim=(h, w), inputs=[pos, *geom, w, h, frame[4], frame[5], id_buf,
-                                                  depth_out, normal_out], device=device)
-    depth = depth_out.numpy()
-    mask = id_buf.numpy() != NO_PARTICLE
-    culled, frags, kept = (int(x) for x in counters.numpy())
-    return ImpostorImage(depth=depth, normal=normal_out.numpy().reshape(h, w, 3), mask=mask,
+    mask = imp.id_buf.numpy() != NO_PARTICLE
+    culled, frags, kept = (int(x) for x in imp.counters.numpy())
+    return ImpostorImage(depth=imp.depth.numpy(), normal=imp.normal.numpy().reshape(h, w, 3), mask=mask,
                          camera=camera, num_culled=culled, num_fragments=frags, num_kept=kept)
