@@ -114,6 +114,38 @@ def environment_background(camera, batch: int, height: int, width: int,
     return aces_tonemap(radiance)
 
 
+@dataclass
+class ShadingTensors:
+    """The shading pass's constants as tensors on one device, built once (no host->device copy per
+    frame, so `shade_rays` can run inside a captured CUDA graph): environment image (He,We,3), fluid
+    transmission tint, unit light direction, light radiance and base colour (3,) each, and the
+    settings they came from."""
+
+    image: torch.Tensor
+    tint: torch.Tensor
+    light: torch.Tensor
+    light_radiance: torch.Tensor
+    base_color: torch.Tensor
+    settings: ShadingSettings
+    environment: Environment
+
+    @classmethod
+    def build(cls, environment: Environment | None, settings: ShadingSettings | None, device,
+              dtype=torch.float32) -> "ShadingTensors":
+        s = settings or ShadingSettings()
+        env = environment or Environment.default()
+        t = lambda v: torch.tensor(v, device=device, dtype=dtype)  # noqa: E731
+        light = t(s.light_direction)
+        return cls(torch.as_tensor(env.image, device=device, dtype=dtype), t(s.transmission_tint),
+                   light / light.norm(), t(s.light_radiance), t(s.base_color), s, env)
+
+
+def camera_rays(camera, batch: int, height: int, width: int, device="cpu", dtype=torch.float32):
+    """Per-sample view->world rotations (B,3,3) and unit camera-space primary ray directions
+    (B,H,W,3) of `camera` (a Camera, a list of B, or None: camera space = world space, 45 degrees)."""
+    return _camera_tensors(camera, batch, height, width, device, dtype)
+
+
 def shade(encoded: torch.Tensor, mask: torch.Tensor | None = None, camera=None,
           environment: Environment | None = None, settings: ShadingSettings | None = None,
           output: str = "display", background: bool = True) -> torch.Tensor:
@@ -130,17 +162,27 @@ def shade(encoded: torch.Tensor, mask: torch.Tensor | None = None, camera=None,
         raise ValueError(f"encoded must be (B,3,H,W), got {tuple(encoded.shape)}")
     if output not in ("display", "radiance"):
         raise ValueError(f"output must be 'display' or 'radiance', got {output!r}")
-    s = settings or ShadingSettings()
-    env = environment or Environment.default()
     b, _, h, w = encoded.shape
     dev, dt = encoded.device, encoded.dtype if encoded.dtype in (torch.float32, torch.float64) else torch.float32
-    enc = encoded.to(dt)
+    consts = ShadingTensors.build(environment, settings, dev, dt)
+    rot, v_cam = _camera_tensors(camera, b, h, w, dev, dt)
+    out = shade_rays(encoded.to(dt), mask, rot, v_cam, consts, output, background)
+    return out.to(encoded.dtype) if encoded.is_floating_point() else out
+
+
+def shade_rays(enc: torch.Tensor, mask: torch.Tensor | None, rot: torch.Tensor, v_cam: torch.Tensor,
+               consts: ShadingTensors, output: str = "display", background: bool = True) -> torch.Tensor:
+    """The shading pass on device tensors only (what `shade` runs; capturable in a CUDA graph):
+    enc (B,3,H,W) float in [0,1], mask (B,1,H,W) or None, rot (B,3,3) view->world, v_cam (B,H,W,3)
+    unit camera-space rays (`camera_rays`), consts from `ShadingTensors.build` in enc's dtype.
+    Returns (B,3,H,W) display sRGB or linear radiance in enc's dtype."""
+    s, img = consts.settings, consts.image
+    dt = enc.dtype
     if mask is None:
         mask = (enc.amax(1, keepdim=True) > s.mask_threshold).to(dt)
     else:
-        mask = mask.to(dev, dt)
+        mask = mask.to(enc.device, dt)
     n_cam, _ = decode(enc, 0.0, 1.0)
-    rot, v_cam = _camera_tensors(camera, b, h, w, dev, dt)
     n = torch.einsum("bij,bjhw->bihw", rot, n_cam).permute(0, 2, 3, 1)  # (B,H,W,3) world
     v = torch.einsum("bij,bhwj->bhwi", rot, v_cam)  # (B,H,W,3) world, pointing away from the eye
     cos_i = -(v * n).sum(-1, keepdim=True)
@@ -152,22 +194,18 @@ def shade(encoded: torch.Tensor, mask: torch.Tensor | None = None, camera=None,
     t_dir = eta * v + (eta * cos_i - torch.sqrt(k.clamp_min(0.0))) * n
     t_dir = t_dir / t_dir.norm(dim=-1, keepdim=True).clamp_min(1e-8)
     fres = fresnel_dielectric(cos_i, 1.0, s.ior)
-    img = torch.as_tensor(env.image, device=dev, dtype=dt)
+    env = consts.environment
     reflected = env.lookup_torch(r_dir, img)
-    transmitted = env.lookup_torch(t_dir, img) * torch.tensor(s.transmission_tint, device=dev, dtype=dt)
-    l = torch.tensor(s.light_direction, device=dev, dtype=dt)
-    l = l / l.norm()
-    lc = torch.tensor(s.light_radiance, device=dev, dtype=dt)
+    transmitted = env.lookup_torch(t_dir, img) * consts.tint
+    l, lc = consts.light, consts.light_radiance
     ndl = (n * l).sum(-1, keepdim=True).clamp_min(0.0)
     half = l - v
     half = half / half.norm(dim=-1, keepdim=True).clamp_min(1e-8)
     spec = (n * half).sum(-1, keepdim=True).clamp_min(0.0) ** s.specular_exponent
-    base = torch.tensor(s.base_color, device=dev, dtype=dt)
-    local = s.diffuse_weight * base * (ndl + s.ambient) * lc + spec * lc
+    local = s.diffuse_weight * consts.base_color * (ndl + s.ambient) * lc + spec * lc
     radiance = fres * reflected + (1.0 - fres) * transmitted + local  # (B,H,W,3)
     m = mask.permute(0, 2, 3, 1)
     bg = env.lookup_torch(v, img) if background else torch.zeros_like(radiance)
     radiance = m * radiance + (1.0 - m) * bg
     radiance = radiance.permute(0, 3, 1, 2) * s.exposure
-    out = aces_tonemap(radiance) if output == "display" else radiance
-    return out.to(encoded.dtype) if encoded.is_floating_point() else out
+    return aces_tonemap(radiance) if output == "display" else radiance
