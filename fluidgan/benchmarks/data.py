@@ -13,6 +13,7 @@ experiments/train_*/results.csv when the training benchmark has written them.
 from __future__ import annotations
 
 import csv
+import io
 import os
 import platform
 import shutil
@@ -169,13 +170,14 @@ def train_step_rows(experiments: Path) -> list[dict]:
 
 
 def write_outputs(rows: list[dict], out: Path, command: str, sizes: str) -> None:
+    from fluidgan.report import save_figure, write_atomic
+
     out.mkdir(parents=True, exist_ok=True)
-    tmp = out / ".results.csv.tmp"
-    with open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, FIELDS)
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, out / "results.csv")
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, FIELDS)
+    w.writeheader()
+    w.writerows(rows)
+    write_atomic(out / "results.csv", buf.getvalue())
     try:
         import matplotlib
 
@@ -189,8 +191,7 @@ def write_outputs(rows: list[dict], out: Path, command: str, sizes: str) -> None
         ax.set_xscale("log")
         ax.set_xlabel("per second (pairs; frames for simulate; steps for train_step)")
         fig.tight_layout()
-        fig.savefig(out / "results.png", dpi=100)
-        plt.close(fig)
+        save_figure(fig, out / "results.png", dpi=100)
     except ImportError:
         pass
     lines = [f"# Data loading throughput ({sizes})", "", f"Command: `{command}`", "",
@@ -202,7 +203,7 @@ def write_outputs(rows: list[dict], out: Path, command: str, sizes: str) -> None
         lines.append(f"| {r['device']} | {r['mode']} | {r['num_workers']} | {r['verify']} | "
                      f"{r['per_second']} | {r['unit']} | {r['note']} |")
     lines += ["", "## Conclusion", ""] + conclusions(rows)
-    (out / "README.md").write_text("\n".join(lines) + "\n")
+    write_atomic(out / "README.md", "\n".join(lines) + "\n")
 
 
 def conclusions(rows: list[dict]) -> list[str]:

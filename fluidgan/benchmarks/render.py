@@ -14,8 +14,7 @@ the current ones, same scene, same run: ms of each and the difference of their i
 from __future__ import annotations
 
 import csv
-import os
-import tempfile
+import io
 import time
 from pathlib import Path
 
@@ -302,12 +301,14 @@ def _box_mesh(lo, hi):
 # --- app entry ---------------------------------------------------------------------------------
 
 def write_csv_atomic(path: Path, rows: list[dict]) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=FIELDS)
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, path)
+    """results.csv through the project's one atomic writer (umask permissions)."""
+    from fluidgan.report import write_atomic
+
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=FIELDS)
+    w.writeheader()
+    w.writerows(rows)
+    write_atomic(path, buf.getvalue())
 
 
 def available_devices(requested) -> list[str]:

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import os
 import platform
-import tempfile
 from pathlib import Path
 
-from fluidgan.report import save_figure
+from fluidgan.report import save_figure, write_atomic
 
 
 def _f(v):
@@ -193,7 +192,4 @@ pixels whose masks differ.
 Files: results.csv (all rows), results.png (left: ray cast ms vs median depth error; right: ray
 trace ms vs display RMSE).
 """
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".md")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    write_atomic(path, text)
