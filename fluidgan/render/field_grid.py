@@ -41,9 +41,9 @@ class FieldGrid:
 
 
 @wp.kernel
-def _scatter_bounds(positions: wp.array(dtype=wp.vec3), lower: wp.vec3, cell: float, radius: float,
-                    inv_r2: float, nx: int, ny: int, nz: int, f_lo: wp.array3d(dtype=float),
-                    f_hi: wp.array3d(dtype=float)):
+def _scatter_bounds(positions: wp.array(dtype=wp.vec3), lower: wp.vec3, cell: float,
+                    radius: float, inv_r2: float, nx: int, ny: int, nz: int,
+                    f_lo: wp.array3d(dtype=float), f_hi: wp.array3d(dtype=float)):
     """Each particle adds C(q_near) and C(q_far) to every cell its support reaches (per-axis
     distances are separable: q = (dx^2 + dy^2 + dz^2) / R^2)."""
     p = positions[wp.tid()] - lower
@@ -65,8 +65,12 @@ def _scatter_bounds(positions: wp.array(dtype=wp.vec3), lower: wp.vec3, cell: fl
             fy2 = wp.max(wp.abs(p[1] - ay), wp.abs(p[1] - ay - cell))
             nxy = nx2 + ny2 * ny2
             fxy = fx2 + fy2 * fy2
-            if nxy * inv_r2 < 1.0:
-                for k in range(k0, k1 + 1):
+            r2z = radius * radius - nxy
+            if r2z > 0.0:  # the cells of this (i, j) column that the support sphere reaches
+                hz = wp.sqrt(r2z)
+                kz0 = wp.max(int(wp.floor((p[2] - hz) / cell)), k0)
+                kz1 = wp.min(int(wp.floor((p[2] + hz) / cell)), k1)
+                for k in range(kz0, kz1 + 1):
                     az = float(k) * cell
                     nz1 = wp.max(wp.max(az - p[2], p[2] - az - cell), 0.0)
                     qn = (nxy + nz1 * nz1) * inv_r2
