@@ -6,8 +6,12 @@
     rr = RealtimeRenderer.from_checkpoint("runs/x/last.ckpt", device="cuda:0", precision="bf16")
     image = rr.render(positions, camera, support_radius=0.04)   # (H,W,3) float32 sRGB on device
 
+The frame stays on the renderer's device: positions (torch or warp array there; numpy is copied
+in as a convenience) -> warp impostor kernels writing the encoding straight into a torch tensor
+(`wp.from_torch`, no host copy) -> generator -> shading (`shade_rays`) -> (H,W,3) tensor. On CUDA
+the whole frame, warp launches included, is one CUDA graph per (particle count, image size),
+replayed with the frame's positions, camera and seed; on CPU it runs eagerly, the same operations.
 Only the A-to-B generator is loaded from a checkpoint (no discriminators, no B-to-A generator).
-On CUDA the generator runs from a captured CUDA graph per input shape; on CPU it runs eagerly.
 The network sees the impostor encoding mapped from [0,1] to [-1,1] and its tanh output is mapped
 back to [0,1], exactly as in training (`to_network` / `from_network`).
 """
@@ -21,6 +25,8 @@ import torch
 from torch import nn
 
 from fluidgan.render.camera import Camera
+
+STAGES = ("impostor", "network", "shading")
 
 PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}
 TARGETS = ("normals", "raytrace")
@@ -82,6 +88,73 @@ class _GraphedNetwork:
         return static_out
 
 
+class _FrameBuffers:
+    """Static device buffers of one frame shape: particle positions (N,3), the impostor renderer and
+    its outputs as torch tensors (encoding (1,3,H,W), mask (H,W)), the camera's view->world rotation
+    (1,3,3) and primary rays (1,H,W,3), and, once captured, the CUDA graph and its output."""
+
+    def __init__(self, num_particles: int, height: int, width: int, device: torch.device):
+        import warp as wp
+
+        from fluidgan.render.impostor import ImpostorRenderer
+
+        self.wp_device = "cpu" if device.type == "cpu" else f"cuda:{device.index or 0}"
+        self.positions = torch.zeros(num_particles, 3, dtype=torch.float32, device=device)
+        self.positions_wp = wp.from_torch(self.positions, dtype=wp.vec3)
+        self.impostor = ImpostorRenderer(width, height, self.wp_device)
+        self.encoded = torch.zeros(1, 3, height, width, dtype=torch.float32, device=device)
+        self.mask = torch.zeros(height, width, dtype=torch.bool, device=device)
+        self.encoded_wp = wp.from_torch(self.encoded[0])
+        self.mask_wp = wp.from_torch(self.mask, dtype=wp.bool)
+        self.rot = torch.zeros(1, 3, 3, dtype=torch.float32, device=device)
+        self.rays = torch.zeros(1, height, width, 3, dtype=torch.float32, device=device)
+        self.rays_key = None
+        self.graph = None
+        self.out: torch.Tensor | None = None
+
+
+def _warp_stream(device: torch.device):
+    """Context that makes warp launch on torch's current CUDA stream (a no-op on CPU), so warp and
+    torch work is ordered, and captured together."""
+    import contextlib
+
+    import warp as wp
+
+    if device.type != "cuda":
+        return contextlib.nullcontext()
+    return wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream(device)))
+
+
+class StageClock:
+    """Per-stage milliseconds of one frame: CUDA events on CUDA, perf_counter (after the stage's
+    work is done: CPU ops are synchronous) on CPU. `mark(stage)` ends a stage; `ms()` reads them."""
+
+    def __init__(self, device: torch.device):
+        self.cuda = device.type == "cuda"
+        self.marks: list[tuple[str, object]] = []
+        self.start = self._now()
+
+    def _now(self):
+        if self.cuda:
+            e = torch.cuda.Event(enable_timing=True)
+            e.record()
+            return e
+        return time.perf_counter()
+
+    def mark(self, stage: str) -> None:
+        self.marks.append((stage, self._now()))
+
+    def ms(self) -> dict[str, float]:
+        if self.cuda:
+            self.marks[-1][1].synchronize()
+        out, prev = {}, self.start
+        for stage, t in self.marks:
+            out[stage] = out.get(stage, 0.0) + (prev.elapsed_time(t) if self.cuda else 1e3 * (t - prev))
+            prev = t
+        out["total"] = sum(out.values())
+        return out
+
+
 @dataclass
 class RendererInfo:
     """What the renderer knows about its generator: target kind and where it came from."""
@@ -104,7 +177,8 @@ class RealtimeRenderer:
     impostor_hash: impostor settings (metres; see `fluidgan.render.render_impostors`). environment, shading:
     passed to `fluidgan.render.shading.shade` for normals networks. background_input: the network
     takes the environment seen along the primary rays as channels 4-6 (a model trained with
-    data.background_input=true). chain_from: the renderer of a T1 normals network whose shaded output
+    data.background_input=true). check_finite: render() raises on NaN/inf positions (one device
+    sync per frame). chain_from: the renderer of a T1 normals network whose shaded output
     is this network's input (a chained T2 model; its output is display sRGB, target "raytrace").
     """
 
@@ -114,7 +188,7 @@ class RealtimeRenderer:
                  discard_probability: float = 0.5, seed: int = 0, impostor_hash: str = "pcg",
                  environment=None, shading=None, info: RendererInfo | None = None,
                  background_input: bool = False, chain_from: "RealtimeRenderer | None" = None,
-                 exposure: float = 1.0):
+                 exposure: float = 1.0, check_finite: bool = True):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         if precision not in PRECISIONS:
@@ -128,6 +202,7 @@ class RealtimeRenderer:
         self.support_radius, self.iso_level = support_radius, iso_level
         self.discard_probability, self.seed, self.impostor_hash = discard_probability, seed, impostor_hash
         self.background_input, self.chain_from, self.exposure = bool(background_input), chain_from, exposure
+        self.check_finite = bool(check_finite)
         if chain_from is not None and chain_from.target != "normals":
             raise ValueError("chain_from must render a normals (T1) network")
         if environment is None and (target == "normals" or background_input):
@@ -144,6 +219,12 @@ class RealtimeRenderer:
         self.info = info or RendererInfo(target=target)
         self.info.parameters = sum(p.numel() for p in net.parameters())
         self._graphed = _GraphedNetwork(net, self.dtype, self.channels_last) if self.use_graphs else None
+        self._frames: dict[tuple[int, int, int], _FrameBuffers] = {}
+        self._consts = None
+        if environment is not None:
+            from fluidgan.render.shading import ShadingTensors
+
+            self._consts = ShadingTensors.build(environment, shading, self.device, torch.float32)
 
     @classmethod
     def from_checkpoint(cls, path, device: str = "cpu", precision: str = "bf16",
@@ -241,15 +322,132 @@ class RealtimeRenderer:
 
     @torch.no_grad()
     def render(self, positions, camera: Camera, support_radius: float | None = None,
-               seed: int | None = None) -> torch.Tensor:
+               seed: int | None = None, timings: dict | None = None) -> torch.Tensor:
         """Particles (N,3) float32 world metres + camera -> (H,W,3) float32 display sRGB in [0,1]
-        on the renderer's device. seed: impostor discard seed of this frame (default the renderer's)."""
-        if self.chain_from is not None:  # T2: T1's shaded image is the input
-            img = self.chain_from.render(positions, camera, support_radius, seed).permute(2, 0, 1)[None]
+        on the renderer's device. positions: torch tensor or warp array (on this device: no host
+        copy; elsewhere: copied once) or numpy (copied in, a convenience). seed: impostor discard
+        seed of this frame (default the renderer's). On CUDA with cuda_graphs the frame replays a
+        graph captured on the first frame of its shape (N, H, W); the result is a fresh tensor.
+        timings: a dict to receive per-stage milliseconds ({impostor, network, shading, total});
+        the frame then runs eagerly with a clock between the stages (`StageClock`)."""
+        pos = self._positions_tensor(positions)
+        buf = self._prepare(pos, camera, support_radius, seed)
+        if timings is not None:
+            clock = StageClock(self.device)
+            out = self._frame(buf, clock)
+            timings.update(clock.ms())
+            return out
+        if not self.use_graphs:  # CPU (or cuda_graphs=False): the same operations, eagerly
+            return self._frame(buf)
+        if buf.graph is None:
+            self._capture(buf)
+        buf.graph.replay()
+        return buf.out.clone()
+
+    def _positions_tensor(self, positions) -> torch.Tensor:
+        """(N,3) float32 torch tensor on the renderer's device (a view where it already is one)."""
+        if isinstance(positions, torch.Tensor):
+            pos = positions.detach()
+        elif type(positions).__module__.startswith("warp"):
+            import warp as wp
+
+            pos = wp.to_torch(positions).detach()
         else:
-            img, _ = self.impostor(positions, camera, support_radius, seed)
-        out = from_network(self.network_only(self.network_input(img, camera)))
-        return self.postprocess(out, camera)[0].permute(1, 2, 0)
+            arr = np.asarray(positions)
+            if arr.dtype != np.float32:
+                raise ValueError(f"positions must be float32, got {arr.dtype}")
+            pos = torch.from_numpy(np.ascontiguousarray(arr))
+        if pos.ndim != 2 or pos.shape[1] != 3:
+            raise ValueError(f"positions must be (N,3), got shape {tuple(pos.shape)}")
+        if pos.dtype != torch.float32:
+            raise ValueError(f"positions must be float32, got {pos.dtype}")
+        pos = pos.to(self.device, non_blocking=True)
+        if self.check_finite and not bool(torch.isfinite(pos).all()):
+            raise ValueError(f"positions contain {int((~torch.isfinite(pos)).sum())} NaN or inf values")
+        return pos
+
+    def _prepare(self, pos: torch.Tensor, camera: Camera, support_radius, seed) -> _FrameBuffers:
+        """The frame's buffers for its shape, filled with this frame's inputs (device copies only:
+        positions; the camera's rotation (9 floats) and impostor settings (one struct))."""
+        from fluidgan import validate as v
+        from fluidgan.render.shading import ShadingTensors, camera_rays
+
+        r = support_radius if support_radius is not None else self.support_radius
+        if r is None:
+            raise ValueError("support_radius is needed (pass it to render() or the constructor)")
+        r = v.number(r, "support_radius (m)", gt=0.0)
+        seed = v.integer(self.seed if seed is None else seed, "seed", ge=0, le=2 ** 32 - 1)
+        if not isinstance(camera, Camera):
+            raise TypeError(f"camera must be a fluidgan.render.Camera, got {type(camera).__name__}")
+        h, w = camera.height, camera.width
+        key = (int(pos.shape[0]), h, w)
+        buf = self._frames.get(key)
+        if buf is None:
+            buf = self._frames[key] = _FrameBuffers(*key, self.device)
+        for rr in (self, self.chain_from):
+            if rr is not None and rr._consts is None:
+                rr._consts = ShadingTensors.build(rr.environment, rr.shading, self.device, torch.float32)
+        rot, rays = camera_rays(camera, 1, h, w, self.device, torch.float32)  # as `shade` builds them
+        with _warp_stream(self.device):
+            buf.positions.copy_(pos)
+            buf.rot.copy_(rot)
+            if buf.rays_key != (camera.fov_y, h, w):
+                buf.rays.copy_(rays)
+                buf.rays_key = (camera.fov_y, h, w)
+            imp = self.chain_from or self
+            buf.impostor.set_view(camera, r, imp.iso_level, imp.discard_probability, seed,
+                                  imp.impostor_hash)
+        return buf
+
+    def _frame(self, buf: _FrameBuffers, clock: StageClock | None = None) -> torch.Tensor:
+        """One frame on the buffers' inputs, device work only (what the CUDA graph holds)."""
+        with _warp_stream(self.device):
+            buf.impostor.launch(buf.positions_wp, buf.encoded_wp, buf.mask_wp)
+        if clock:
+            clock.mark("impostor")
+        img = buf.encoded  # (1,3,H,W) in [0,1]
+        if self.chain_from is not None:  # T2: T1's shaded image is the input
+            img = self.chain_from._translate(img, buf, clock)
+        return self._translate(img, buf, clock)[0].permute(1, 2, 0)  # (H,W,3)
+
+    def _translate(self, img01: torch.Tensor, buf: _FrameBuffers, clock: StageClock | None = None):
+        """[0,1] input image (1,3,H,W) -> network -> [0,1] -> shading (normals) -> (1,3,H,W)."""
+        from fluidgan.render.shading import background_rays, shade_rays
+
+        x = to_network(img01)
+        if self.background_input:
+            bg = background_rays(buf.rot, buf.rays, self.environment, self._consts.image, self.exposure)
+            x = torch.cat([x, bg * 2.0 - 1.0], 1)  # (1,6,H,W)
+        x = x.to(self.dtype)
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        out = from_network(self.net(x).to(torch.float32))
+        if clock:
+            clock.mark("network")
+        if self.target == "normals":
+            out = shade_rays(out, None, buf.rot, buf.rays, self._consts)
+        if clock:
+            clock.mark("shading")
+        return out
+
+    def _capture(self, buf: _FrameBuffers, warmup: int = 3) -> None:
+        """Capture the frame (warp launches and torch ops on one stream) as a CUDA graph."""
+        import warp as wp
+
+        stream = torch.cuda.Stream(device=self.device)
+        stream.wait_stream(torch.cuda.current_stream(self.device))
+        with torch.cuda.stream(stream):
+            for _ in range(warmup):  # cuDNN algorithm choice, warp module load, allocator pools
+                self._frame(buf)
+        torch.cuda.current_stream(self.device).wait_stream(stream)
+        graph = torch.cuda.CUDAGraph()
+        with wp.ScopedStream(wp.stream_from_torch(stream)), torch.cuda.graph(graph, stream=stream):
+            wp.capture_begin(device=buf.wp_device, force_module_load=False, external=True)
+            try:
+                buf.out = self._frame(buf)
+            finally:
+                wp.capture_end(device=buf.wp_device)
+        buf.graph = graph
 
     # --- timing ---------------------------------------------------------------------------------
     def time_network(self, height: int, width: int, repeats: int = 20, warmup: int = 3) -> float:

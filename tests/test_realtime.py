@@ -132,3 +132,128 @@ def test_cuda_graph_pipeline_matches_cpu(precision, tol, monkeypatch):
     assert len(rr._graphed.graphs) == 1, "expected one captured CUDA graph for one input shape"
     got = rr.render(torch.from_numpy(pos).cuda(), cam).cpu()
     assert (got - ref).abs().max().item() <= tol
+
+
+# --- device-resident frame (issue 11 s.1) -----------------------------------------------------------
+def _tiny_unet():
+    torch.manual_seed(0)
+    return UnetGenerator(num_downs=5, ngf=4)
+
+
+def test_warp_encoding_equals_numpy_encoding():
+    """The impostor kernels' own encoding (written into a torch tensor) is bit-identical to the
+    numpy `encode_normals_depth` of the host render, and so is the mask."""
+    import warp as wp
+
+    from fluidgan.render.impostor import ImpostorRenderer, as_warp_positions
+
+    pos, cam = _scene()
+    ref = render_impostors(pos, cam, support_radius=R, discard_probability=0.3, seed=7)
+    enc = torch.full((3, 32, 32), -1.0)
+    mask = torch.zeros(32, 32, dtype=torch.bool)
+    imp = ImpostorRenderer(32, 32, "cpu")
+    imp.set_view(cam, R, 0.5, 0.3, 7, "pcg")
+    imp.launch(as_warp_positions(pos, "cpu"), wp.from_torch(enc), wp.from_torch(mask, dtype=wp.bool))
+    assert torch.equal(enc.permute(1, 2, 0), torch.from_numpy(ref.encoded))
+    assert torch.equal(mask, torch.from_numpy(ref.mask)) and 0 < ref.mask.sum() < ref.mask.size
+
+
+@pytest.mark.parametrize("target", ["normals", "raytrace"])
+def test_device_inputs_equal_numpy_path_and_stay_on_device(target, monkeypatch):
+    """torch and warp positions give exactly the numpy input's image (and the training path's), and
+    the frame does no numpy conversion and no host impostor render on the way."""
+    import warp as wp
+
+    import fluidgan.render.impostor as impostor_mod
+
+    gen = _tiny_unet()
+    pos, cam = _scene()
+    rr = RealtimeRenderer(gen, target, precision="fp32", channels_last=False, support_radius=R, seed=3)
+    from_numpy = rr.render(pos, cam)
+    ref = _reference(gen, pos, cam, target, seed=3)
+    assert torch.equal(from_numpy, ref)
+    pos_t = torch.from_numpy(pos.copy())
+    pos_w = wp.array(pos, dtype=wp.vec3, device="cpu")
+
+    def refuse(*a, **k):
+        raise AssertionError("numpy conversion inside the device path")
+
+    monkeypatch.setattr(torch.Tensor, "numpy", refuse)
+    monkeypatch.setattr(torch, "from_numpy", refuse)
+    monkeypatch.setattr(wp.array, "numpy", refuse)
+    monkeypatch.setattr(impostor_mod, "render_impostors", refuse)
+    got_t = rr.render(pos_t, cam)
+    got_w = rr.render(pos_w, cam)
+    with pytest.raises(AssertionError, match="numpy conversion"):  # the guard does bite
+        rr.render(pos, cam)
+    monkeypatch.undo()
+    assert isinstance(got_t, torch.Tensor) and got_t.device.type == "cpu"
+    assert torch.equal(got_t, from_numpy) and torch.equal(got_w, from_numpy)
+    assert len(rr._frames) == 1  # one set of frame buffers for one (N, H, W)
+
+
+def test_new_camera_and_seed_reuse_buffers_and_match_fresh_render():
+    """A second frame with another camera, seed and particle set of the same count reuses the
+    buffers (as a CUDA graph replays) and equals the training path of that frame."""
+    gen = _tiny_unet()
+    pos, cam = _scene()
+    rr = RealtimeRenderer(gen, "normals", precision="fp32", channels_last=False, support_radius=R)
+    rr.render(pos, cam)
+    cam2 = Camera.look_at((-1.2, 1.4, 1.6), (0.5, 0.2, 0.5), fov_y=35.0, width=32, height=32,
+                          near=0.05, far=5.0)
+    pos2 = (pos[::-1] + np.float32(0.03)).copy()
+    got = rr.render(torch.from_numpy(pos2), cam2, seed=11)
+    assert len(rr._frames) == 1
+    assert torch.equal(got, _reference(gen, pos2, cam2, "normals", seed=11))
+
+
+def test_stage_timings_do_not_change_the_image():
+    gen = _tiny_unet()
+    pos, cam = _scene()
+    rr = RealtimeRenderer(gen, "normals", precision="fp32", support_radius=R)
+    t: dict = {}
+    timed = rr.render(pos, cam, timings=t)
+    assert torch.equal(timed, rr.render(pos, cam))
+    assert set(t) == {"impostor", "network", "shading", "total"}
+    assert all(v >= 0 for v in t.values())
+    assert t["total"] == pytest.approx(t["impostor"] + t["network"] + t["shading"])
+
+
+def test_bad_positions_are_named():
+    rr = RealtimeRenderer(_tiny_unet(), "raytrace", support_radius=R)
+    _, cam = _scene()
+    with pytest.raises(ValueError, match=r"\(N,3\)"):
+        rr.render(torch.zeros(5, 2), cam)
+    with pytest.raises(ValueError, match="float32"):
+        rr.render(np.zeros((5, 3)), cam)
+    bad = torch.zeros(5, 3)
+    bad[2, 1] = float("nan")
+    with pytest.raises(ValueError, match="1 NaN or inf"):
+        rr.render(bad, cam)
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+@pytest.mark.parametrize("target", ["normals", "raytrace"])
+def test_cuda_frame_graph_equals_eager_and_cpu(target, monkeypatch):
+    """The captured whole-frame graph (warp impostor + network + shading) replays a new camera,
+    seed and positions exactly as the eager CUDA frame, and close to the CPU frame (strict fp32)."""
+    import warp as wp
+
+    monkeypatch.setattr(torch.backends.cudnn, "allow_tf32", False)
+    monkeypatch.setattr(torch.backends.cuda.matmul, "allow_tf32", False)
+    gen = _tiny_unet()
+    pos, cam = _scene()
+    cam = cam.with_resolution(64, 64)
+    kw = dict(precision="fp32", channels_last=False, support_radius=R)
+    graphed = RealtimeRenderer(gen, target, device="cuda:0", cuda_graphs=True, **kw)
+    eager = RealtimeRenderer(gen, target, device="cuda:0", cuda_graphs=False, **kw)
+    cpu = RealtimeRenderer(gen, target, device="cpu", **kw)
+    for seed, shift in ((0, 0.0), (5, 0.02)):
+        p = pos + np.float32(shift)
+        pw = wp.array(p, dtype=wp.vec3, device="cuda:0")
+        g = graphed.render(pw, cam, seed=seed)
+        assert g.device.type == "cuda"
+        assert (g - eager.render(torch.from_numpy(p).cuda(), cam, seed=seed)).abs().max().item() <= 1e-6
+        assert (g.cpu() - cpu.render(p, cam, seed=seed)).abs().max().item() <= 1e-4
+    assert len(graphed._frames) == 1 and next(iter(graphed._frames.values())).graph is not None

@@ -108,9 +108,16 @@ def environment_background(camera, batch: int, height: int, width: int,
     camera: a Camera or a list of `batch` Cameras. Returns (B,3,H,W) display in [0,1] on `device`."""
     env = environment or Environment.default()
     rot, v_cam = _camera_tensors(camera, batch, height, width, device, dtype)
-    v = torch.einsum("bij,bhwj->bhwi", rot, v_cam)  # (B,H,W,3) world view directions
     img = torch.as_tensor(env.image, device=device, dtype=dtype)
-    radiance = env.lookup_torch(v, img).permute(0, 3, 1, 2) * exposure  # (B,3,H,W)
+    return background_rays(rot, v_cam, env, img, exposure)
+
+
+def background_rays(rot: torch.Tensor, v_cam: torch.Tensor, environment: Environment,
+                    image: torch.Tensor, exposure: float = 1.0) -> torch.Tensor:
+    """`environment_background` on device tensors only: rot (B,3,3), v_cam (B,H,W,3) from
+    `camera_rays`, image the environment's (He,We,3) tensor -> (B,3,H,W) display in [0,1]."""
+    v = torch.einsum("bij,bhwj->bhwi", rot, v_cam)  # (B,H,W,3) world view directions
+    radiance = environment.lookup_torch(v, image).permute(0, 3, 1, 2) * exposure  # (B,3,H,W)
     return aces_tonemap(radiance)
 
 
