@@ -42,20 +42,6 @@ def from_network(out: torch.Tensor) -> torch.Tensor:
     return (out + 1.0) * 0.5
 
 
-def encode_on_device(depth: torch.Tensor, normal: torch.Tensor, mask: torch.Tensor, near: float,
-                     far: float) -> torch.Tensor:
-    """Normals/depth encoding on the tensors' device, operation for operation the same as
-    `fluidgan.render.encoding.encode_normals_depth` (R, G in float32, B in float64), so CPU and
-    device images are bit-identical. depth (H,W) float32 m, normal (H,W,3) float32, mask (H,W) bool
-    -> (1,3,H,W) float32 in [0,1]."""
-    n = normal.to(torch.float32)
-    r = torch.where(mask, (n[..., 0] + 1.0) * 0.5, 0.0)
-    g = torch.where(mask, (n[..., 1] + 1.0) * 0.5, 0.0)
-    z = torch.where(mask, depth.to(torch.float64), float(far))
-    b = torch.where(mask, 1.0 - (z - near) / (far - near), 0.0).to(torch.float32)
-    return torch.stack([r, g, b], 0)[None]
-
-
 class _GraphedNetwork:
     """Runs `net` on fixed-shape inputs from CUDA graphs captured on first use of each shape."""
 
@@ -263,26 +249,16 @@ class RealtimeRenderer:
                    info=info, **kwargs)
 
     # --- stages -------------------------------------------------------------------------------
+    @torch.no_grad()
     def impostor(self, positions, camera: Camera, support_radius: float | None = None,
                  seed: int | None = None):
         """Stochastic impostor of `positions` (N,3) float32 metres seen by `camera` (discard hash
-        seed `seed`, default the renderer's):
+        seed `seed`, default the renderer's), rendered on the device into the frame buffers:
         ((1,3,H,W) float32 encoding in [0,1] on the renderer's device, (1,1,H,W) bool mask)."""
-        from fluidgan.render import render_impostors
-
-        r = support_radius if support_radius is not None else self.support_radius
-        if r is None:
-            raise ValueError("support_radius is needed (pass it to render() or the constructor)")
-        wp_device = "cpu" if self.device.type == "cpu" else f"cuda:{self.device.index or 0}"
-        img = render_impostors(positions, camera, support_radius=r, iso_level=self.iso_level,
-                               discard_probability=self.discard_probability,
-                               seed=self.seed if seed is None else seed, hash=self.impostor_hash,
-                               device=wp_device)
-        dev = self.device
-        depth = torch.from_numpy(np.ascontiguousarray(img.depth)).to(dev, non_blocking=True)
-        normal = torch.from_numpy(np.ascontiguousarray(img.normal)).to(dev, non_blocking=True)
-        mask = torch.from_numpy(np.ascontiguousarray(img.mask)).to(dev, non_blocking=True)
-        return encode_on_device(depth, normal, mask, camera.near, camera.far), mask[None, None]
+        buf = self._prepare(self._positions_tensor(positions), camera, support_radius, seed)
+        with _warp_stream(self.device):
+            buf.impostor.launch(buf.positions_wp, buf.encoded_wp, buf.mask_wp)
+        return buf.encoded.clone(), buf.mask.clone()[None, None]
 
     @torch.no_grad()
     def network_only(self, x: torch.Tensor) -> torch.Tensor:
