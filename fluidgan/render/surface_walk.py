@@ -113,6 +113,16 @@ def _polish(t: float, a: float, b: float, n: int, inv_r: float, iso: float,
 
 
 @wp.func
+def _normal_at(g: FieldGrid, o: wp.vec3, d: wp.vec3, t: float, radius: float,
+               c_tc: wp.array(dtype=float), c_rr: wp.array(dtype=float), c_in: wp.array(dtype=float),
+               c_out: wp.array(dtype=float), c_id: wp.array(dtype=int), cap: int):
+    """Outward normal at o + t d from a fresh gather of the particles within R of it."""
+    n = _gather(g, o, d, t, t + 1.0e-3 * radius, radius, c_tc, c_rr, c_in, c_out, c_id, cap)
+    return _candidate_normal(g.sorted_pos, o + t * d, d, wp.min(n, cap), 1.0 / (radius * radius),
+                             c_id)
+
+
+@wp.func
 def _search(t_lo: float, t_hi: float, first: int, inside: int, radius: float, iso: float, n: int,
             c_tc: wp.array(dtype=float), c_rr: wp.array(dtype=float), c_in: wp.array(dtype=float),
             c_out: wp.array(dtype=float)):
@@ -248,6 +258,11 @@ def first_hit_grid(grid: FieldGrid, o: wp.vec3, d: wp.vec3, t_min: float, t_max:
         hi = grid.f_hi[ix, iy, iz]
         skip = (inside == 0 and hi * (1.0 + BOUND_MARGIN) < iso) or \
             (inside == 1 and lo * (1.0 - BOUND_MARGIN) > iso)
+        # a cell wholly on the far side: the crossing lies before it, the open span ends here
+        beyond = (inside == 0 and lo * (1.0 - BOUND_MARGIN) > iso) or \
+            (inside == 1 and hi * (1.0 + BOUND_MARGIN) < iso)
+        if beyond:
+            skip = True
         if not skip and span == 0:
             span = 1
             span_a = t_cell
@@ -304,6 +319,9 @@ def first_hit_grid(grid: FieldGrid, o: wp.vec3, d: wp.vec3, t_min: float, t_max:
                 first = 0
                 t_lo = e
             span = 0
+        if beyond:  # (reached only at float32 rounding: the bounds put the crossing at t_cell)
+            return t_cell, 0, _normal_at(grid, o, d, t_cell, radius, c_tc, c_rr, c_in, c_out, c_id,
+                                         cap)
         if last:
             break
         ix = jx
