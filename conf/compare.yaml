@@ -33,3 +33,4 @@ hydra:
     dir: ${out}
   job:
     chdir: false
+progress: true            # test sets done/total (a log line every few seconds when not a terminal)

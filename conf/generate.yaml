@@ -15,7 +15,7 @@ input:
   discard_probability: 0.5
 camera: {}                # keyword arguments of fluidgan.render.random_camera (distance, elevation_deg, ...)
 testsets: []              # also cache held-out sets: [consecutive, zoom] (written by shard 0)
-testset_frames: 60
+testset_frames: null       # frames per held-out set; null: the scene's num_frames
 shard: 0
 num_shards: 1
 device: cpu               # simulation and rendering device: cpu | cuda:0

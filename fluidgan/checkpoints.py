@@ -32,6 +32,8 @@ from typing import Any, Mapping
 import torch
 from torch import nn
 
+from fluidgan.render.encoding import TARGETS
+
 # state_dict prefix of the A-to-B generator for each LightningModule
 GENERATOR_PREFIXES = {"pix2pix": "generator.", "cyclegan": "G_A."}
 CONFIG_KEYS = ("fluidgan_config", "config", "cfg")
@@ -339,7 +341,7 @@ def load_generator(path, map_location: str | torch.device = "cpu",
         raise CheckpointError(f"generator weights of {path} do not fit {gen_cfg.get('_target_')}: "
                               f"missing {missing[:5]}, unexpected {unexpected[:5]}")
     target = hp.get("target") or _dig(run_cfg, "target", "kind")
-    if target not in ("normals", "raytrace"):
+    if target not in TARGETS:
         raise CheckpointError(f"{path}: target must be 'normals' or 'raytrace' (hyper_parameters "
                               f"'target' or config target.kind), got {target!r}")
     dp = _find_key(run_cfg, "discard_probability")

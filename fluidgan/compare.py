@@ -25,21 +25,31 @@ resolution on ``device``: ``net_ms`` the network alone, ``e2e_ms`` particles to 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict
+import platform
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
 import hydra
 import numpy as np
 import torch
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
 
 from fluidgan import metrics
 from fluidgan import validate as v
 from fluidgan.baselines import ScreenSpaceFilter
-from fluidgan.checkpoints import LoadedGenerator, load_generator
 from fluidgan.chain import conditioning
-from fluidgan.realtime import RealtimeRenderer, conditioning_kwargs, from_network, median_time
+from fluidgan.checkpoints import CheckpointError, LoadedGenerator, load_generator
+from fluidgan.data.pairs import PairSettings, Renderers, render_input, render_target
+from fluidgan.data.source import SceneSource
+from fluidgan.data.testsets import TESTSETS, heldout_sequence_seed, make_testset
+from fluidgan.inference import Shader, network_images, network_renderer
+from fluidgan.pretrained import PREFIX, resolve_generator  # "pretrained:<name>" or a .ckpt path
+from fluidgan.progress import Progress
+from fluidgan.realtime import RealtimeRenderer, median_time
 from fluidgan.render.camera import Camera
+from fluidgan.sim.errors import SceneError
 from fluidgan.report import (format_markdown_report, git_revision, image_grid, markdown_table,
                              metric_plot, write_csv, write_gif, write_json)
 
@@ -78,11 +88,7 @@ def _stack(images: Sequence[np.ndarray], device) -> torch.Tensor:
 
 
 def _renderers(renderers):
-    if renderers is not None:
-        return renderers
-    from fluidgan.data.pairs import Renderers
-
-    return Renderers()
+    return renderers if renderers is not None else Renderers()
 
 
 def _target_config(kind: str, loaded: Sequence[LoadedGenerator]) -> dict:
@@ -101,28 +107,13 @@ def _labels(loaded: Sequence[LoadedGenerator]) -> list[str]:
             for i, lg in enumerate(loaded)]
 
 
-class _Shader:
-    """The one shading pass used for every normals image (targets, baselines, networks)."""
-
-    def __init__(self, environment=None, settings=None):
-        from fluidgan.render.environment import Environment
-        from fluidgan.render.shading import shade
-
-        self._shade, self.settings = shade, settings
-        self.environment = environment if environment is not None else Environment.default()
-
-    def __call__(self, encoded, mask, cameras):
-        # the clamp only removes round-off of the sRGB curve at 1.0 (shade tone-maps into [0,1])
-        return self._shade(encoded, mask, cameras, environment=self.environment,
-                           settings=self.settings).clamp_(0.0, 1.0)
+_Shader, _renderer, _network_images = Shader, network_renderer, network_images  # older names
 
 
 def _latency_baselines(frame, cam, imp_seed, settings: dict, r, device, shader, ssf, repeats) -> dict:
     """Median ms per frame of the baselines and the reference renderers on one frame, through the
     same render functions the data pipeline uses. settings: target kind -> PairSettings of the
     test sets (their impostor settings agree)."""
-    from fluidgan.data.pairs import PairSettings, render_input, render_target
-
     dev = torch.device(device)
     s_any = next(iter(settings.values()))
     s_rc = settings.get("normals") or PairSettings(target="normals", width=cam.width,
@@ -165,27 +156,51 @@ def _grid_rows(num_frames: int, k: int) -> list[int]:
     return sorted({round(i * (num_frames - 1) / max(k - 1, 1)) for i in range(k)})
 
 
+@dataclass
+class _Run:
+    """What every test set of one compare run shares (built once by `compare`)."""
+
+    loaded: list[LoadedGenerator]
+    labels: list[str]
+    chained: set[str]
+    kinds: list[str]
+    settings: dict[str, PairSettings]
+    imp: dict
+    fcfg: dict
+    shader: Shader
+    rr: list[RealtimeRenderer]
+    renderers: Any          # as given (None: fluidgan.render), for the test sets
+    r: Renderers            # resolved, for the latency baselines
+    dev: torch.device
+    scene: Any
+    num_frames: int
+    resolution: Any
+    seed: int
+    device: str
+    cache_dir: Path
+    out: Path
+    include_reference: bool
+    with_flip: bool
+    latency_repeats: int
+    grid_frames: int
+    animation: bool
+
+
 def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequence[str] = ("consecutive", "zoom"),
             num_frames: int = 8, resolution: Any = 64, device: str = "cpu", precision: str = "fp32",
             include_reference: bool = True, seed: int = 0, discard_probability: float | None = None,
             filter: ScreenSpaceFilter | dict | None = None, latency_repeats: int = 3,
             with_flip: bool = True, grid_frames: int = 4, renderers=None,
             cache_dir: str | Path | None = None, environment=None, shading=None,
-            animation: bool = False) -> dict:
+            animation: bool = False, progress: bool = True) -> dict:
     """Score `ckpts` and the baselines on the named held-out test sets of `scene` and write the report
     under `out` (module docstring). scene: a scene name, Hydra mapping or generator object (see
     fluidgan.data.testsets.make_testset). resolution: int or [width, height]. discard_probability:
     impostor setting of the test inputs (None: the first checkpoint's training value). filter: the
     screen-space filter's settings (sigma_depth None: half the support radius). animation: also write
-    anim_<testset>.gif, every frame of the sequence with the grid's columns side by side. Returns the JSON
-    document that results.json holds."""
-    from fluidgan.data.pairs import PairSettings
-    from fluidgan.data.testsets import heldout_sequence_seed, make_testset
-    from fluidgan.generate import SceneSource
-
-    from fluidgan.data.testsets import TESTSETS
-    from fluidgan.pretrained import PREFIX, resolve_generator  # "pretrained:<name>" or a .ckpt path
-
+    anim_<testset>.gif, every frame of the sequence with the grid's columns side by side. progress:
+    test sets done/total (a log line every few seconds when output is not a terminal). Returns the
+    JSON document that results.json holds."""
     # every setting checked before a checkpoint is read or a frame simulated
     if not ckpts or isinstance(ckpts, str):
         raise v.ConfigError(f"ckpts must list at least one checkpoint, got {ckpts!r}")
@@ -201,14 +216,39 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
     discard_probability = v.number(discard_probability, "discard_probability", ge=0.0, lt=1.0, none=True)
     latency_repeats = v.integer(latency_repeats, "latency_repeats", ge=1)
     grid_frames = v.integer(grid_frames, "grid_frames", ge=1)
-    v.boolean(with_flip, "flip")
-    v.boolean(animation, "animation")
-    v.boolean(include_reference, "include_reference")
+    for flag, name in ((with_flip, "flip"), (animation, "animation"), (include_reference, "include_reference"),
+                       (progress, "progress")):
+        v.boolean(flag, name)
     out = Path(out)
-    cache_dir = Path(cache_dir) if cache_dir is not None else out / "cache"
+    run = _setup(ckpts, scene, out, num_frames, resolution, width, height, device, precision,
+                 include_reference, seed, discard_probability, filter, latency_repeats, with_flip,
+                 grid_frames, renderers, Path(cache_dir) if cache_dir is not None else out / "cache",
+                 environment, shading, animation)
+    rows, per_frame, latency = [], {}, {}
+    with Progress(len(testsets), "compare: test sets", enabled=progress) as bar:
+        for name in testsets:
+            latency[name] = _score_testset(run, name, rows, per_frame)
+            bar.advance()
+    dp = run.imp["discard_probability"]
+    doc = {"git_revision": git_revision(), "device": _device_name(run.dev), "precision": precision,
+           "settings": {"testsets": list(testsets), "num_frames": num_frames, "resolution": resolution,
+                        "seed": seed, "discard_probability": dp, "filter": run.fcfg,
+                        "pairs": {k: s.to_dict() for k, s in run.settings.items()}},
+           "checkpoints": {lab: {**lg.summary(), "config": lg.config,
+                                 "git_revision": _recorded_revision(lg.config)}
+                           for lab, lg in zip(run.labels, run.loaded)},
+           "rows": rows, "latency_ms": latency, "per_frame": per_frame}
+    _write_report(out, doc, run.labels)
+    return doc
 
+
+def _setup(ckpts, scene, out, num_frames, resolution, width, height, device, precision, include_reference,
+           seed, discard_probability, filter, latency_repeats, with_flip, grid_frames, renderers,
+           cache_dir, environment, shading, animation) -> _Run:
+    """Load the checkpoints (each checked against the resolution before any test set is simulated)
+    and build what every test set shares."""
     loaded = [resolve_generator(p) for p in ckpts]
-    for p, lg in zip(ckpts, loaded):  # before any test set is simulated
+    for p, lg in zip(ckpts, loaded):
         v.network_resolution(lg.generator, width, height, f"ckpt {p} ({lg.model} generator)")
     labels = _labels(loaded)
     chained = {lab for lab, lg in zip(labels, loaded) if conditioning(lg)[1] is not None}
@@ -219,129 +259,120 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
     imp = {"discard_probability": float(dp)}
     settings = {k: PairSettings.from_config(_target_config(k, loaded), resolution, imp) for k in kinds}
     fcfg = dict(filter or {}) if not isinstance(filter, ScreenSpaceFilter) else asdict(filter)
-    shader = _Shader(environment, shading)
-    environment = shader.environment  # built once, shared with the real-time renderers
+    shader = Shader(environment, shading)  # its environment is shared with the real-time renderers
     dev = torch.device(device)
-    cuda = dev.type == "cuda"
-    rr = [_renderer(lg, device, precision, cuda, float(dp), environment, shading) for lg in loaded]
-    r = _renderers(renderers)
-    rows, per_frame, latency = [], {}, {}
-    for name in testsets:
-        pairs = {k: make_testset(name, scene, num_frames, resolution, _target_config(k, loaded), seed,
-                                 imp, renderers, device, cache_dir) for k in kinds}
-        first = pairs[kinds[0]]
-        for k in kinds[1:]:  # the impostor input does not depend on the target
-            if not all(np.array_equal(a.input, b.input) for a, b in zip(first, pairs[k])):
-                raise RuntimeError(f"test set {name!r}: impostor inputs differ between targets {kinds}")
-        cams = [Camera.from_dict(p.meta["camera"]) for p in first]
-        frames = SceneSource(scene, num_frames, frame_cache_dir=cache_dir / "frames",
-                             device=device).sequence(heldout_sequence_seed(name, seed))
-        R = float(frames[0].support_radius)
-        ssf = ScreenSpaceFilter(**{**fcfg, "sigma_depth": fcfg.get("sigma_depth") or 0.5 * R})
-        inp = _stack([p.input for p in first], dev)                        # (T,3,H,W) [0,1]
-        inp_mask = _stack([p.input_mask for p in first], dev).bool()       # (T,1,H,W)
-        near = torch.tensor([c.near for c in cams], device=dev).view(-1, 1, 1, 1)
-        far = torch.tensor([c.far for c in cams], device=dev).view(-1, 1, 1, 1)
-        depth = torch.where(inp_mask, near + (1.0 - inp[:, 2:3]) * (far - near), math.inf)
-        ssf_enc, ssf_mask = zip(*(ssf(depth[t:t + 1], inp_mask[t:t + 1], cams[t]) for t in range(len(cams))))
-        ssf_enc, ssf_mask = torch.cat(ssf_enc), torch.cat(ssf_mask)
-        with torch.no_grad():
-            # clamp to [-1,1] before mapping, as the training modules' validation does
-            outs = [_network_images(x, inp, cams) for x in rr]
-        display = {"input": inp, "impostor": shader(inp, inp_mask, cams),
-                   "screen_space": shader(ssf_enc, ssf_mask, cams)}
-        for lab, lg, o in zip(labels, loaded, outs):
-            display[lab] = shader(o, None, cams) if lg.target == "normals" else o
-        spaces: dict[str, tuple[torch.Tensor, dict]] = {}
-        if "normals" in pairs:
-            tgt = _stack([p.target for p in pairs["normals"]], dev)
-            tmask = _stack([p.mask for p in pairs["normals"]], dev).bool()
-            display["ray cast + shading"] = shader(tgt, tmask, cams)
-            if any(lg.target == "normals" for lg in loaded) or chained:
-                spaces["normals"] = (tgt, {"impostor": inp, "screen_space": ssf_enc,
-                                           **{lab: o for lab, lg, o in zip(labels, loaded, outs)
-                                              if lg.target == "normals"}})
-                spaces["shaded"] = (display["ray cast + shading"],
-                                    {"impostor": display["impostor"], "screen_space": display["screen_space"],
-                                     **{lab: display[lab] for lab, lg in zip(labels, loaded)
-                                        if lg.target == "normals" or lab in chained}})
-        if "raytrace" in pairs:
-            display["ray traced"] = _stack([p.target for p in pairs["raytrace"]], dev)
-            m = {"impostor": display["impostor"], "screen_space": display["screen_space"]}
-            if include_reference and "ray cast + shading" in display:
-                m["raycast_shaded"] = display["ray cast + shading"]
-            m.update({lab: display[lab] for lab, lg in zip(labels, loaded)
-                      if lg.target == "raytrace" and lab not in chained})
-            spaces["raytrace"] = (display["ray traced"], m)
-
-        lat = _latency_baselines(frames[0], cams[0], int(first[0].meta["impostor_seed"]), settings, r,
-                                 device, shader, ssf, latency_repeats)
-        H, W = inp.shape[2:]
-        for lab, x in zip(labels, rr):
-            lat[lab] = {"net_ms": 1e3 * x.time_network(H, W, repeats=latency_repeats, warmup=1),
-                        "e2e_ms": 1e3 * x.time_render(frames[0].positions, cams[0], R,
-                                                      repeats=latency_repeats, warmup=1)}
-        latency[name] = lat
-        if include_reference:  # the reference renderer in its own space's table, with its time
-            for space, method in (("normals", "raycast"), ("shaded", "raycast_shaded"),
-                                  ("raytrace", "raytrace")):
-                if space in spaces:
-                    spaces[space][1][method] = spaces[space][0]
-        for space, (target, methods) in spaces.items():
-            series = {}
-            for method, images in methods.items():
-                sc = score_sequence(images, target, with_flip)
-                series[method] = {k: v for k, v in sc.items() if k != "flicker"}
-                kind = ("checkpoint" if method in labels else
-                        "reference" if method.startswith(("raycast", "raytrace")) else "baseline")
-                lat_m = lat.get(method, {})
-                rows.append({"testset": name, "space": space, "method": method, "kind": kind,
-                             **summarize(sc), "net_ms": lat_m.get("net_ms", ""),
-                             "e2e_ms": lat_m.get("e2e_ms", "")})
-            per_frame[f"{name}/{space}"] = series
-            metric_plot(series, out / f"metrics_{name}_{space}.png", title=f"{name}: {space}")
-        rows_idx = _grid_rows(len(cams), grid_frames)
-        cols = list(display)
-        image_grid([[display[c][t].permute(1, 2, 0).cpu().numpy() for c in cols] for t in rows_idx],
-                   out / f"grid_{name}.png", col_labels=cols, row_labels=[f"frame {t}" for t in rows_idx])
-        if animation:  # (T, H, W * columns, 3): the grid's columns side by side, one frame per step
-            strip = torch.cat([display[c].clamp(0, 1) for c in cols], 3)
-            while strip.shape[2] > 160:  # small enough to commit: columns at most 160 px high
-                strip = torch.nn.functional.avg_pool2d(strip, 2)
-            strip = strip.permute(0, 2, 3, 1).cpu().numpy()
-            write_gif(list(strip), out / f"anim_{name}.gif")
-    doc = {"git_revision": git_revision(), "device": _device_name(dev), "precision": precision,
-           "settings": {"testsets": list(testsets), "num_frames": num_frames, "resolution": resolution,
-                        "seed": seed, "discard_probability": dp, "filter": fcfg,
-                        "pairs": {k: s.to_dict() for k, s in settings.items()}},
-           "checkpoints": {lab: {**lg.summary(), "config": lg.config,
-                                 "git_revision": _recorded_revision(lg.config)}
-                           for lab, lg in zip(labels, loaded)},
-           "rows": rows, "latency_ms": latency, "per_frame": per_frame}
-    _write_report(out, doc, labels)
-    return doc
+    rr = [network_renderer(lg, device, precision, dev.type == "cuda", float(dp), shader.environment,
+                           shading) for lg in loaded]
+    return _Run(loaded, labels, chained, kinds, settings, imp, fcfg, shader, rr, renderers,
+                _renderers(renderers), dev, scene, num_frames, resolution, seed, device, cache_dir, out,
+                include_reference, with_flip, latency_repeats, grid_frames, animation)
 
 
-def _renderer(lg: LoadedGenerator, device: str, precision: str, cuda: bool, discard_probability: float,
-              environment, shading) -> RealtimeRenderer:
-    """The real-time renderer of one checkpoint with its input conditioning (background channels,
-    chained T1 network) taken from its training config."""
-    kw = dict(discard_probability=discard_probability, iso_level=lg.iso_level,
-              impostor_hash=lg.impostor_hash, environment=environment, shading=shading,
-              channels_last=cuda)
-    conditioning_kwargs(lg, kw, device, precision)
-    return RealtimeRenderer(lg.generator, lg.target, device, precision, cuda_graphs=cuda, **kw)
+def _score_testset(run: _Run, name: str, rows: list, per_frame: dict) -> dict:
+    """Render test set `name`, score every method in every space (rows and per_frame filled in),
+    write its plots, grid and animation; returns its latency table."""
+    pairs = {k: make_testset(name, run.scene, run.num_frames, run.resolution,
+                             _target_config(k, run.loaded), run.seed, run.imp, run.renderers, run.device,
+                             run.cache_dir) for k in run.kinds}
+    first = pairs[run.kinds[0]]
+    for k in run.kinds[1:]:  # the impostor input does not depend on the target
+        if not all(np.array_equal(a.input, b.input) for a, b in zip(first, pairs[k])):
+            raise RuntimeError(f"test set {name!r}: impostor inputs differ between targets {run.kinds}")
+    cams = [Camera.from_dict(p.meta["camera"]) for p in first]
+    frames = SceneSource(run.scene, run.num_frames, frame_cache_dir=run.cache_dir / "frames",
+                         device=run.device).sequence(heldout_sequence_seed(name, run.seed))
+    R = float(frames[0].support_radius)
+    ssf = ScreenSpaceFilter(**{**run.fcfg, "sigma_depth": run.fcfg.get("sigma_depth") or 0.5 * R})
+    display, outs, ssf_enc = _display_images(run, first, cams, ssf)
+    spaces = _spaces(run, pairs, display, outs, ssf_enc, cams)
+    lat = _latency_baselines(frames[0], cams[0], int(first[0].meta["impostor_seed"]), run.settings, run.r,
+                             run.device, run.shader, ssf, run.latency_repeats)
+    H, W = display["input"].shape[2:]
+    for lab, x in zip(run.labels, run.rr):
+        lat[lab] = {"net_ms": 1e3 * x.time_network(H, W, repeats=run.latency_repeats, warmup=1),
+                    "e2e_ms": 1e3 * x.time_render(frames[0].positions, cams[0], R,
+                                                  repeats=run.latency_repeats, warmup=1)}
+    if run.include_reference:  # the reference renderer in its own space's table, with its time
+        for space, method in (("normals", "raycast"), ("shaded", "raycast_shaded"), ("raytrace", "raytrace")):
+            if space in spaces:
+                spaces[space][1][method] = spaces[space][0]
+    for space, (target, methods) in spaces.items():
+        series = {}
+        for method, images in methods.items():
+            sc = score_sequence(images, target, run.with_flip)
+            series[method] = {k: val for k, val in sc.items() if k != "flicker"}
+            kind = ("checkpoint" if method in run.labels else
+                    "reference" if method.startswith(("raycast", "raytrace")) else "baseline")
+            lat_m = lat.get(method, {})
+            rows.append({"testset": name, "space": space, "method": method, "kind": kind,
+                         **summarize(sc), "net_ms": lat_m.get("net_ms", ""), "e2e_ms": lat_m.get("e2e_ms", "")})
+        per_frame[f"{name}/{space}"] = series
+        metric_plot(series, run.out / f"metrics_{name}_{space}.png", title=f"{name}: {space}")
+    _write_images(run, name, display, len(cams))
+    return lat
 
 
-def _network_images(x: RealtimeRenderer, inp: torch.Tensor, cams: Sequence[Camera]) -> torch.Tensor:
-    """A checkpoint's output images (T,3,H,W) in [0,1] for impostors `inp` (T,3,H,W) in [0,1]:
-    clamped to [-1,1] before the mapping, as the training modules' validation does; a chained
-    network first gets its T1 network's shaded output (clamped to [0,1], as in training)."""
-    if x.chain_from is not None:
-        t1 = x.chain_from
-        normals = from_network(t1.network_only(t1.network_input(inp, cams)).clamp_(-1.0, 1.0))
-        inp = t1.postprocess(normals, list(cams)).clamp_(0.0, 1.0)
-    return from_network(x.network_only(x.network_input(inp, list(cams))).clamp_(-1.0, 1.0))
+def _display_images(run: _Run, first, cams, ssf) -> tuple[dict, list, torch.Tensor]:
+    """Every method's displayable images (T,3,H,W) in [0,1] by column name, and the networks' raw
+    outputs in their own space, and the screen-space filter's encoded normals (T,3,H,W)."""
+    dev = run.dev
+    inp = _stack([p.input for p in first], dev)                        # (T,3,H,W) [0,1]
+    inp_mask = _stack([p.input_mask for p in first], dev).bool()       # (T,1,H,W)
+    near = torch.tensor([c.near for c in cams], device=dev).view(-1, 1, 1, 1)
+    far = torch.tensor([c.far for c in cams], device=dev).view(-1, 1, 1, 1)
+    depth = torch.where(inp_mask, near + (1.0 - inp[:, 2:3]) * (far - near), math.inf)
+    ssf_enc, ssf_mask = zip(*(ssf(depth[t:t + 1], inp_mask[t:t + 1], cams[t]) for t in range(len(cams))))
+    ssf_enc, ssf_mask = torch.cat(ssf_enc), torch.cat(ssf_mask)
+    with torch.no_grad():
+        # clamp to [-1,1] before mapping, as the training modules' validation does
+        outs = [network_images(x, inp, cams) for x in run.rr]
+    display = {"input": inp, "impostor": run.shader(inp, inp_mask, cams),
+               "screen_space": run.shader(ssf_enc, ssf_mask, cams)}
+    for lab, lg, o in zip(run.labels, run.loaded, outs):
+        display[lab] = run.shader(o, None, cams) if lg.target == "normals" else o
+    return display, outs, ssf_enc
+
+
+def _spaces(run: _Run, pairs: dict, display: dict, outs: list, ssf_enc: torch.Tensor, cams) -> dict:
+    """space -> (target images, {method: images}) of the spaces this run scores; adds the reference
+    columns to `display`."""
+    labels, loaded, dev = run.labels, run.loaded, run.dev
+    spaces: dict[str, tuple[torch.Tensor, dict]] = {}
+    if "normals" in pairs:
+        tgt = _stack([p.target for p in pairs["normals"]], dev)
+        tmask = _stack([p.mask for p in pairs["normals"]], dev).bool()
+        display["ray cast + shading"] = run.shader(tgt, tmask, cams)
+        if any(lg.target == "normals" for lg in loaded) or run.chained:
+            spaces["normals"] = (tgt, {"impostor": display["input"], "screen_space": ssf_enc,
+                                       **{lab: o for lab, lg, o in zip(labels, loaded, outs)
+                                          if lg.target == "normals"}})
+            spaces["shaded"] = (display["ray cast + shading"],
+                                {"impostor": display["impostor"], "screen_space": display["screen_space"],
+                                 **{lab: display[lab] for lab, lg in zip(labels, loaded)
+                                    if lg.target == "normals" or lab in run.chained}})
+    if "raytrace" in pairs:
+        display["ray traced"] = _stack([p.target for p in pairs["raytrace"]], dev)
+        m = {"impostor": display["impostor"], "screen_space": display["screen_space"]}
+        if run.include_reference and "ray cast + shading" in display:
+            m["raycast_shaded"] = display["ray cast + shading"]
+        m.update({lab: display[lab] for lab, lg in zip(labels, loaded)
+                  if lg.target == "raytrace" and lab not in run.chained})
+        spaces["raytrace"] = (display["ray traced"], m)
+    return spaces
+
+
+def _write_images(run: _Run, name: str, display: dict, num_frames: int) -> None:
+    """grid_<name>.png (labelled columns, a few frames) and with `animation` anim_<name>.gif."""
+    rows_idx = _grid_rows(num_frames, run.grid_frames)
+    cols = list(display)
+    image_grid([[display[c][t].permute(1, 2, 0).cpu().numpy() for c in cols] for t in rows_idx],
+               run.out / f"grid_{name}.png", col_labels=cols, row_labels=[f"frame {t}" for t in rows_idx])
+    if run.animation:  # (T, H, W * columns, 3): the grid's columns side by side, one frame per step
+        strip = torch.cat([display[c].clamp(0, 1) for c in cols], 3)
+        while strip.shape[2] > 160:  # small enough to commit: columns at most 160 px high
+            strip = torch.nn.functional.avg_pool2d(strip, 2)
+        strip = strip.permute(0, 2, 3, 1).cpu().numpy()
+        write_gif(list(strip), run.out / f"anim_{name}.gif")
 
 
 def _recorded_revision(cfg: dict) -> str:
@@ -355,8 +386,6 @@ def _recorded_revision(cfg: dict) -> str:
 def _device_name(dev: torch.device) -> str:
     if dev.type == "cuda":
         return f"{dev} ({torch.cuda.get_device_name(dev)})"
-    import platform
-
     return f"cpu ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)"
 
 
@@ -388,16 +417,11 @@ def _write_report(out: Path, doc: dict, labels: Sequence[str]) -> None:
                   f"{c['parameters']:,} parameters, git revision {c['git_revision']})\n"
                   f"  generator: `{c['generator']}`")
     sections.append(("Checkpoints", "\n".join(ck) + "\n\nFull configs: results.json `checkpoints`."))
-    from fluidgan.report import write_atomic
-
     write_atomic(out / "report.md", format_markdown_report("Checkpoint comparison", sections))
 
 
 def main_from_config(cfg) -> dict:
     """Run `compare` from a composed conf/compare.yaml (DictConfig or mapping)."""
-    from hydra.utils import instantiate
-    from omegaconf import OmegaConf
-
     c = OmegaConf.to_container(cfg, resolve=True) if not isinstance(cfg, dict) else cfg
     if c.get("ckpts") in (None, "???") or not c.get("ckpts"):
         raise v.ConfigError("ckpts is required: python -m fluidgan.compare ckpts=[a.ckpt,b.ckpt]")
@@ -410,14 +434,11 @@ def main_from_config(cfg) -> dict:
                    filter=dict(c.get("filter") or {}), latency_repeats=c["latency_repeats"],
                    with_flip=c["flip"], grid_frames=c["grid_frames"],
                    renderers=renderers, cache_dir=c.get("cache_dir"),
-                   animation=c.get("animation", False))
+                   animation=c.get("animation", False), progress=c.get("progress", True))
 
 
 @hydra.main(config_path="../conf", config_name="compare", version_base="1.3")
 def main(cfg) -> None:
-    from fluidgan.checkpoints import CheckpointError
-    from fluidgan.sim.errors import SceneError
-
     with v.app_errors("fluidgan.compare", CheckpointError, SceneError, FileNotFoundError):
         doc = main_from_config(cfg)
     print(markdown_table(doc["rows"], COLUMNS))

@@ -181,7 +181,7 @@ def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
 
     from fluidgan import metrics
     from fluidgan.chain import conditioning, config_value
-    from fluidgan.compare import _network_images, _renderer, _Shader
+    from fluidgan.inference import Shader, network_images, network_renderer
     from fluidgan.data.testsets import make_testset
     from fluidgan.render.camera import Camera
 
@@ -202,10 +202,10 @@ def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
     chw = lambda a: torch.from_numpy(a.astype("float32")).permute(2, 0, 1)[None]  # noqa: E731
     x = chw(pair.input)                                                     # (1,3,H,W) [0,1]
     loaded.generator.to("cpu").float().eval()
-    shader = _Shader()
-    rr = _renderer(loaded, "cpu", "fp32", False, loaded.discard_probability, shader.environment, None)
+    shader = Shader()
+    rr = network_renderer(loaded, "cpu", "fp32", False, loaded.discard_probability, shader.environment, None)
     with torch.no_grad():  # the input conditioning (background channels, chained T1) as in compare
-        out = _network_images(rr, x, [cam])                                 # (1,3,H,W) [0,1]
+        out = network_images(rr, x, [cam])                                 # (1,3,H,W) [0,1]
     ref = chw(pair.target)
     if kind == "normals":
         ref = shader(ref, torch.from_numpy(pair.mask)[None, None], [cam])

@@ -27,7 +27,7 @@ input:
   hash: pcg               # pcg | gold (the paper's gold noise)
 camera: {}                # random_camera kwargs: distance, elevation_deg, fov_y, target_jitter
 testsets: [consecutive, zoom]
-testset_frames: 60
+testset_frames: null       # frames per held-out set; null: the scene's num_frames
 shuffle: true
 verify: true
 generate_missing: true

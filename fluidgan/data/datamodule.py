@@ -12,12 +12,14 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, SequentialSampler
 
+from fluidgan.checkpoints import find_unplain, to_plain
 from fluidgan.data.cache import CacheError, PairCache
 from fluidgan.data.datasets import CachedPairs, EpochLoader, OnTheFlyPairs, collate_pairs, to_tensors
 from fluidgan.data.pairs import PairSettings, Renderers, sample_key
 from fluidgan import validate as v
 from fluidgan.data.testsets import TESTSET_SEED_BASE, TESTSETS, make_testset
-from fluidgan.generate import PairFactory, SceneSource, cache_config, fill_cache, sample_keys
+from fluidgan.data.fill import fill_cache
+from fluidgan.data.source import PairFactory, SceneSource, cache_config, sample_keys, scene_config
 from fluidgan.render.camera import Camera
 from fluidgan.render.shading import environment_background
 
@@ -99,7 +101,7 @@ class FluidPairDataModule(L.LightningDataModule):
                  frames_per_sequence: int | None = None, cameras_per_frame: int = 1, seed: int = 0,
                  batch_size: int = 1, num_workers: int = 0, device: str = "cpu",
                  cache_dir: str | Path | None = "cache", input: dict | None = None,
-                 camera: dict | None = None, testsets: Sequence[str] = (), testset_frames: int = 16,
+                 camera: dict | None = None, testsets: Sequence[str] = (), testset_frames: int | None = 16,
                  shuffle: bool = True, verify: bool = True, generate_missing: bool = True,
                  pin_memory: bool = False, renderers: Renderers | None = None, progress: bool = False,
                  compresslevel: int = 0, preload: bool = False, background_input: bool = False,
@@ -120,7 +122,7 @@ class FluidPairDataModule(L.LightningDataModule):
         frames_per_sequence = v.integer(frames_per_sequence, "data.frames_per_sequence", ge=1, none=True)
         cameras_per_frame = v.integer(cameras_per_frame, "data.cameras_per_frame", ge=1)
         seed = v.integer(seed, "data.seed", ge=0)
-        testset_frames = v.integer(testset_frames, "data.testset_frames", ge=1)
+        testset_frames = v.integer(testset_frames, "data.testset_frames", ge=1, none=True)
         compresslevel = v.integer(compresslevel, "data.compresslevel", ge=0, le=9)
         for name, flag in (("paired", paired), ("shuffle", shuffle), ("verify", verify),
                            ("generate_missing", generate_missing), ("pin_memory", pin_memory),
@@ -137,8 +139,6 @@ class FluidPairDataModule(L.LightningDataModule):
         # Checkpoints hold plain containers only (torch.load(weights_only=True) reads them): Hydra's
         # omegaconf nodes become dicts / lists, paths str, a generator instance its scene_config, and
         # any other object (e.g. a callable input_transform) the name of its class.
-        from fluidgan.checkpoints import find_unplain, to_plain
-        from fluidgan.generate import scene_config
         for k, val in list(self.hparams.items()):
             val = scene_config(val) if k == "scene" and hasattr(val, "frames") else to_plain(val)
             self.hparams[k] = (val if find_unplain(val) is None
@@ -150,7 +150,7 @@ class FluidPairDataModule(L.LightningDataModule):
         self.compresslevel = compresslevel
         self.renderers, self.shuffle, self.verify, self.seed = renderers, shuffle, verify, seed
         self.generate_missing, self.progress = generate_missing, progress
-        self.testsets, self.testset_frames, self.target_cfg = list(testsets), testset_frames, target
+        self.testsets, self.target_cfg = list(testsets), target
         self.input_cfg = input
         self.preload, self.background_input = bool(preload), bool(background_input)
         if preload and mode != "cached":
@@ -165,7 +165,8 @@ class FluidPairDataModule(L.LightningDataModule):
         self.source = SceneSource(scene, frames_per_sequence,
                                   frame_cache_dir=self.cache_dir / "frames" if self.cache_dir else None,
                                   device=device)
-        self.source.generator  # noqa: B018 - built now: a bad scene parameter fails before any work
+        gen = self.source.generator  # built now: a bad scene parameter fails before any work
+        self.testset_frames = testset_frames or int(gen.num_frames)  # None: the scene's num_frames
         fps = frames_per_sequence or self.source.num_frames
         self.train_keys = sample_keys(range(seed, seed + num_sequences), fps, cameras_per_frame)
         self.val_keys = sample_keys(range(seed + num_sequences, seed + num_sequences + val_sequences),
@@ -253,6 +254,11 @@ class FluidPairDataModule(L.LightningDataModule):
         """One loader per named held-out test set (generated on demand, cached under cache_dir)."""
         if not self.testsets:
             raise ValueError("no test sets configured: set testsets=[consecutive, zoom]")
+        gen = self.source.generator
+        if self.testset_frames > gen.num_frames:
+            raise v.ConfigError(f"data.testset_frames={self.testset_frames} is more than the "
+                                f"{gen.num_frames} frames of scene {gen.name!r}: lower it or set "
+                                f"data.scene.num_frames")
         loaders = []
         for name in self.testsets:
             pairs = make_testset(name, self.scene, self.testset_frames,

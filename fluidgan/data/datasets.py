@@ -12,7 +12,7 @@ from torch.utils.data import DataLoader, Dataset, IterableDataset, get_worker_in
 
 from fluidgan.data.cache import CorruptSample, PairCache, decode_sample, sample_layout
 from fluidgan.data.pairs import Pair, sample_key
-from fluidgan.generate import Key, PairFactory, shard_range
+from fluidgan.data.source import Key, PairFactory, shard_range
 
 
 def unpaired_partners(keys: list[Key], seed: int = 0) -> dict[Key, Key]:

@@ -2,11 +2,18 @@
 # A generator turns a seed into a deterministic sequence of Frames; datagen/ holds the built-ins.
 from __future__ import annotations
 
+import functools
+import inspect
 from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any, Iterator, Mapping, Protocol, runtime_checkable
 
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
 from fluidgan.sim.frame import Frame
+from fluidgan.validate import ConfigError
 
 ENTRY_POINT_GROUP = "fluidgan.generators"
 
@@ -52,10 +59,7 @@ class GeneratorEntry:
 def records_config(init):
     """Decorator for a generator's __init__: stores `self.config`, the Hydra mapping that rebuilds
     the instance (`{"_target_": "module.Class", **every constructor argument, defaults filled}`),
-    so caches can be addressed by what built a scene (fluidgan.generate.scene_config reads it)."""
-    import functools
-    import inspect
-
+    so caches can be addressed by what built a scene (fluidgan.data.source.scene_config reads it)."""
     sig = inspect.signature(init)
 
     @functools.wraps(init)
@@ -143,27 +147,40 @@ def create_generator(name: str, **params) -> SceneGenerator:
     return check_generator(cls(**params), f"entry point {name!r}")
 
 
-def generator_from_config(cfg: Mapping[str, Any], **overrides) -> SceneGenerator:
-    """Build a generator from a config mapping (dict or OmegaConf DictConfig).
-
-    Either Hydra style, `{"_target_": "datagen.dam_break.DamBreak", **params}`, or registry style,
-    `{"name": "dam_break", **params}`. `overrides` are extra keyword parameters that win over the
-    config (e.g. `num_frames=`). A mapping with neither key raises ValueError.
-    """
-    try:
-        from omegaconf import DictConfig, OmegaConf
-
-        if isinstance(cfg, DictConfig):
-            cfg = OmegaConf.to_container(cfg, resolve=True)
-    except ImportError:  # omegaconf is a hard dependency; plain dicts work without it
-        pass
-    cfg = dict(cfg)
+def build_scene(scene: Any, **overrides) -> SceneGenerator:
+    """The one scene resolver every app uses: a generator instance (returned as is), a registry name
+    ("dam_break"), or a config mapping (dict or OmegaConf DictConfig), Hydra style
+    `{"_target_": "datagen.dam_break.DamBreak", **params}` or registry style `{"name": "dam_break",
+    **params}`. `overrides` are extra keyword parameters that win over the config (e.g. `num_frames=`).
+    Names are looked up among the installed entry points, with the built-ins as fallback in a source
+    checkout. A bad parameter raises ConfigError naming the scene; a mapping with neither key
+    ValueError; an unknown name UnknownGenerator listing what is installed."""
+    if hasattr(scene, "frames") and not isinstance(scene, Mapping):
+        if overrides:
+            raise ValueError(f"overrides {sorted(overrides)} need a scene config, got a built "
+                             f"{type(scene).__qualname__}")
+        return check_generator(scene, "the scene argument")
+    if isinstance(scene, str):
+        return create_generator(scene, **overrides)
+    if isinstance(scene, DictConfig):
+        scene = OmegaConf.to_container(scene, resolve=True)
+    if not isinstance(scene, Mapping):
+        raise TypeError(f"scene must be a name, a config mapping or a generator, got {type(scene).__name__}")
+    cfg = {**scene, **overrides}
     if "_target_" in cfg:
-        from hydra.utils import instantiate
-
         target = cfg["_target_"]
-        return check_generator(instantiate({**cfg, **overrides}), f"_target_ {target!r}")
+        try:
+            obj = instantiate(cfg)
+        except InstantiationException as e:  # name the scene and the parameter, not Hydra's frames
+            cause = e.__cause__ if e.__cause__ is not None else e
+            raise ConfigError(f"scene ({target}): {cause}") from e
+        return check_generator(obj, f"_target_ {target!r}")
     if "name" in cfg:
         name = cfg.pop("name")
-        return create_generator(name, **{**cfg, **overrides})
+        return create_generator(name, **cfg)
     raise ValueError(f"a scene config needs '_target_' or 'name'; got keys {sorted(cfg)}")
+
+
+def generator_from_config(cfg: Mapping[str, Any], **overrides) -> SceneGenerator:
+    """Build a scene generator from a config mapping: `build_scene` (kept for callers of this name)."""
+    return build_scene(cfg, **overrides)

@@ -11,9 +11,8 @@ from typing import Any
 import numpy as np
 
 from fluidgan.render.camera import Camera, random_camera
+from fluidgan.render.encoding import TARGETS
 from fluidgan.sim.frame import Frame
-
-TARGETS = ("normals", "raytrace")
 # target options that take numbers: a string for one is refused with its key (floats must be finite)
 _NUMERIC_OPTIONS = {"ior", "absorption", "exposure", "step"}
 

@@ -7,7 +7,7 @@ from typing import Any
 
 from fluidgan.data.cache import PairCache
 from fluidgan.data.pairs import Pair, PairSettings, Renderers, make_pair, sample_key
-from fluidgan.generate import SceneSource, cache_config
+from fluidgan.data.source import SceneSource, cache_config
 from fluidgan.render.camera import orbit_path, zoom_path
 
 # Sequence seeds at or above this value belong to test sets; training/validation seeds stay below.

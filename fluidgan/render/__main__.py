@@ -25,36 +25,13 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from fluidgan.data.generator import build_scene  # the one scene resolver (entry points + built-ins)
 from fluidgan.render.camera import Camera, random_camera
+from fluidgan.render.encoding import TARGETS
 from fluidgan.render.image_io import write_image
 from fluidgan import validate as v
 from fluidgan.report import write_atomic
 from fluidgan.sim.frame import Frame
-
-TARGETS = ("normals", "raytrace")
-
-
-def build_scene(scene_cfg):
-    """A scene generator from its config: Hydra `_target_` or an installed entry-point `name`."""
-    cfg = OmegaConf.to_container(scene_cfg, resolve=True) if isinstance(scene_cfg, DictConfig) \
-        else dict(scene_cfg)
-    if "_target_" in cfg:
-        from hydra.errors import InstantiationException
-
-        try:
-            return hydra.utils.instantiate(cfg)
-        except InstantiationException as e:  # name the scene and its parameter, not Hydra's frames
-            raise v.ConfigError(f"scene ({cfg['_target_']}): {e.__cause__ or e}") from e
-    if "name" in cfg:
-        from importlib.metadata import entry_points
-
-        name = cfg.pop("name")
-        eps = {ep.name: ep for ep in entry_points(group="fluidgan.generators")}
-        if name not in eps:
-            raise ValueError(f"no scene generator named {name!r}; installed: {sorted(eps)}")
-        return eps[name].load()(**cfg)
-    raise ValueError(f"scene config needs '_target_' or 'name', got keys {sorted(cfg)}")
-
 
 def load_frame(cfg: DictConfig, console=print) -> Frame:
     """Frame `cfg.frame` of sequence `cfg.seed` of `cfg.scene` (simulated up to it on cfg.device),

@@ -8,6 +8,10 @@ import numpy as np
 
 from fluidgan.render.camera import Camera
 
+# The target kinds a training pair can hold: the ray-cast normals/depth encoding or the ray-traced
+# image. The one definition; data, checkpoints and the render app import it.
+TARGETS = ("normals", "raytrace")
+
 
 def encode_normals_depth(normal: np.ndarray, depth: np.ndarray, mask: np.ndarray,
                          near: float, far: float) -> np.ndarray:
