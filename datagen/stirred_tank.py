@@ -50,7 +50,8 @@ class StirredTank(SimulatedScene):
                  fps: float = 30.0, num_frames: int = 30, warmup: float = 0.0,
                  fill_range=(0.25, 0.35), paddle_size=(0.06, 0.4, 0.2), mesh: str | None = None,
                  clearance: float = 0.1, orbit_range=(0.35, 0.5), revolutions_range=(0.3, 0.6),
-                 spin_up: float = 0.3, keyframes_per_turn: int = 24, support_radius: float | None = None, settings=None):
+                 spin_up: float = 0.3, keyframes_per_turn: int = 24, support_radius: float | None = None,
+                 settings=None):
         super().__init__(domain, spacing, fps, num_frames, warmup, support_radius, settings)
         self.fill_range = as_range(fill_range, "fill_range", 0.0, 1.0)
         self.orbit_range = as_range(orbit_range, "orbit_range", 0.0, 1.0)

@@ -141,7 +141,7 @@ class MetricsFile(L.Callback):
             return {int(r["epoch"]): r for r in json.loads(path.read_text())["epochs"]}
         except (ValueError, KeyError, TypeError) as e:
             warnings.warn(f"MetricsFile: {path} is unreadable ({type(e).__name__}: {e}); the resumed "
-                          f"run keeps only the rows stored in the checkpoint")
+                          f"run keeps only the rows stored in the checkpoint", stacklevel=2)
             return {}
 
     def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:

@@ -13,7 +13,8 @@ camera of their own sample (meta "A" / "B") and the same environment and shading
 """
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import torch
 

@@ -26,9 +26,10 @@ from __future__ import annotations
 
 import math
 import platform
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import hydra
 import numpy as np
@@ -40,7 +41,7 @@ from fluidgan import metrics
 from fluidgan import validate as v
 from fluidgan.baselines import ScreenSpaceFilter
 from fluidgan.chain import conditioning
-from fluidgan.checkpoints import CheckpointError, LoadedGenerator, load_generator
+from fluidgan.checkpoints import CheckpointError, LoadedGenerator
 from fluidgan.data.pairs import PairSettings, Renderers, render_input, render_target
 from fluidgan.data.source import SceneSource
 from fluidgan.data.testsets import TESTSETS, heldout_sequence_seed, make_testset
@@ -49,9 +50,18 @@ from fluidgan.pretrained import PREFIX, resolve_generator  # "pretrained:<name>"
 from fluidgan.progress import Progress
 from fluidgan.realtime import RealtimeRenderer, median_time
 from fluidgan.render.camera import Camera
+from fluidgan.report import (
+    format_markdown_report,
+    git_revision,
+    image_grid,
+    markdown_table,
+    metric_plot,
+    write_atomic,
+    write_csv,
+    write_gif,
+    write_json,
+)
 from fluidgan.sim.errors import SceneError
-from fluidgan.report import (format_markdown_report, git_revision, image_grid, markdown_table,
-                             metric_plot, write_csv, write_gif, write_json)
 
 COLUMNS = ["testset", "space", "method", "kind", "psnr", "psnr_median", "ssim", "flip", "flicker",
            "net_ms", "e2e_ms", "frames"]

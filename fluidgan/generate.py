@@ -4,7 +4,7 @@
 
     python -m fluidgan.generate scene=dam_break target=normals num_sequences=20 frames_per_sequence=50
     python -m fluidgan.generate -m scene=dam_break target=raytrace shard=0,1,2,3 num_shards=4
-    python -m fluidgan.generate testsets=[consecutive,zoom]   # + held-out sets (testset_frames=16)
+    python -m fluidgan.generate testsets=[consecutive,zoom]   # + held-out sets (all the scene's frames)
 
 Sample (sequence s, frame f, camera c) has sequence seed `seed + first_sequence + s`; its camera and
 impostor seeds come from (sequence seed, f, c) only, so shards, workers and reruns agree. Shard i of n
@@ -26,8 +26,7 @@ from fluidgan.data.cache import CacheError, PairCache, encode_sample
 from fluidgan.data.fill import fill_cache
 from fluidgan.data.generator import build_scene
 from fluidgan.data.pairs import Pair, PairSettings, plain
-from fluidgan.data.source import (Key, PairFactory, SceneSource, cache_config, sample_keys, scene_config,
-                                  shard_range)
+from fluidgan.data.source import Key, PairFactory, SceneSource, cache_config, sample_keys, scene_config, shard_range
 from fluidgan.data.testsets import TESTSET_SEED_BASE, TESTSETS, make_testset
 from fluidgan.sim.errors import SceneError
 from fluidgan.validate import ConfigError, format_bytes

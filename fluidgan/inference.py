@@ -2,7 +2,7 @@
 # checkpoint with its input conditioning, and the network's output images; used by compare and pretrained.
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 

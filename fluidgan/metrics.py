@@ -28,8 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from torchmetrics.functional.image import (peak_signal_noise_ratio,
-                                           structural_similarity_index_measure)
+from torchmetrics.functional.image import peak_signal_noise_ratio, structural_similarity_index_measure
 
 SSIM_WINDOW = 11
 

@@ -15,8 +15,7 @@ import sys
 from rich.console import Console
 from rich.table import Table
 
-from fluidgan.data.generator import (ENTRY_POINT_GROUP, UnknownGenerator, load_generator_class,
-                                     registered_generators)
+from fluidgan.data.generator import ENTRY_POINT_GROUP, UnknownGenerator, load_generator_class, registered_generators
 
 
 def summary(cls) -> str:

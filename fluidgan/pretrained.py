@@ -27,8 +27,9 @@ import json
 import os
 import re
 import sys
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 PACKAGE_WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 ENV_VAR = "FLUIDGAN_WEIGHTS_DIR"
@@ -181,8 +182,8 @@ def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
 
     from fluidgan import metrics
     from fluidgan.chain import conditioning, config_value
-    from fluidgan.inference import Shader, network_images, network_renderer
     from fluidgan.data.testsets import make_testset
+    from fluidgan.inference import Shader, network_images, network_renderer
     from fluidgan.render.camera import Camera
 
     s = {**CHECK_DEFAULTS, **dict(settings)}
@@ -192,7 +193,8 @@ def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
         raise ValueError(f"check frame {s['frame']} is outside the {s['num_frames']}-frame test set")
     chained = conditioning(loaded)[1] is not None  # T2: scored on shaded normals, as compare does
     kind = "normals" if chained else loaded.target
-    t = config_value(loaded.config, "data", "target") or (loaded.config.get("target") if isinstance(loaded.config, dict) else None)
+    t = config_value(loaded.config, "data", "target") or (
+        loaded.config.get("target") if isinstance(loaded.config, dict) else None)
     target = dict(t) if isinstance(t, dict) and t.get("kind") == kind else {"kind": kind}
     imp = {"discard_probability": loaded.discard_probability, "impostor_hash": loaded.impostor_hash}
     renderers = instantiate(s["renderers"]) if s["renderers"] else None

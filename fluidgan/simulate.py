@@ -22,13 +22,12 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
-    TimeRemainingColumn
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 from fluidgan.data.generator import generator_from_config
-from fluidgan.sim.frame import Frame
 from fluidgan.report import save_figure
+from fluidgan.sim.frame import Frame
 
 # Columns of stats.csv: frame bookkeeping, then the solver's Frame.stats keys (blank when absent).
 STATS_COLUMNS = ("index", "time", "num_particles", "substeps", "dt_min", "dt_mean",

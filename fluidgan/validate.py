@@ -25,8 +25,8 @@ import numbers
 import os
 import re
 import sys
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 
 class ConfigError(ValueError):

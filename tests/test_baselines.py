@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from fluidgan.baselines import (ScreenSpaceFilter, bilateral_depth, close_front_surface,
-                                encode_torch, normals_from_depth)
+from fluidgan.baselines import ScreenSpaceFilter, bilateral_depth, close_front_surface, encode_torch, normals_from_depth
 from fluidgan.render.camera import Camera
 from fluidgan.render.encoding import encode_normals_depth
 

@@ -11,9 +11,9 @@ import lightning as L
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from lightning_helpers import trainer
 
 from fluidgan.benchmarks import train as bench
-from lightning_helpers import trainer
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 

@@ -11,8 +11,16 @@ import pytest
 sys.path.insert(0, os.path.dirname(__file__))
 from test_data_fakes import FakeRenderers, FakeScene  # noqa: E402
 
-from fluidgan.data.cache import (CacheConfigMismatch, CacheError, CorruptSample, MissingSample,  # noqa: E402
-                                 PairCache, config_diff, decode_sample, encode_sample)
+from fluidgan.data.cache import (  # noqa: E402
+    CacheConfigMismatch,
+    CacheError,
+    CorruptSample,
+    MissingSample,
+    PairCache,
+    config_diff,
+    decode_sample,
+    encode_sample,
+)
 from fluidgan.data.pairs import Pair, PairSettings, sample_key  # noqa: E402
 from fluidgan.generate import PairFactory, SceneSource, cache_config  # noqa: E402
 

@@ -7,13 +7,13 @@ import types
 import numpy as np
 import pytest
 import torch
+from test_compare_fixtures import make_tiny_checkpoint
 
 from fluidgan.checkpoints import load_generator
 from fluidgan.data.datamodule import FluidPairDataModule, ResidentPairs, resident_loader
 from fluidgan.render import Camera, Environment, raytrace
 from fluidgan.render.shading import environment_background, shade
 from fluidgan.schedule import TimeBudget
-from test_compare_fixtures import make_tiny_checkpoint
 
 SCENE = {"_target_": "datagen.dam_break.DamBreak", "spacing": 0.08, "num_frames": 2}
 

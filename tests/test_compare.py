@@ -11,11 +11,11 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
+from test_compare_fixtures import make_tiny_checkpoint
+from test_data_fakes import FakeRenderers, FakeScene
 
 from fluidgan.compare import main_from_config, score_sequence, summarize
 from fluidgan.data.testsets import make_testset
-from test_compare_fixtures import make_tiny_checkpoint
-from test_data_fakes import FakeRenderers, FakeScene
 
 CONF = str(__import__("pathlib").Path(__file__).resolve().parents[1] / "conf")
 SCENE = {"_target_": "test_data_fakes.FakeScene", "num_particles": 100, "num_frames": 3}

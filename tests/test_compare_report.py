@@ -7,8 +7,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from fluidgan.report import (git_revision, image_grid, markdown_table, metric_plot, write_csv,
-                             write_json)
+from fluidgan.report import git_revision, image_grid, markdown_table, metric_plot, write_csv, write_json
 
 
 def test_json_and_csv_round_trip(tmp_path):

@@ -9,13 +9,13 @@ import lightning as L
 import pytest
 import torch
 import torch.nn.functional as F
+from lightning_helpers import trainer
 
 from fluidgan.data.synthetic import SyntheticPairDataModule
 from fluidgan.models.common import NonFiniteLoss
 from fluidgan.models.cyclegan import CycleGANModule
 from fluidgan.models.image_pool import ImagePool
 from fluidgan.models.networks import NLayerDiscriminator, ResnetGenerator
-from lightning_helpers import trainer
 
 
 def make(**kw) -> CycleGANModule:

@@ -7,7 +7,8 @@ from collections import Counter
 import numpy as np
 import pytest
 import torch
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 sys.path.insert(0, os.path.dirname(__file__))
 from test_data_fakes import FakeRenderers, FakeScene  # noqa: E402
@@ -16,7 +17,7 @@ from fluidgan.data.cache import encode_sample  # noqa: E402
 from fluidgan.data.datamodule import FluidPairDataModule  # noqa: E402
 from fluidgan.data.datasets import OnTheFlyPairs, collate_pairs, unpaired_partners  # noqa: E402
 from fluidgan.data.pairs import PairSettings, RenderError, sample_seeds  # noqa: E402
-from fluidgan.data.testsets import TESTSET_SEED_BASE, make_testset, heldout_sequence_seed  # noqa: E402
+from fluidgan.data.testsets import TESTSET_SEED_BASE, heldout_sequence_seed, make_testset  # noqa: E402
 from fluidgan.generate import PairFactory, SceneSource, sample_keys, shard_range  # noqa: E402
 
 S32 = PairSettings(width=32, height=32)

@@ -102,7 +102,6 @@ def test_real_raytrace_pair_keeps_hdr_and_is_deterministic(tmp_path):
 
 def test_generate_defaults_fill_the_cache_data_fluid_reads():
     # the two apps' default configs must address the same cache directory
-    from fluidgan.data.datamodule import FluidPairDataModule
 
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         gen = compose("generate")

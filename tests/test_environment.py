@@ -30,7 +30,8 @@ def test_warp_numpy_torch_lookups_agree():
     d = _random_dirs(500)
     ref = env.lookup(d)
     out = wp.zeros(len(d), dtype=wp.vec3, device="cpu")
-    wp.launch(_lookup_kernel, dim=len(d), inputs=[env.to_warp("cpu"), wp.array(d.astype(np.float32), dtype=wp.vec3), out])
+    wp.launch(_lookup_kernel, dim=len(d),
+              inputs=[env.to_warp("cpu"), wp.array(d.astype(np.float32), dtype=wp.vec3), out])
     np.testing.assert_allclose(out.numpy(), ref, rtol=2e-3, atol=2e-3)
     t = env.lookup_torch(torch.tensor(d, dtype=torch.float64)).numpy()
     np.testing.assert_allclose(t, ref, rtol=1e-5, atol=1e-5)

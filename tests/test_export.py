@@ -6,8 +6,14 @@ import pytest
 import torch
 from torch import nn
 
-from fluidgan.export import (ExportMismatchError, check_onnx, check_torchscript, export_generator,
-                             export_onnx, export_torchscript)
+from fluidgan.export import (
+    ExportMismatchError,
+    check_onnx,
+    check_torchscript,
+    export_generator,
+    export_onnx,
+    export_torchscript,
+)
 
 
 class TinyUnet(nn.Module):

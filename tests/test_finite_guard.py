@@ -8,6 +8,8 @@ import traceback
 import lightning as L
 import pytest
 import torch
+from lightning_helpers import trainer
+from test_pix2pix import _Poison  # sets one weight to NaN before a batch
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from fluidgan.data.synthetic import SyntheticPairDataModule
@@ -15,8 +17,6 @@ from fluidgan.models.common import FiniteGuard, NonFiniteLoss
 from fluidgan.models.cyclegan import CycleGANModule
 from fluidgan.models.networks import NLayerDiscriminator, ResnetGenerator, UnetGenerator
 from fluidgan.models.pix2pix import Pix2PixModule
-from lightning_helpers import trainer
-from test_pix2pix import _Poison  # sets one weight to NaN before a batch
 
 
 def pix2pix(**kw) -> Pix2PixModule:

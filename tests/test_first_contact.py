@@ -11,7 +11,7 @@ from hydra import compose, initialize_config_dir
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from fluidgan.data.cache import PairCache, encode_sample  # noqa: E402
+from fluidgan.data.cache import encode_sample  # noqa: E402
 from fluidgan.data.generator import UnknownGenerator, build_scene  # noqa: E402
 from fluidgan.data.pairs import Pair  # noqa: E402
 from fluidgan.generate import format_plan, plan, run  # noqa: E402

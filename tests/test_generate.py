@@ -152,8 +152,9 @@ def test_kill_between_rename_and_log_line_and_stale_temporaries_are_handled(tmp_
 
 
 def test_generate_also_caches_the_held_out_sets(tmp_path):
-    from fluidgan.data.testsets import make_testset
     from test_data_fakes import FakeRenderers, FakeScene
+
+    from fluidgan.data.testsets import make_testset
 
     stats = run(_cfg(tmp_path, "num_sequences=1", "testsets=[consecutive,zoom]", "testset_frames=3"))
     assert stats["testset_consecutive"] == stats["testset_zoom"] == 3

@@ -7,8 +7,7 @@ import torch
 from omegaconf import OmegaConf
 from torch import nn
 
-from fluidgan.models.losses import (GANLoss, check_critic_norm, critic_gradient_norm,
-                                    gradient_penalty)
+from fluidgan.models.losses import GANLoss, check_critic_norm, critic_gradient_norm, gradient_penalty
 from fluidgan.models.networks import NLayerDiscriminator, PixelDiscriminator
 
 REAL = [2.0, -0.5, 0.25, 3.5, -1.7, 0.0]

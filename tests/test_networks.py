@@ -1,6 +1,5 @@
 # Tests of the generators and discriminators: published parameter counts, output shapes, norms
 # against float64 references, normal(0, 0.02) init, and the checkerboard of transposed convolution.
-import math
 
 import pytest
 import torch
@@ -8,9 +7,17 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 from torch import nn
 
-from fluidgan.models.networks import (NLayerDiscriminator, PixelDiscriminator, ResnetGenerator,
-                                      UnetGenerator, Upsample2x, count_parameters, get_norm_layer,
-                                      init_weights, unet_depth_for)
+from fluidgan.models.networks import (
+    NLayerDiscriminator,
+    PixelDiscriminator,
+    ResnetGenerator,
+    UnetGenerator,
+    Upsample2x,
+    count_parameters,
+    get_norm_layer,
+    init_weights,
+    unet_depth_for,
+)
 
 # published counts of the pix2pix / CycleGAN reference implementation (print_network)
 PUBLISHED = {"resnet_9blocks": 11_378_179, "unet_256": 54_413_955, "basic": 2_768_705}

@@ -8,12 +8,12 @@ import lightning as L
 import pytest
 import torch
 import torch.nn.functional as F
+from lightning_helpers import trainer
 
 from fluidgan.data.synthetic import SyntheticPairDataModule
 from fluidgan.models.common import NonFiniteLoss, check_init_args, linear_decay
 from fluidgan.models.networks import NLayerDiscriminator, UnetGenerator
 from fluidgan.models.pix2pix import Pix2PixModule
-from lightning_helpers import trainer
 
 
 def make(**kw) -> Pix2PixModule:

@@ -10,8 +10,14 @@ import textwrap
 import numpy as np
 import pytest
 
-from fluidgan.data.generator import (ENTRY_POINT_GROUP, UnknownGenerator, available_generators,
-                                     check_generator, create_generator, generator_from_config)
+from fluidgan.data.generator import (
+    ENTRY_POINT_GROUP,
+    UnknownGenerator,
+    available_generators,
+    check_generator,
+    create_generator,
+    generator_from_config,
+)
 
 BUILTINS = {"dam_break": "datagen.dam_break:DamBreak", "stirred_tank": "datagen.stirred_tank:StirredTank",
             "drops": "datagen.drops:Drops", "particle_files": "datagen.particle_files:ParticleFiles"}
@@ -172,8 +178,9 @@ def test_generators_record_the_config_that_rebuilds_them(tmp_path):
 
 
 def test_builtin_table_matches_pyproject():
-    import tomllib
     from pathlib import Path
+
+    import tomllib
 
     from fluidgan.data.generator import BUILTIN_GENERATORS
 
@@ -190,7 +197,8 @@ def test_builtins_found_from_a_source_tree_without_installation(tmp_path):
     root = Path(__file__).parents[1]
     code = ("import importlib.metadata as md, sys\n"
             "orig = md.entry_points\n"
-            "md.entry_points = lambda **kw: [ep for ep in orig(**kw) if ep.dist is None or ep.dist.name != 'fluidgan']\n"
+            "md.entry_points = lambda **kw: [ep for ep in orig(**kw)"
+            " if ep.dist is None or ep.dist.name != 'fluidgan']\n"
             "import fluidgan.data.generator as g\n"
             "g.entry_points = md.entry_points\n"
             "print(sorted(g.available_generators()))\n"

@@ -14,12 +14,20 @@ import sys
 import numpy as np
 import pytest
 import torch
-
-from fluidgan.pretrained import (MANIFEST_KEYS, PACKAGE_WEIGHTS_DIR, DamagedWeightsError,
-                                 UnknownWeightsError, WeightsTooLargeError, available,
-                                 check_frame_psnr, export_pretrained, load_pretrained,
-                                 resolve_generator)
 from test_compare_fixtures import make_tiny_checkpoint
+
+from fluidgan.pretrained import (
+    MANIFEST_KEYS,
+    PACKAGE_WEIGHTS_DIR,
+    DamagedWeightsError,
+    UnknownWeightsError,
+    WeightsTooLargeError,
+    available,
+    check_frame_psnr,
+    export_pretrained,
+    load_pretrained,
+    resolve_generator,
+)
 
 SCENE = {"_target_": "test_data_fakes.FakeScene", "num_particles": 100, "num_frames": 2}
 CHECK = {"scene": SCENE, "testset": "zoom", "num_frames": 2, "frame": 1, "resolution": 32,
@@ -133,11 +141,12 @@ def test_manifest_records_the_file_and_the_run(shipped):
 def test_check_figure_matches_float64_recomputation(shipped):
     """check_frame_psnr of the loaded weights reproduces the manifest's figure, and both equal a
     float64 numpy PSNR of the fp16-rounded module on the same held-out frame."""
+    from test_data_fakes import FakeRenderers
+
     from fluidgan.data.testsets import make_testset
     from fluidgan.render.camera import Camera
     from fluidgan.render.environment import Environment
     from fluidgan.render.shading import shade
-    from test_data_fakes import FakeRenderers
 
     root, nets = shipped
     for name, (_, module) in nets.items():
@@ -246,11 +255,11 @@ def test_from_pretrained_renders_like_from_checkpoint(shipped):
 def test_compare_and_export_accept_pretrained_names(shipped, tmp_path, monkeypatch):
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
+    from test_data_fakes import FakeRenderers
 
     from fluidgan.compare import main_from_config
     from fluidgan.data.testsets import make_testset
     from fluidgan.export import export_checkpoint
-    from test_data_fakes import FakeRenderers
 
     root, nets = shipped
     ckpt, module = nets["p2p_normals"]

@@ -33,10 +33,10 @@ def rendered(tmp_path_factory):
 
 
 def test_app_writes_every_image_and_they_match_the_library(rendered):
+    from datagen.dam_break import DamBreak
     from fluidgan.render.impostor import render_impostors
     from fluidgan.render.raycast import raycast
     from fluidgan.render.raytrace import raytrace
-    from datagen.dam_break import DamBreak
 
     out, rec, _ = rendered
     want = {"input.png", "input.exr", "input_depth.exr", "normals.png", "normals.exr", "depth.exr",

@@ -14,12 +14,12 @@ import sys
 import time
 from pathlib import Path
 
+import lightning as L
 import pytest
 import torch
-import lightning as L
+from lightning_helpers import compose_cfg
 
 from fluidgan.checkpoints import CheckpointError, load_generator, upgrade_checkpoint
-from lightning_helpers import compose_cfg
 
 ROOT = Path(__file__).resolve().parents[1]
 N_EPOCHS, N_DECAY, POOL, BATCH = 2, 2, 3, 2
@@ -273,7 +273,8 @@ def as_pix2pix(args: list[str]) -> list[str]:
 @pytest.mark.parametrize("change,problem", [
     ("pix2pix", "is a cyclegan checkpoint, but the config trains pix2pix"),
     ("model.target=raytrace", "target 'normals'.*model.target='raytrace'"),
-    ("model.generator.ngf=8", "does not fit the configured CycleGANModule: 0 missing keys.*0 unexpected.*shape mismatches"),
+    ("model.generator.ngf=8",
+     "does not fit the configured CycleGANModule: 0 missing keys.*0 unexpected.*shape mismatches"),
 ])
 def test_train_refuses_a_checkpoint_of_another_model_target_or_architecture(killed, change, problem, tmp_path):
     from fluidgan.train import train
@@ -313,6 +314,7 @@ def test_metrics_rows_after_resume_merge_checkpoint_and_folder(tmp_path):
     the folder's metrics.json, written later by the killed run, has row 1 complete and a row 2 of the
     epoch being redone. Resuming at epoch 2 keeps rows 0-1 (completed) and drops row 2."""
     from types import SimpleNamespace
+
     from fluidgan.callbacks import MetricsFile
     mf = MetricsFile(str(tmp_path))
     rows = [{"epoch": 0, "step": 4, "val/psnr": 7.0, "train/loss_epoch": 1.0},

@@ -107,7 +107,8 @@ def test_stirred_tank_paddle_pose(runs):
     moved = np.linalg.norm(frames[2].meshes[0].vertices.mean(0) - frames[0].meshes[0].vertices.mean(0))
     assert moved > 0
     # the pool is lower than fill (fluid inside the paddle removed, none added)
-    pool = np.prod(np.floor(np.subtract(*gen.domain[::-1])[[0, 2]] / gen.spacing)) * math.floor(fill / gen.spacing + 0.5)
+    pool = (np.prod(np.floor(np.subtract(*gen.domain[::-1])[[0, 2]] / gen.spacing))
+            * math.floor(fill / gen.spacing + 0.5))
     assert frames[0].num_particles <= pool
 
 

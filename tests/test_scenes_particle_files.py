@@ -120,7 +120,7 @@ def test_unreadable_and_inconsistent_files(tmp_path):
     bad.mkdir()
     np.savez(bad / "f0.npz", positions=np.zeros((4, 2), np.float32))
     with pytest.raises(ValueError, match=r"positions must be \(N,3\).*\(4, 2\)"):
-        ParticleFiles(str(bad), spacing=0.1).domain
+        ParticleFiles(str(bad), spacing=0.1).domain  # noqa: B018 - the property raises
 
     nokey = tmp_path / "nokey"
     nokey.mkdir()

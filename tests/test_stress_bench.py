@@ -15,12 +15,12 @@ import pytest
 import warp as wp
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
+from sph_reference import compression, density
 
 from fluidgan.benchmarks import stress
 from fluidgan.sim import simulate
 from fluidgan.sim.frame import Frame, MeshInstance
 from fluidgan.sim.solver import Solver
-from sph_reference import compression, density
 
 wp.config.quiet = True
 ROOT = Path(__file__).resolve().parents[1]
@@ -114,7 +114,8 @@ def test_escaped_counts_planted_particles():
 
 def test_app_writes_one_row_per_scene(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    r = subprocess.run([sys.executable, "-m", "fluidgan.bench", "suite=stress", "suite.size=tiny", "suite.scenes=[drops]",
+    r = subprocess.run([sys.executable, "-m", "fluidgan.bench", "suite=stress", "suite.size=tiny",
+                        "suite.scenes=[drops]",
                         "suite.devices=[cpu]", f"suite.experiments_dir={tmp_path}", f"hydra.run.dir={tmp_path / 'h'}"],
                        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=180)
     assert r.returncode == 0, r.stderr[-2000:]

@@ -9,17 +9,17 @@ import subprocess
 import sys
 from pathlib import Path
 
+import lightning as L
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import ConfigCompositionException, InstantiationException
 from hydra.utils import instantiate
-import lightning as L
+from lightning_helpers import compose_cfg
 
 from fluidgan.models.common import linear_decay
 from fluidgan.train import ConfigError, train
-from lightning_helpers import compose_cfg
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = str(ROOT / "conf")

@@ -33,8 +33,7 @@ import time
 import torch
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2]))
-from fluidgan.models.networks import (ResnetGenerator, UnetGenerator,  # noqa: E402
-                                      count_parameters)
+from fluidgan.models.networks import ResnetGenerator, UnetGenerator, count_parameters  # noqa: E402
 
 MODELS = {
     "resnet_9blocks": lambda ngf: ResnetGenerator(ngf=ngf, norm="instance", n_blocks=9),

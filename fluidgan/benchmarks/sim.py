@@ -80,7 +80,8 @@ def _plot(rows, path: Path) -> None:
             n = [r["particles"] for r in sel]
             ax[0].loglog(n, [r["particle_steps_per_s"] for r in sel], "o-", label=f"{dev}, stiffness {k:g}")
             ax[1].semilogx(n, [100 * r["density_error_max"] for r in sel], "o-", label=f"{dev}, stiffness {k:g} (max)")
-            ax[1].semilogx(n, [100 * r["density_error_mean"] for r in sel], "x--", label=f"{dev}, stiffness {k:g} (mean)")
+            ax[1].semilogx(n, [100 * r["density_error_mean"] for r in sel], "x--",
+                           label=f"{dev}, stiffness {k:g} (mean)")
     ax[0].set(xlabel="fluid particles", ylabel="particle-steps / s", title="WCSPH throughput (dam break)")
     ax[1].set(xlabel="fluid particles", ylabel="density error (%)", title="compression max(rho/rho0-1, 0)")
     for a in ax:
@@ -107,11 +108,13 @@ def _readme(rows, cfg, path: Path) -> None:
              f"(warp CPU kernels run on one core). Devices: {sorted({r['device'] for r in rows})}.", "",
              f"Scene: 0.2 x 0.3 x 0.15 m water block in a 0.6 x 0.4 x 0.15 m tank, {cfg.duration} s simulated, "
              "default SolverSettings except stiffness (c = stiffness * sqrt(2 g H)).", "",
-             "| device | particles | stiffness | c (m/s) | substeps | dt (ms) | particle-steps/s | density err mean | max |",
+             "| device | particles | stiffness | c (m/s) | substeps | dt (ms) | particle-steps/s "
+             "| density err mean | max |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['device']} | {r['particles']} | {r['stiffness']:g} | {r['speed_of_sound']:.1f} | {r['substeps']} | "
-                     f"{1e3 * r['dt_mean']:.3f} | {r['particle_steps_per_s']:.3g} | {100 * r['density_error_mean']:.2f} % | "
+        lines.append(f"| {r['device']} | {r['particles']} | {r['stiffness']:g} | {r['speed_of_sound']:.1f} "
+                     f"| {r['substeps']} | {1e3 * r['dt_mean']:.3f} | {r['particle_steps_per_s']:.3g} "
+                     f"| {100 * r['density_error_mean']:.2f} % | "
                      f"{100 * r['density_error_max']:.2f} % |")
     lines += ["", "Stiffness trade-off (same device and size, lowest vs highest stiffness):", ""]
     ks = sorted({r["stiffness"] for r in rows})

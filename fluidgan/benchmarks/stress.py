@@ -177,7 +177,8 @@ def _readme(rows, cfg, path: Path) -> None:
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['device']} | {r['scene']} | {r['status'][:60]} | {r['particles']} | {r['spacing']:g} | "
-                     f"{r['duration']:g} | {r['substeps']} | {r['wall_s']:.1f} | {100 * r['density_error_mean']:.3f} % | "
+                     f"{r['duration']:g} | {r['substeps']} | {r['wall_s']:.1f} "
+                     f"| {100 * r['density_error_mean']:.3f} % | "
                      f"{100 * r['density_error_peak']:.2f} % | {100 * r['substep_mean_peak']:.3f} % | "
                      f"{r['energy_start']:.4g} | {r['energy_end']:.4g} | {100 * r['energy_gain_max']:.2f} % | "
                      f"{r['escaped_max']} |")

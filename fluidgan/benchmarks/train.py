@@ -50,11 +50,12 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
+import torch._dynamo  # reset between compiled configurations
 
 from fluidgan.benchmarks.train_reference import ReferenceCycleGAN, ReferencePix2Pix
-from fluidgan.benchmarks.train_report import (check_out, device_name, machine_info, readme, setting,
-                                              write_outputs)
+from fluidgan.benchmarks.train_report import check_out, device_name, machine_info, readme, setting, write_outputs
 from fluidgan.models.networks import NLayerDiscriminator, ResnetGenerator, UnetGenerator
+
 
 # ---------------------------------------------------------------------------------- networks
 def network_factories(model: str, size) -> tuple[Callable, Callable]:
@@ -338,8 +339,6 @@ def _measure(row: dict, cfg, size, device: torch.device, timing: dict) -> None:
     if device.type == "cuda":
         row["peak_mem_mib"] = torch.cuda.max_memory_allocated(device) / 2**20
     if row["compiled"]:
-        import torch._dynamo
-
         torch._dynamo.reset()  # drop the compiled graphs before the next configuration
 
 

@@ -2,9 +2,9 @@
 # rendered on the fly or read from the checksummed cache, plus the named held-out test sequences.
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from collections.abc import Mapping
-from typing import Any, Sequence
+from typing import Any
 
 import lightning as L
 import torch
@@ -12,14 +12,14 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, SequentialSampler
 
+from fluidgan import validate as v
 from fluidgan.checkpoints import find_unplain, to_plain
 from fluidgan.data.cache import CacheError, PairCache
 from fluidgan.data.datasets import CachedPairs, EpochLoader, OnTheFlyPairs, collate_pairs, to_tensors
-from fluidgan.data.pairs import PairSettings, Renderers, sample_key
-from fluidgan import validate as v
-from fluidgan.data.testsets import TESTSET_SEED_BASE, TESTSETS, make_testset
 from fluidgan.data.fill import fill_cache
+from fluidgan.data.pairs import PairSettings, Renderers, sample_key
 from fluidgan.data.source import PairFactory, SceneSource, cache_config, sample_keys, scene_config
+from fluidgan.data.testsets import TESTSET_SEED_BASE, TESTSETS, make_testset
 from fluidgan.render.camera import Camera
 from fluidgan.render.shading import environment_background
 

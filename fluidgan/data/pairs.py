@@ -13,6 +13,7 @@ import numpy as np
 from fluidgan.render.camera import Camera, random_camera
 from fluidgan.render.encoding import TARGETS
 from fluidgan.sim.frame import Frame
+
 # target options that take numbers: a string for one is refused with its key (floats must be finite)
 _NUMERIC_OPTIONS = {"ior", "absorption", "exposure", "step"}
 
@@ -116,7 +117,7 @@ class PairSettings:
 
     @classmethod
     def from_config(cls, target: Any = "normals", resolution: Any = 64, input: dict | None = None,
-                    camera: dict | None = None) -> "PairSettings":
+                    camera: dict | None = None) -> PairSettings:
         """Build from the Hydra groups: `target` is a name or a conf/target/*.yaml mapping (key `kind`),
         `resolution` an int (square) or [width, height], `input` holds impostor settings."""
         target, resolution, input, camera = (plain(x) for x in (target, resolution, input, camera))
@@ -173,7 +174,7 @@ class Pair:
             out["radiance"] = self.radiance
         return out
 
-    def equal(self, other: "Pair") -> bool:
+    def equal(self, other: Pair) -> bool:
         """Bitwise equality of every array and of the metadata."""
         a, b = self.arrays(), other.arrays()
         return (a.keys() == b.keys() and self.meta == other.meta

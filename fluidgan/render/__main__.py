@@ -25,13 +25,14 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from fluidgan import validate as v
 from fluidgan.data.generator import build_scene  # the one scene resolver (entry points + built-ins)
 from fluidgan.render.camera import Camera, random_camera
 from fluidgan.render.encoding import TARGETS
 from fluidgan.render.image_io import write_image
-from fluidgan import validate as v
 from fluidgan.report import write_atomic
 from fluidgan.sim.frame import Frame
+
 
 def load_frame(cfg: DictConfig, console=print) -> Frame:
     """Frame `cfg.frame` of sequence `cfg.seed` of `cfg.scene` (simulated up to it on cfg.device),

@@ -55,7 +55,7 @@ class Camera:
 
     @classmethod
     def look_at(cls, eye, target, up=(0.0, 1.0, 0.0), fov_y=45.0, width=512, height=512,
-                near=0.05, far=10.0) -> "Camera":
+                near=0.05, far=10.0) -> Camera:
         return cls(eye, target, up, fov_y, width, height, near, far)  # checked in __post_init__
 
     # --- matrices -------------------------------------------------------------------------
@@ -135,10 +135,10 @@ class Camera:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Camera":
+    def from_dict(cls, d: dict) -> Camera:
         return cls.look_at(**d)
 
-    def with_resolution(self, width: int, height: int) -> "Camera":
+    def with_resolution(self, width: int, height: int) -> Camera:
         d = self.to_dict()
         d.update(width=width, height=height)
         return Camera.from_dict(d)

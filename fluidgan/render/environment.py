@@ -69,7 +69,7 @@ class Environment:
                 sun_direction=(0.4, 0.75, -0.5), sun_radiance: float = 60.0,
                 sun_angular_radius_deg: float = 2.5,
                 zenith=(0.18, 0.36, 0.85), horizon=(0.75, 0.85, 1.0),
-                ground=(0.22, 0.2, 0.18)) -> "Environment":
+                ground=(0.22, 0.2, 0.18)) -> Environment:
         """Procedural sky: zenith-to-horizon gradient above, a darker ground below (with a soft
         horizon band), and a sun disk of `sun_radiance` (HDR) around `sun_direction`."""
         width = integer(width, "Environment.default width", ge=2)
@@ -103,7 +103,7 @@ class Environment:
         return cls(img.astype(np.float32), name="default")
 
     @classmethod
-    def from_file(cls, path) -> "Environment":
+    def from_file(cls, path) -> Environment:
         """Read an equirect map through OpenImageIO (fluidgan.render.image_io): EXR/HDR are linear;
         8/16-bit files (PNG, JPG, TIFF) are sRGB-encoded and converted to linear. Raises
         FileNotFoundError or ValueError with the reason."""

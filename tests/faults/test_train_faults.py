@@ -14,16 +14,22 @@ from pathlib import Path
 import lightning as L
 import pytest
 import torch
+from lightning_helpers import compose_cfg, trainer
 
 from fluidgan.callbacks import BatchLimit
 from fluidgan.data.synthetic import SyntheticPairDataModule
-from fluidgan.models.common import (DEFAULT_LOSS_BOUND, FiniteGuard, LossExploded, NonFiniteInput, NonFiniteLoss,
-                                    TrainingDiverged)
+from fluidgan.models.common import (
+    DEFAULT_LOSS_BOUND,
+    FiniteGuard,
+    LossExploded,
+    NonFiniteInput,
+    NonFiniteLoss,
+    TrainingDiverged,
+)
 from fluidgan.models.cyclegan import CycleGANModule
 from fluidgan.models.networks import NLayerDiscriminator, ResnetGenerator, UnetGenerator
 from fluidgan.models.pix2pix import Pix2PixModule
 from fluidgan.train import train
-from lightning_helpers import compose_cfg, trainer
 
 ROOT = Path(__file__).resolve().parents[2]
 # 32x32 synthetic pairs, 2 batches of 2 per epoch, ngf/ndf 8, no FLIP, no logger
