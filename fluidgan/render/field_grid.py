@@ -169,6 +169,26 @@ def empty_field_grid(device: str) -> FieldGrid:
 
 
 @wp.func
+def grid_exit(grid: FieldGrid, o: wp.vec3, d: wp.vec3):
+    """t at which the ray o + t d (t >= 0) leaves the grid box, where F = 0 beyond (-1 if it misses)."""
+    t0 = float(0.0)
+    t1 = float(1.0e30)
+    for a in range(3):
+        lo = grid.lower[a]
+        hi = lo + grid.cell * float(wp.where(a == 0, grid.nx, wp.where(a == 1, grid.ny, grid.nz)))
+        if d[a] != 0.0:
+            ta = (lo - o[a]) / d[a]
+            tb = (hi - o[a]) / d[a]
+            t0 = wp.max(t0, wp.min(ta, tb))
+            t1 = wp.min(t1, wp.max(ta, tb))
+        elif o[a] < lo or o[a] > hi:
+            t1 = -1.0
+    if t1 < t0:
+        return -1.0
+    return t1
+
+
+@wp.func
 def starts_inside(grid: FieldGrid, bvh: wp.uint64, positions: wp.array(dtype=wp.vec3), x: wp.vec3,
                   inv_r2: float, iso: float):
     """1 when F(x) >= T (x inside the fluid), else 0; the grid answers without a BVH query for points

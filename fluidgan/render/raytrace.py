@@ -12,7 +12,7 @@ from fluidgan.render.camera import Camera
 from fluidgan.render.encoding import encode_normals_depth
 from fluidgan.render.environment import Environment, env_lookup
 from fluidgan.render.field import ParticleBvh
-from fluidgan.render.field_grid import FieldGrid, starts_inside
+from fluidgan.render.field_grid import FieldGrid, grid_exit, starts_inside
 from fluidgan.render.surface_walk import first_hit_grid
 from fluidgan.render.fresnel import fresnel_dielectric_wp, refract_dir
 from fluidgan.render.polyroot import NO_ROOT
@@ -165,7 +165,8 @@ def trace_kernel(cap: int):
                             t_cut = wp.max(t_cut, wp.log(w[c] / s.absorption_cutoff) / s.absorption[c])
                         else:
                             t_cut = float(SECONDARY_T_MAX)
-                if t_cut < t_max:
+                # (a ray inside leaves the fluid before the grid's edge: only a shorter cut counts)
+                if t_cut < t_max and t_cut < grid_exit(grid, o, d):
                     t_max = wp.max(t_cut, t_min)
                     cut = 1
             tf = float(NO_ROOT)
