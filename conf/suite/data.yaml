@@ -17,5 +17,5 @@ frames_per_sequence: 4
 cameras_per_frame: 2
 num_workers: [0, 2]
 batch_size: 4
-experiments_dir: experiments
-command: python -m fluidgan.bench suite=data
+experiments_dir: experiments  # library callers; the bench app writes outputs/bench unless record=true
+command: python -m fluidgan.bench suite=data record=true

@@ -35,5 +35,5 @@ depths: [1, 2, 3, 4]                      # ray-trace max depths
 repeats: 3
 reference_pixels: 1500                    # float64 reference caster runs on this many covered pixels
 seed: 0
-experiments_dir: experiments
-command: python -m fluidgan.bench suite=render
+experiments_dir: experiments  # library callers; the bench app writes outputs/bench unless record=true
+command: python -m fluidgan.bench suite=render record=true

@@ -8,5 +8,5 @@ sizes:                        # target fluid particle counts of the dam-break bl
 stiffness: [5.0, 10.0]        # speed-of-sound factor c = stiffness * sqrt(2 g H)
 duration: 0.4                 # simulated seconds per run (the front hits the far wall at ~0.3 s)
 fps: 20
-experiments_dir: experiments
-command: python -m fluidgan.bench suite=sim
+experiments_dir: experiments  # library callers; the bench app writes outputs/bench unless record=true
+command: python -m fluidgan.bench suite=sim record=true

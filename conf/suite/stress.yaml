@@ -22,5 +22,5 @@ sizes:
     resting_column: {spacing: 0.0125, duration: 2.0}
     stirred_tank: {spacing: 0.01, duration: 2.0}
     drops: {spacing: 0.008, duration: 1.5}
-experiments_dir: experiments
-command: python -m fluidgan.bench suite=stress
+experiments_dir: experiments  # library callers; the bench app writes outputs/bench unless record=true
+command: python -m fluidgan.bench suite=stress record=true

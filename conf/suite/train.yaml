@@ -4,7 +4,7 @@ name: train
 device: cpu               # cpu: the tiny sizes.cpu; cuda:N: the paper's networks (sizes.cuda)
 tag: null                 # out folder suffix; null: cpu, or bench_<card> (e.g. bench_h100)
 out: null                 # null: ${experiments_dir}/train_<tag>
-experiments_dir: experiments
+experiments_dir: experiments  # library callers; the bench app writes outputs/bench unless record=true
 models: [cyclegan, pix2pix]
 budget_s: null            # total seconds of the plan; null: sizes.<cpu|cuda>.budget_s. A configuration
                           # whose estimate no longer fits gets a "skipped (budget)" row
@@ -43,4 +43,4 @@ sizes:
     config_budget_s: 0.75
     overhead_s: 2.5
     compile: true         # one row per model at the best batch at 512, if the budget allows
-command: python -m fluidgan.bench suite=train
+command: python -m fluidgan.bench suite=train record=true
