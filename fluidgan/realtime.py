@@ -84,6 +84,7 @@ class _FrameBuffers:
 
         from fluidgan.render.impostor import ImpostorRenderer
 
+        wp.init()  # idempotent; from_torch below needs the runtime
         self.wp_device = "cpu" if device.type == "cpu" else f"cuda:{device.index or 0}"
         self.positions = torch.zeros(num_particles, 3, dtype=torch.float32, device=device)
         self.positions_wp = wp.from_torch(self.positions, dtype=wp.vec3)
@@ -363,13 +364,17 @@ class RealtimeRenderer:
         for rr in (self, self.chain_from):
             if rr is not None and rr._consts is None:
                 rr._consts = ShadingTensors.build(rr.environment, rr.shading, self.device, torch.float32)
-        rot, rays = camera_rays(camera, 1, h, w, self.device, torch.float32)  # as `shade` builds them
+        rays_key = (camera.fov_y, h, w)
+        if buf.rays_key != rays_key:  # rays depend on the intrinsics only: built as `shade` builds them
+            rot, rays = camera_rays(camera, 1, h, w, self.device, torch.float32)
+        else:  # the rotation alone, the same float64 -> float32 rounding as camera_rays
+            rot, rays = torch.as_tensor(camera.basis().T)[None].to(self.device, torch.float32), None
         with _warp_stream(self.device):
             buf.positions.copy_(pos)
             buf.rot.copy_(rot)
-            if buf.rays_key != (camera.fov_y, h, w):
+            if rays is not None:
                 buf.rays.copy_(rays)
-                buf.rays_key = (camera.fov_y, h, w)
+                buf.rays_key = rays_key
             imp = self.chain_from or self
             buf.impostor.set_view(camera, r, imp.iso_level, imp.discard_probability, seed,
                                   imp.impostor_hash)

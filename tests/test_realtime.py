@@ -257,3 +257,28 @@ def test_cuda_frame_graph_equals_eager_and_cpu(target, monkeypatch):
         assert (g - eager.render(torch.from_numpy(p).cuda(), cam, seed=seed)).abs().max().item() <= 1e-6
         assert (g.cpu() - cpu.render(p, cam, seed=seed)).abs().max().item() <= 1e-4
     assert len(graphed._frames) == 1 and next(iter(graphed._frames.values())).graph is not None
+
+
+def test_bench_suite_realtime_writes_the_stage_table(tmp_path):
+    """bench suite=realtime at its CPU size: one row per configuration with every stage, the stage
+    sum, the whole frame and the frame rate consistent with each other."""
+    import csv
+    import os
+
+    from hydra import compose, initialize_config_dir
+
+    from fluidgan.benchmarks.realtime import run
+
+    conf = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "conf"))
+    with initialize_config_dir(config_dir=conf, version_base="1.3"):
+        cfg = compose("bench", overrides=["suite=realtime", f"suite.experiments_dir={tmp_path}",
+                                          "suite.devices=[cpu]", "suite.sizes.cpu.frames=2",
+                                          "suite.sizes.cpu.particles=[300]"])
+    out = run(cfg.suite)
+    rows = list(csv.DictReader(open(out / "results.csv")))
+    assert len(rows) == 1 and rows[0]["device"] == "cpu" and int(rows[0]["particles"]) == 343  # 7^3
+    r = {k: float(rows[0][k]) for k in ("impostor_ms", "network_ms", "shading_ms", "staged_total_ms",
+                                        "frame_ms", "fps")}
+    assert all(v > 0 for v in r.values())
+    assert r["fps"] == pytest.approx(1e3 / r["frame_ms"], rel=1e-3)
+    assert (out / "README.md").read_text().count("| cpu |") == 1 and (out / "results.png").exists()

@@ -107,14 +107,42 @@ def test_video_writer_formats(tmp_path):
         write_video([np.full((8, 8, 3), np.nan, np.float32)], tmp_path / "c")
 
 
-def _display_available():
+@pytest.fixture
+def display():
+    """A display for the window: $DISPLAY if set, else an Xvfb this fixture starts (and stops);
+    skipped when neither exists (CI installs Xvfb: .ci/run)."""
+    import shutil
+    import subprocess
+    import time
+
     if os.environ.get("DISPLAY"):
-        return True
-    return False
+        yield os.environ["DISPLAY"]
+        return
+    if shutil.which("Xvfb") is None:
+        pytest.skip("no display and no Xvfb (apt-get install xvfb) for the window test")
+    for n in range(90, 110):
+        if not os.path.exists(f"/tmp/.X11-unix/X{n}") and not os.path.exists(f"/tmp/.X{n}-lock"):
+            break
+    proc = subprocess.Popen(["Xvfb", f":{n}", "-screen", "0", "640x480x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        for _ in range(100):
+            if os.path.exists(f"/tmp/.X11-unix/X{n}") or proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        if proc.poll() is not None:
+            pytest.skip(f"Xvfb :{n} did not start")
+        os.environ["DISPLAY"] = f":{n}"
+        yield f":{n}"
+    finally:
+        os.environ.pop("DISPLAY", None)
+        proc.terminate()
+        proc.wait(timeout=10)
 
 
-@pytest.mark.skipif(not _display_available(), reason="no display (run under xvfb-run for the window test)")
-def test_window_shows_a_frame_and_keys_switch_mode(ckpt, tmp_path):
+def window_check(ckpt, tmp_path):
+    """The window assertions; run in a fresh interpreter on the display (pyglet binds its display
+    at first import, and the test process may have imported it without one)."""
     import pyglet
 
     from fluidgan.view import Viewer
@@ -123,14 +151,16 @@ def test_window_shows_a_frame_and_keys_switch_mode(ckpt, tmp_path):
     viewer = Viewer(cfg, scale=1)
     try:
         viewer.window.switch_to()
-        viewer.window.dispatch_event("on_draw")
+        viewer.window.dispatch_events()  # map the window
+        viewer.on_draw()  # what pyglet's loop calls before flip (the back buffer is read)
         shot = viewer.screenshot()
         assert shot.shape == (SIZE, SIZE, 3)
         assert shot.std() > 5  # not blank
-        viewer.on_key_press(pyglet.window.key._1, 0)
+        viewer.window.dispatch_event("on_key_press", pyglet.window.key._1, 0)  # through the window
+        viewer.window.dispatch_events()
         assert viewer.mode == "impostor"
         viewer.paused = True
-        viewer.window.dispatch_event("on_draw")
+        viewer.on_draw()
         imp = viewer.screenshot()
         assert not np.array_equal(imp, shot)
         # what the window shows is the impostor of the current frame (label rows aside)
@@ -138,7 +168,23 @@ def test_window_shows_a_frame_and_keys_switch_mode(ckpt, tmp_path):
                                            viewer.frame.support_radius,
                                            frame_seed(0, viewer.frame.index))[0][0].permute(1, 2, 0))
         assert np.array_equal(imp[:SIZE - 24], want[:SIZE - 24])
-        viewer.on_key_press(pyglet.window.key.M, 0)
+        viewer.window.dispatch_event("on_key_press", pyglet.window.key.M, 0)
+        viewer.window.dispatch_events()
         assert viewer.mode == "network"
+        viewer.window.dispatch_event("on_key_press", pyglet.window.key.SPACE, 0)
+        viewer.window.dispatch_events()
+        assert not viewer.paused
     finally:
         viewer.window.close()
+
+
+def test_window_shows_a_frame_and_keys_switch_mode(ckpt, tmp_path, display):
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.path.insert(0, 'tests'); from pathlib import Path; import test_view; "
+            f"test_view.window_check(Path({str(ckpt)!r}), Path({str(tmp_path)!r})); print('WINDOW OK')")
+    run = subprocess.run([sys.executable, "-c", code], cwd=os.path.join(os.path.dirname(__file__), ".."),
+                         env={**os.environ, "DISPLAY": display}, capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0 and "WINDOW OK" in run.stdout, run.stdout[-3000:] + run.stderr[-3000:]
