@@ -1,6 +1,6 @@
 # @package _global_
 # T1 (paper sec. 4): impostor -> ray-cast normals with a compact CycleGAN (resnet_compact, 5.7 MB in
-# fp16) on one GPU in minutes: 256x256, batch 4, bf16, channels_last, samples in GPU memory, a 7-minute
+# fp16) on one GPU in minutes: 256x256, batch 4, bf16, samples in GPU memory, a 7-minute
 # wall-time budget with linear learning-rate decay over its second half (fluidgan.schedule.TimeBudget).
 #   python -m fluidgan.train +experiment=t1_cyclegan_normals
 # Learning rate: CycleGAN's 2e-4 at batch 1 scaled by sqrt(batch) (Adam; 4e-4 at batch 4).
@@ -21,7 +21,7 @@ model:
   target: normals
   n_epochs: 100000        # flat epoch schedule: TimeBudget owns the learning rate
   n_epochs_decay: 0
-  channels_last: true
+  channels_last: false  # slower for the ResNet + InstanceNorm on an H100: 0.96x at batch 1, 0.70x at batch 8-16 (experiments/train_bench_h100)
   val_flip: false
 trainer:
   max_epochs: 100000

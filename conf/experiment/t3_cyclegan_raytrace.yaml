@@ -4,7 +4,7 @@
 # environment seen along each pixel's primary ray (data.background_input: 3 more channels, exact and
 # free at render time), so the network spends nothing on guessing the background and learns the fluid
 # and what it refracts and reflects.
-# 256x256, batch 4, bf16, channels_last, samples in GPU memory, a 7-minute wall-time budget.
+# 256x256, batch 4, bf16, samples in GPU memory, a 7-minute wall-time budget.
 #   python -m fluidgan.train +experiment=t3_cyclegan_raytrace
 #   python -m fluidgan.train +experiment=t3_cyclegan_raytrace data.background_input=false model.in_channels=3   # the paper's input
 # Learning rate: CycleGAN's 2e-4 at batch 1 scaled by sqrt(batch) (Adam; 4e-4 at batch 4).
@@ -29,7 +29,7 @@ model:
   lambda_identity: 0.0
   n_epochs: 100000        # flat epoch schedule: TimeBudget owns the learning rate
   n_epochs_decay: 0
-  channels_last: true
+  channels_last: false  # slower for the ResNet + InstanceNorm on an H100: 0.96x at batch 1, 0.70x at batch 8-16 (experiments/train_bench_h100)
   val_flip: false
 trainer:
   max_epochs: 100000
