@@ -225,8 +225,9 @@ class ImpostorRenderer:
         self.encoded = wp.empty((3, h, w), dtype=float, device=device)
         self.mask = wp.empty((h, w), dtype=wp.bool, device=device)
         self.views = wp.empty(1, dtype=ImpostorView, device=device)
-        self._host_view = wp.empty(1, dtype=ImpostorView, device="cpu",
-                                   pinned=wp.get_device(device).is_cuda)
+        # pageable (not pinned): the copy to the device has read it when wp.copy returns, so the
+        # next frame's set_view cannot overwrite settings a queued copy has yet to read
+        self._host_view = wp.empty(1, dtype=ImpostorView, device="cpu")
 
     def set_view(self, camera: Camera, support_radius: float, iso_level: float = 0.5,
                  discard_probability: float = 0.5, seed: int = 0, hash: str = "pcg") -> None:
