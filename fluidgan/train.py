@@ -34,6 +34,8 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from fluidgan.validate import network_resolution
+
 OmegaConf.register_new_resolver("add", lambda *xs: sum(xs), replace=True)
 
 TOP_LEVEL_KEYS = {"data", "model", "loss", "trainer", "logger", "callbacks", "paths", "hydra",
@@ -75,6 +77,22 @@ def validate_config(cfg: DictConfig) -> None:
         _expect(res % (2 ** gen.num_downs) == 0,
                 f"data.resolution {res} is not divisible by 2**model.generator.num_downs = "
                 f"{2 ** gen.num_downs}; use num_downs = log2(resolution) (unet_128/256/512) or resize")
+
+
+def check_network_resolution(model, resolution) -> None:
+    """Refuse a data resolution the model's A-to-B generator cannot take (U-Net depth, ResNet
+    strides, a non-square size), by one forward pass of zeros before any data is simulated or read
+    (fluidgan.validate.network_resolution). `resolution`: int (square) or [width, height]; None skips."""
+    if resolution is None:
+        return
+    size = list(resolution) if isinstance(resolution, (list, tuple)) or OmegaConf.is_list(resolution) else None
+    width, height = (size if size is not None and len(size) == 2 else (resolution, resolution))
+    if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (width, height)):
+        raise ConfigError(f"data.resolution must be a positive int or [width, height], got {resolution!r}")
+    net = getattr(model, "generator", None) or getattr(model, "G_A", None)
+    if net is not None:
+        network_resolution(net, width, height, f"data.resolution: the {type(model).__name__} generator",
+                           error=ConfigError)
 
 
 def monitored_value(output_dir: Path, trainer, monitor: str, mode: str) -> float | None:
@@ -144,6 +162,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     L.seed_everything(cfg.seed, workers=True)
     # the model fails first: bad model/loss settings are the cheapest to check
     model = instantiate(cfg.model, _convert_="all")
+    check_network_resolution(model, cfg.data.get("resolution"))
     if cfg.ckpt_path is not None:
         run_dir = resume_run_dir(cfg.ckpt_path, check_resume(cfg.ckpt_path, model))
         if run_dir is not None and not _multirun() and str(run_dir) != str(cfg.paths.output_dir):

@@ -145,6 +145,24 @@ def test_resolution_not_divisible_by_unet_depth(tmp_path):
         train(cfg)
 
 
+@pytest.mark.parametrize("experiment,overrides,needs", [
+    ("t1_cyclegan_normals", ["data.resolution=30"], "30x30"),          # ResNet: two stride-2 levels
+    ("t1_pix2pix_normals", ["data.resolution=[256,192]"], "256x192"),  # compact U-Net: multiples of 128
+    ("t3_pix2pix_raytrace", ["data.resolution=[64,128]"], "64x128"),  # 6-channel input, 7 levels
+])
+def test_resolution_the_generator_cannot_take_is_refused_before_any_data(tmp_path, experiment, overrides,
+                                                                          needs):
+    """A data resolution the experiment's generator cannot take stops train() with a ConfigError
+    naming data.resolution and the size, before the cache folder exists (no data simulated)."""
+    cache = tmp_path / "cache"
+    o = [f"+experiment={experiment}", *FLUID_TINY, "++data.preload=false", "++data.device=cpu",
+         f"data.cache_dir={cache}", *overrides]
+    cfg = compose_cfg(o, tmp_path)
+    with pytest.raises(ConfigError, match=rf"data\.resolution.*{needs}"):
+        train(cfg)
+    assert not cache.exists()
+
+
 class _StateProbe(L.Callback):
     """Records global_step, Adam step counters and lrs at the start of fit and per epoch."""
 
