@@ -275,3 +275,20 @@ def test_every_writer_follows_the_umask_frames_reports_images_exports(tmp_path, 
     assert not [p for p in tmp_path.rglob(".*")]  # no temporary left behind
     back = Frame.load_npz(tmp_path / "frame.npz")
     assert back.positions.tobytes() == frame.positions.tobytes()
+
+
+def test_spelled_out_default_solver_addresses_the_same_cache():
+    """conf/scene/*.yaml spell out `settings: {solver: wcsph}` (what leaving settings out always meant):
+    the cache and frame-cache address stays that of `settings: null`, so earlier caches stay valid; a
+    different solver or any other setting gives a new address."""
+    from fluidgan.data.pairs import PairSettings
+    from fluidgan.data.source import cache_config, scene_config
+
+    base = {"_target_": "datagen.dam_break.DamBreak", "spacing": 0.04, "settings": None}
+    ps = PairSettings.from_config("normals", 32)
+    address = cache_config(base, ps)
+    assert cache_config({**base, "settings": {"solver": "wcsph"}}, ps) == address
+    assert scene_config({**base, "settings": {"solver": "wcsph"}})["settings"] is None
+    assert cache_config({**base, "settings": {"solver": "dfsph"}}, ps) != address
+    kept = scene_config({**base, "settings": {"solver": "wcsph", "stiffness": 5.0}})["settings"]
+    assert kept == {"stiffness": 5.0}

@@ -46,11 +46,25 @@ def scene_config(scene: Any) -> dict:
     if isinstance(scene, Mapping):
         if "_target_" not in scene and "name" not in scene:
             raise ValueError(f"scene config needs '_target_' or 'name', got keys {sorted(scene)}")
-        return json.loads(canonical_json(dict(scene)))
+        return _without_implicit_settings(json.loads(canonical_json(dict(scene))))
     if hasattr(scene, "frames"):
         cfg = getattr(scene, "config", None)
         return scene_config(cfg) if cfg is not None else {"name": scene.name, "unhashable_instance": True}
     raise TypeError(f"scene must be a name, a config mapping or a generator, got {type(scene).__name__}")
+
+
+# Solver settings added after caches existed, with the value that reproduces what their absence did:
+# a scene config that spells one out addresses the same cache (and frame cache) as one that leaves it
+# out, so `settings: {solver: wcsph}` in conf/scene/*.yaml keeps every earlier cache valid.
+IMPLICIT_SETTINGS = {"solver": "wcsph"}
+
+
+def _without_implicit_settings(cfg: dict) -> dict:
+    settings = cfg.get("settings")
+    if isinstance(settings, dict):
+        kept = {k: v for k, v in settings.items() if not (k in IMPLICIT_SETTINGS and v == IMPLICIT_SETTINGS[k])}
+        cfg["settings"] = kept or None
+    return cfg
 
 
 def cache_config(scene: Any, settings: PairSettings, **extra) -> dict:
