@@ -174,7 +174,7 @@ class RealtimeRenderer:
                  support_radius: float | None = None, iso_level: float = 0.5,
                  discard_probability: float = 0.5, seed: int = 0, impostor_hash: str = "pcg",
                  environment=None, shading=None, info: RendererInfo | None = None,
-                 background_input: bool = False, chain_from: "RealtimeRenderer | None" = None,
+                 background_input: bool = False, chain_from: RealtimeRenderer | None = None,
                  exposure: float = 1.0, check_finite: bool = True):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
@@ -215,7 +215,7 @@ class RealtimeRenderer:
 
     @classmethod
     def from_checkpoint(cls, path, device: str = "cpu", precision: str = "bf16",
-                        channels_last: bool = True, cuda_graphs: bool = True, **kwargs) -> "RealtimeRenderer":
+                        channels_last: bool = True, cuda_graphs: bool = True, **kwargs) -> RealtimeRenderer:
         """Load only the A-to-B generator of a Pix2Pix or CycleGAN checkpoint (see
         `fluidgan.checkpoints.load_generator`); the target kind comes from the checkpoint's config.
         kwargs go to the constructor (support_radius, discard_probability, environment, ...)."""
@@ -227,7 +227,7 @@ class RealtimeRenderer:
     @classmethod
     def from_pretrained(cls, name: str, device: str = "cpu", precision: str = "bf16",
                         channels_last: bool = True, cuda_graphs: bool = True, root=None,
-                        **kwargs) -> "RealtimeRenderer":
+                        **kwargs) -> RealtimeRenderer:
         """Load the shipped generator `name` (see `fluidgan.pretrained.load_pretrained`: sha256
         checked, fp16 weights widened to fp32, then cast to `precision`); target kind and impostor
         settings come from its manifest. root: weights folder (default $FLUIDGAN_WEIGHTS_DIR or the
@@ -239,7 +239,7 @@ class RealtimeRenderer:
 
     @classmethod
     def _from_loaded(cls, loaded, source: str, device, precision, channels_last, cuda_graphs,
-                     kwargs: dict) -> "RealtimeRenderer":
+                     kwargs: dict) -> RealtimeRenderer:
         """A renderer of a LoadedGenerator with its impostor settings and input conditioning."""
         info = RendererInfo(target=loaded.target, model=loaded.model, checkpoint=source)
         conditioning_kwargs(loaded, kwargs, device, precision)

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from fluidgan.render.camera import Camera
 from fluidgan.realtime import RealtimeRenderer
+from fluidgan.render.camera import Camera
 
 MODES = ("impostor", "network", "raycast", "split")
 
@@ -44,7 +44,7 @@ class OrbitCamera:
 
     @classmethod
     def framing(cls, domain, width: int, height: int, distance: float = 1.8, azimuth_deg: float = 35.0,
-                elevation_deg: float = 25.0, fov_y: float = 45.0) -> "OrbitCamera":
+                elevation_deg: float = 25.0, fov_y: float = 45.0) -> OrbitCamera:
         """Orbit around the centre of the box `domain` at `distance` bounding-sphere radii."""
         lo, hi = (np.asarray(b, np.float64) for b in domain)
         radius = 0.5 * float(np.linalg.norm(hi - lo))

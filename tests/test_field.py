@@ -4,8 +4,17 @@ import numpy as np
 import pytest
 import warp as wp
 
-from fluidgan.render.field import (ParticleBvh, field_at, field_grad_at, field_gradient,
-                                   field_value, particle_ray_poly, ray_polynomial, vec7, wyvill)
+from fluidgan.render.field import (
+    ParticleBvh,
+    field_at,
+    field_grad_at,
+    field_gradient,
+    field_value,
+    particle_ray_poly,
+    ray_polynomial,
+    vec7,
+    wyvill,
+)
 from fluidgan.render.polyroot import NO_ROOT, bernstein_may_have_root, first_root
 
 wp.config.quiet = True

@@ -5,8 +5,16 @@ import pytest
 import trimesh
 import warp as wp
 
-from fluidgan.sim import (FluidBox, FluidSphere, MeshBody, Scene, SceneError, SimulationDiverged, SolverSettings,
-                          simulate)
+from fluidgan.sim import (
+    FluidBox,
+    FluidSphere,
+    MeshBody,
+    Scene,
+    SceneError,
+    SimulationDiverged,
+    SolverSettings,
+    simulate,
+)
 from fluidgan.sim.solver import Solver
 
 wp.config.quiet = True

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 import warp as wp
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fluidgan.sim.kernels import KERNEL_IDS, kernel_grad, kernel_grad_np, kernel_w, kernel_w_np
 

@@ -6,7 +6,6 @@ import trimesh
 import warp as wp
 
 from fluidgan.sim import FluidBox, FluidSphere, MeshBody, Scene, SolverSettings, simulate
-from fluidgan.sim.solver import Solver
 
 wp.config.quiet = True
 G = 9.81

@@ -92,8 +92,8 @@ def bench_device(scene: Any, settings: PairSettings, device: str, num_sequences:
 
     from fluidgan.data.cache import PairCache
     from fluidgan.data.datasets import CachedPairs, EpochLoader, OnTheFlyPairs, collate_pairs
-    from fluidgan.generate import PairFactory, SceneSource, cache_config, sample_keys
     from fluidgan.data.pairs import sample_key
+    from fluidgan.generate import PairFactory, SceneSource, cache_config, sample_keys
 
     res = f"{settings.width}x{settings.height}"
     base = dict(device=device, target=settings.target, resolution=res)

@@ -148,11 +148,11 @@ def measure_scene(device: str, kind: str, particles: int, width: int, height: in
 
     cast_row("exact", "", ex_ms, ex_min, ex)
     for st in steps:
-        ms, mn, s = time_call(lambda: raycast(None, cam, R, method="march", step=st, particles=pb),
+        ms, mn, s = time_call(lambda st=st: raycast(None, cam, R, method="march", step=st, particles=pb),
                               device, repeats)
         cast_row("march", st, ms, mn, s)
     for st in steps:  # the fixed step alone, no bisection of the bracketing step
-        ms, mn, s = time_call(lambda: raycast(None, cam, R, method="march", step=st,
+        ms, mn, s = time_call(lambda st=st: raycast(None, cam, R, method="march", step=st,
                                               refine_iterations=0, particles=pb), device, repeats)
         cast_row("march", st, ms, mn, s, setting="no_refine")
     # ray tracing: reference = tightest setting
@@ -170,12 +170,12 @@ def measure_scene(device: str, kind: str, particles: int, width: int, height: in
         return ms
 
     for dep in depths:
-        ms, mn, r = time_call(lambda: raytrace(None, cam, R, max_depth=dep, particles=pb,
+        ms, mn, r = time_call(lambda dep=dep: raytrace(None, cam, R, max_depth=dep, particles=pb,
                                                scene_meshes=sm_none), device, repeats)
         trace_row("exact", "", dep, ms, mn, r)
     dmax = max(depths)
     for st in steps:
-        ms, mn, r = time_call(lambda: raytrace(None, cam, R, max_depth=dmax, method="march",
+        ms, mn, r = time_call(lambda st=st: raytrace(None, cam, R, max_depth=dmax, method="march",
                                                step=st, particles=pb, scene_meshes=sm_none),
                               device, repeats)
         trace_row("march", st, dmax, ms, mn, r)

@@ -14,15 +14,11 @@ import numpy as np
 import warp as wp
 
 from fluidgan.render.environment import env_lookup
-from fluidgan.render.field import (ParticleBvh, field_at, particle_ray_poly, vec7, wyvill_dq_wp,
-                                   wyvill_q_wp)
+from fluidgan.render.field import ParticleBvh, field_at, particle_ray_poly, vec7, wyvill_dq_wp, wyvill_q_wp
 from fluidgan.render.fresnel import fresnel_dielectric_wp, refract_dir
 from fluidgan.render.polyroot import NO_ROOT, bernstein_may_have_root, first_root, poly_eval
-from fluidgan.render.raycast import (camera_arrays, first_hit_march, next_entry, support_interval,
-                                     surface_normal)
-from fluidgan.render.raytrace import (SECONDARY_T_MAX, STACK, SceneMeshes, TraceSettings, lambert,
-                                      settings_struct)
-
+from fluidgan.render.raycast import camera_arrays, first_hit_march, next_entry, support_interval, surface_normal
+from fluidgan.render.raytrace import SECONDARY_T_MAX, STACK, SceneMeshes, TraceSettings, lambert, settings_struct
 
 BLOCK = wp.constant(0.25)
 
@@ -202,7 +198,7 @@ def legacy_write_hit(tid: int, t: float, t_max: float, eye: wp.vec3, d: wp.vec3,
         hit[tid] = 0
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def legacy_exact_kernel(cap: int):
     """Exact ray-cast kernel holding `cap` candidate intervals per ray window (compiled per cap)."""
 
@@ -229,7 +225,7 @@ def legacy_exact_kernel(cap: int):
     return raycast_exact
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def legacy_trace_kernel(cap: int):
     """Ray-trace kernel with `cap` exact-method candidates and a STACK-deep ray stack per pixel."""
 

@@ -9,8 +9,7 @@ import warp as wp
 
 from fluidgan.render.camera import Camera
 from fluidgan.render.encoding import SurfaceImage
-from fluidgan.render.hashing import (HASH_IDS, discard_threshold, fragment_unit24, gold_noise,
-                                     gold_seed, particle_key)
+from fluidgan.render.hashing import HASH_IDS, discard_threshold, fragment_unit24, gold_noise, gold_seed, particle_key
 
 # No FMA contraction: the float geometry then rounds identically on CPU and CUDA (bit-identical images).
 wp.set_module_options({"fuse_fp": False, "enable_backward": False})
@@ -333,7 +332,8 @@ def render_impostors(positions, camera: Camera, support_radius: float, iso_level
     result is copied to the host.
     Returns an ImpostorImage (numpy fields on the host; depth +inf where empty).
     """
-    from fluidgan.validate import choice, device as check_device, integer, number
+    from fluidgan.validate import choice, integer, number
+    from fluidgan.validate import device as check_device
 
     choice(hash, "hash", sorted(HASH_IDS))
     seed = integer(seed, "seed", ge=0, le=2 ** 32 - 1)

@@ -11,8 +11,8 @@ from fluidgan.render.camera import Camera
 from fluidgan.render.encoding import SurfaceImage
 from fluidgan.render.field import ParticleBvh, field_at, field_grad_at
 from fluidgan.render.field_grid import FieldGrid, starts_inside
-from fluidgan.render.surface_walk import first_hit_grid
 from fluidgan.render.polyroot import NO_ROOT
+from fluidgan.render.surface_walk import first_hit_grid
 
 METHODS = ("exact", "march")
 DEFAULT_STEP = 0.05  # march step in units of R
@@ -134,7 +134,7 @@ def _write_hit(tid: int, t: float, t_max: float, eye: wp.vec3, d: wp.vec3, dz: f
         hit[tid] = 0
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def exact_kernel(cap: int):
     """Exact ray-cast kernel holding `cap` candidate intervals per ray window (compiled per cap).
     A ray whose near-plane point lies inside the fluid searches the surface from inside (its exit)."""

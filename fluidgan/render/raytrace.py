@@ -13,12 +13,20 @@ from fluidgan.render.encoding import encode_normals_depth
 from fluidgan.render.environment import Environment, env_lookup
 from fluidgan.render.field import ParticleBvh
 from fluidgan.render.field_grid import FieldGrid, grid_exit, starts_inside
-from fluidgan.render.surface_walk import first_hit_grid
 from fluidgan.render.fresnel import fresnel_dielectric_wp, refract_dir
 from fluidgan.render.polyroot import NO_ROOT
-from fluidgan.render.raycast import (DEFAULT_MAX_CANDIDATES, DEFAULT_STEP, DEFAULT_WINDOW,
-                                     camera_arrays, check_camera, check_flags, check_settings,
-                                     first_hit_march, surface_normal)
+from fluidgan.render.raycast import (
+    DEFAULT_MAX_CANDIDATES,
+    DEFAULT_STEP,
+    DEFAULT_WINDOW,
+    camera_arrays,
+    check_camera,
+    check_flags,
+    check_settings,
+    first_hit_march,
+    surface_normal,
+)
+from fluidgan.render.surface_walk import first_hit_grid
 from fluidgan.render.tonemap import tonemap
 
 MAX_DEPTH_LIMIT = 16
@@ -104,7 +112,7 @@ def lambert(albedo: wp.vec3, n: wp.vec3, env: wp.array2d(dtype=wp.vec3), s: Trac
     return wp.cw_mul(albedo, irr)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def trace_kernel(cap: int):
     """Ray-trace kernel with `cap` exact-method candidates and a STACK-deep ray stack per pixel."""
 

@@ -2,8 +2,8 @@
 # plus environment-mapped reflection and refraction weighted by the dielectric Fresnel equations.
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import torch
 
@@ -138,7 +138,7 @@ class ShadingTensors:
 
     @classmethod
     def build(cls, environment: Environment | None, settings: ShadingSettings | None, device,
-              dtype=torch.float32) -> "ShadingTensors":
+              dtype=torch.float32) -> ShadingTensors:
         s = settings or ShadingSettings()
         env = environment or Environment.default()
         t = lambda v: torch.tensor(v, device=device, dtype=dtype)  # noqa: E731

@@ -94,7 +94,7 @@ class Frame:
         write_atomic(path, buf.getvalue())
 
     @classmethod
-    def load_npz(cls, path) -> "Frame":
+    def load_npz(cls, path) -> Frame:
         """Read a frame written by `save_npz`. FileNotFoundError or ValueError naming `path` when the
         file is missing or not a readable frame."""
         import json

@@ -2,8 +2,8 @@
 # solver settings; input checks that raise SceneError before the first step.
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -93,7 +93,8 @@ class MeshBody:
                 raise SceneError(f"MeshBody {name!r}: cannot read mesh file {path!r}: "
                                  f"{type(e).__name__}: {e}") from e
         if not isinstance(mesh, trimesh.Trimesh):
-            raise SceneError(f"MeshBody {name!r}: expected a trimesh.Trimesh or a mesh file path, got {type(mesh).__name__}")
+            raise SceneError(f"MeshBody {name!r}: expected a trimesh.Trimesh or a mesh file path, "
+                             f"got {type(mesh).__name__}")
         if len(mesh.faces) == 0:
             raise SceneError(f"MeshBody {name!r}: mesh has no faces")
         bad = ~np.isfinite(np.asarray(mesh.vertices, np.float64)).all(axis=1)
@@ -102,7 +103,8 @@ class MeshBody:
                              f"vertex {int(np.argmax(bad))} = {np.asarray(mesh.vertices)[np.argmax(bad)].tolist()})")
         if closed and not mesh.is_watertight:
             raise SceneError(f"MeshBody {name!r}: closed=True but the mesh is not watertight "
-                             f"({len(mesh.vertices)} vertices, {len(mesh.faces)} faces); repair it or pass closed=False")
+                             f"({len(mesh.vertices)} vertices, {len(mesh.faces)} faces); "
+                             f"repair it or pass closed=False")
         if animation is not None and not isinstance(animation, (RigidAnimation, VertexAnimation)):
             raise SceneError(f"MeshBody {name!r}: animation must be None, RigidAnimation or VertexAnimation, "
                              f"got {type(animation).__name__}")

@@ -2,7 +2,7 @@
 # with solver statistics (substeps, dt, density error, max speed) attached to each frame.
 from __future__ import annotations
 
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -42,7 +42,8 @@ def make_frame(solver: Solver, index: int) -> Frame:
     meshes = []
     for m in scene.meshes:
         vv = None if not m.moving else vertex_velocities(m.animation, m.rest_vertices, t, 1e-4).astype(np.float32)
-        meshes.append(MeshInstance(m.name, m.vertices_at(t).astype(np.float32), m.faces, m.transform_at(t), vv, m.color))
+        meshes.append(MeshInstance(m.name, m.vertices_at(t).astype(np.float32), m.faces, m.transform_at(t), vv,
+                                   m.color))
     stats = frame_stats(solver, rho, vel)
     solver.frame_dts, solver.frame_compression = [], [0.0, 0.0]
     if hasattr(solver, "frame_iterations"):
@@ -51,7 +52,8 @@ def make_frame(solver: Solver, index: int) -> Frame:
                  domain=scene.domain, velocities=vel, densities=rho, meshes=meshes, stats=stats, scene=scene.name)
 
 
-def simulate(scene: Scene, duration: float = 1.0, fps: float = 30.0, device: str = "cpu", seed: int = 0) -> Iterator[Frame]:
+def simulate(scene: Scene, duration: float = 1.0, fps: float = 30.0, device: str = "cpu",
+             seed: int = 0) -> Iterator[Frame]:
     """Simulate `scene` for `duration` s and yield Frames at t = k / fps, k = 0 .. floor(duration*fps)
     (frame 0 is the initial state). Frames hold numpy arrays (positions (N,3) float32 m, velocities
     (N,3) float32 m/s, densities (N,) float32 kg/m^3); `device` is a warp device ("cpu", "cuda:0").

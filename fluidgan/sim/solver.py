@@ -168,7 +168,8 @@ class Solver:
             tri = verts[m.faces]
             normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
             normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-            pts = np.einsum("sk,skd->sd", w.astype(np.float64), verts[ids]) - setback * normals[_face_index(m.faces, ids)]
+            pts = (np.einsum("sk,skd->sd", w.astype(np.float64), verts[ids])
+                   - setback * normals[_face_index(m.faces, ids)])
             if setback > 0:  # at convex edges a set-back sample can end up under a neighbouring face: drop it
                 hit = wp.zeros(len(pts), dtype=wp.int32, device=device)
                 wp.launch(sph.near_surface, dim=len(pts), inputs=[wm.id, wp.array(pts.astype(np.float32), dtype=wp.vec3,
@@ -193,7 +194,8 @@ class Solver:
             h = hit.numpy().astype(bool)
             frac = h.sum() / len(pos)
             if frac > self.scene.overlap_tolerance:
-                raise SceneError(f"mesh {m.name!r} overlaps {h.sum()} of {len(pos)} fluid particles ({100 * frac:.1f} %), "
+                raise SceneError(f"mesh {m.name!r} overlaps {h.sum()} of {len(pos)} fluid particles "
+                                 f"({100 * frac:.1f} %), "
                                  f"more than Scene.overlap_tolerance = {100 * self.scene.overlap_tolerance:.1f} %; "
                                  f"move the fluid or the mesh apart")
             keep &= ~h
@@ -247,7 +249,8 @@ class Solver:
             wm.points.assign(verts.astype(np.float32))
             wm.velocities.assign(vel.astype(np.float32))
             wm.refit()
-            wp.launch(sph.place_samples, dim=count, inputs=[wm.points, wm.velocities, ids, w, setback, offset, self.xb, self.vb],
+            wp.launch(sph.place_samples, dim=count,
+                      inputs=[wm.points, wm.velocities, ids, w, setback, offset, self.xb, self.vb],
                       device=self.device)
         self._update_boundary_volumes()
 
@@ -261,12 +264,14 @@ class Solver:
 
     # ---- time stepping -------------------------------------------------------------------------
     def _diverged(self, reason, particle, setting, hint=""):
-        raise SimulationDiverged(reason, step=self.substep, time=self.time, particle=int(particle), setting=setting, hint=hint)
+        raise SimulationDiverged(reason, step=self.substep, time=self.time, particle=int(particle), setting=setting,
+                                 hint=hint)
 
     def _input_fault(self, particle):
         self._diverged("the particle entered the substep with a non-finite position or velocity that the solver "
                        "did not produce (initial state or arrays assigned from outside); not a CFL problem",
-                       particle, None, "check the scene's fluid velocities and anything written into Solver.x / Solver.v")
+                       particle, None,
+                       "check the scene's fluid velocities and anything written into Solver.x / Solver.v")
 
     def _soft_setting(self) -> str:
         return "speed_of_sound" if self.settings.speed_of_sound is not None else "stiffness"
@@ -351,7 +356,7 @@ class Solver:
 
     def substep_to(self, t_end: float) -> None:
         """One adaptive substep, never past t_end."""
-        s, dev = self.settings, self.device
+        s = self.settings
         self._compute_density()
         self._accelerations(wp.vec3(*map(float, s.gravity)))
         red = self.reduce.numpy()  # the one host sync per substep

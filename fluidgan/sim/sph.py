@@ -77,7 +77,8 @@ def accelerations(fgrid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtyp
                   rho: wp.array(dtype=float), p: wp.array(dtype=float),
                   bgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), vb: wp.array(dtype=wp.vec3),
                   vol: wp.array(dtype=float), pb: wp.array(dtype=float), nb: int, mass: float, psi_force: float,
-                  rest_density: float, support: float, kind: int, alpha: float, sound: float, xsph: float, gravity: wp.vec3,
+                  rest_density: float, support: float, kind: int, alpha: float, sound: float, xsph: float,
+                  gravity: wp.vec3,
                   acc: wp.array(dtype=wp.vec3), dv_xsph: wp.array(dtype=wp.vec3), reduce: wp.array(dtype=wp.float64)):
     """a_i = g - sum_j m (p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij) grad W_ij
               - sum_b psi_b (p_i/rho_i^2 + p_b/rho0^2 + Pi_ib) grad W_ib
@@ -154,8 +155,8 @@ def finite3(a: wp.vec3) -> bool:
 def integrate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3),
               dv_xsph: wp.array(dtype=wp.vec3), dt: float, lo: wp.vec3, hi: wp.vec3, margin: float,
               max_speed: float, reduce: wp.array(dtype=wp.float64)):
-    """Symplectic Euler with XSPH velocity smoothing: v += dt a + dv_xsph; x += dt v. Domain walls: stay >= margin inside and lose
-    the wall-ward velocity. reduce[0] <- max |v|; reduce[2]/[3] <- lowest non-finite / too-fast index;
+    """Symplectic Euler with XSPH velocity smoothing: v += dt a + dv_xsph; x += dt v. Domain walls: stay >= margin
+    inside and lose the wall-ward velocity. reduce[0] <- max |v|; reduce[2]/[3] <- lowest non-finite / too-fast index;
     reduce[4] <- lowest index whose incoming state was already non-finite."""
     i = wp.tid()
     if not (finite3(x[i]) and finite3(v[i])):

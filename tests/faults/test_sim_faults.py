@@ -15,12 +15,21 @@ import numpy as np
 import pytest
 import trimesh
 import warp as wp
+from sph_reference import compression, density
 
-from fluidgan.sim import (FluidBox, FluidSphere, MeshBody, RigidAnimation, Scene, SceneError, SimulationDiverged,
-                          SolverSettings, simulate)
+from fluidgan.sim import (
+    FluidBox,
+    FluidSphere,
+    MeshBody,
+    RigidAnimation,
+    Scene,
+    SceneError,
+    SimulationDiverged,
+    SolverSettings,
+    simulate,
+)
 from fluidgan.sim.errors import CompressionExceeded, CompressionWarning
 from fluidgan.sim.solver import Solver
-from sph_reference import compression, density
 
 wp.config.quiet = True
 ROOT = Path(__file__).resolve().parents[2]
