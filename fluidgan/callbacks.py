@@ -9,6 +9,8 @@ import io
 import json
 import math
 import os
+import sys
+import time
 import warnings
 from pathlib import Path
 from typing import Any
@@ -16,6 +18,8 @@ from typing import Any
 import lightning as L
 import torch
 from lightning.pytorch.plugins.io import TorchCheckpointIO
+
+from fluidgan.progress import clock as progress_clock
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
@@ -264,3 +268,81 @@ class BatchLimit(L.Callback):
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx: int) -> None:
         if self._reached(pl_module):
             trainer.should_stop = True
+
+
+class LogProgress(L.Callback):
+    """Training progress for logs (output not a terminal, where Lightning's bar prints nothing useful):
+    the plan once at the start of fit (model, generator parameters, batches per epoch, batch size,
+    resolution, limits), then at most every `interval_s` seconds one line with epoch, batch/total,
+    images/s, elapsed, epoch ETA and the latest logged losses, and the validation metrics per epoch.
+    Reads logged values only on those lines (one host sync per `interval_s`, never per step).
+    `stream`: default sys.stderr. `on_terminal`: also print when the stream is a terminal (where
+    Lightning's progress bar already shows the same); default false."""
+
+    def __init__(self, interval_s: float = 30.0, stream=None, on_terminal: bool = False):
+        if (isinstance(interval_s, bool) or not isinstance(interval_s, (int, float))
+                or not math.isfinite(interval_s) or interval_s <= 0):
+            raise ValueError(f"LogProgress.interval_s must be a positive number of seconds, got {interval_s!r}")
+        self.interval_s, self.stream, self.on_terminal = float(interval_s), stream, bool(on_terminal)
+        self.enabled = True
+        self._t0 = self._last = self._epoch_t0 = 0.0
+        self._images = self._epoch_batches = 0
+
+    def _out(self):
+        return self.stream if self.stream is not None else sys.stderr
+
+    def _say(self, text: str) -> None:
+        if self.enabled:
+            print(f"[fluidgan.train] {text}", file=self._out(), flush=True)
+
+    def plan(self, trainer, pl_module) -> str:
+        net = getattr(pl_module, "generator", None) or getattr(pl_module, "G_A", None)
+        params = sum(p.numel() for p in net.parameters()) if net is not None else 0
+        dm = trainer.datamodule
+        hp = getattr(dm, "hparams", {}) or {}
+        res = getattr(getattr(dm, "settings", None), "resolution", None) or hp.get("resolution")
+        batch = getattr(dm, "batch_size", None) or hp.get("batch_size", "?")
+        limits = [f"max_epochs {trainer.max_epochs}"] if trainer.max_epochs not in (None, -1) else []
+        budget = next((c.seconds for c in trainer.callbacks if hasattr(c, "seconds") and hasattr(c, "factor")), None)
+        limits += [f"time budget {progress_clock(budget)}"] if budget else []
+        limits += [f"{c.max_batches} batches" for c in trainer.callbacks if isinstance(c, BatchLimit)]
+        return (f"plan: {type(pl_module).__name__}, generator {params:,} parameters; "
+                f"{trainer.num_training_batches} batches per epoch of batch {batch}"
+                f"{f' at {res}' if res is not None else ''}; {', '.join(limits) or 'no limit'}; "
+                f"precision {trainer.precision}, device {pl_module.device}")
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        isatty = getattr(self._out(), "isatty", lambda: False)()
+        self.enabled = self.on_terminal or not isatty
+        self._t0 = self._last = time.monotonic()
+        self._images = 0
+        self._say(self.plan(trainer, pl_module))
+
+    def on_train_epoch_start(self, trainer, pl_module) -> None:
+        self._epoch_t0, self._epoch_batches = time.monotonic(), 0
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        a = batch.get("A") if isinstance(batch, dict) else None
+        self._images += int(a.shape[0]) if a is not None else 0
+        self._epoch_batches += 1
+        now = time.monotonic()
+        if now - self._last < self.interval_s:
+            return
+        self._last = now
+        total = trainer.num_training_batches
+        per_batch = (now - self._epoch_t0) / self._epoch_batches
+        eta = (f", epoch ETA {progress_clock(per_batch * (total - batch_idx - 1))}"
+               if isinstance(total, int) else "")
+        losses = {k.removeprefix("train/").removesuffix("_step"): _number(v)
+                  for k, v in trainer.callback_metrics.items() if k.startswith("train/loss")}
+        shown = " ".join(f"{k}={v:.3g}" for k, v in sorted(losses.items()) if v is not None)
+        self._say(f"epoch {trainer.current_epoch} batch {batch_idx + 1}/{total}, "
+                  f"{self._images / (now - self._t0):.3g} images/s, elapsed {progress_clock(now - self._t0)}"
+                  f"{eta}{'; ' + shown if shown else ''}")
+
+    def on_validation_end(self, trainer, pl_module) -> None:
+        if trainer.sanity_checking:
+            return
+        vals = {k: _number(v) for k, v in trainer.callback_metrics.items() if k.startswith("val/")}
+        shown = " ".join(f"{k}={v:.4g}" for k, v in sorted(vals.items()) if v is not None)
+        self._say(f"epoch {trainer.current_epoch} validation: {shown or 'no metrics'}")

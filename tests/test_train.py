@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -297,3 +298,21 @@ def test_ddp_spawn_two_processes_cpu(tmp_path, monkeypatch):
     p0, p1 = (torch.load(tmp_path / f"params_rank{r}.pt") for r in (0, 1))
     assert torch.equal(p0, p1)  # gradients were all-reduced for both optimizers
     assert (tmp_path / "metrics.json").is_file() and result["value"] is not None
+
+
+def test_log_progress_prints_the_plan_batches_and_validation_metrics(tmp_path, capsys):
+    """In a log (stderr captured: not a terminal) train() prints the plan (batches per epoch =
+    num_train / batch_size, the batch size, the 2-epoch limit), progress lines with batch i/total, and
+    one validation line per epoch whose val/psnr equals metrics.json's."""
+    cfg = compose_cfg(tiny(None) + ["trainer=cpu", "logger=none", "trainer.max_epochs=2", "data.num_train=6",
+                                    "trainer.enable_progress_bar=false", "callbacks.log_progress.interval_s=1e-9"],
+                      tmp_path)
+    train(cfg)
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("[fluidgan.train] ")]
+    plan = next(ln for ln in lines if "plan:" in ln)
+    assert "3 batches per epoch of batch 2" in plan and "max_epochs 2" in plan and "Pix2Pix" in plan
+    batches = [m.groups() for m in (re.search(r"epoch (\d) batch (\d)/(\d)", ln) for ln in lines) if m]
+    assert batches == [(str(e), str(b), "3") for e in (0, 1) for b in (1, 2, 3)]
+    vals = [float(re.search(r"val/psnr=([-\d.e+]+)", ln).group(1)) for ln in lines if "validation:" in ln]
+    history = json.loads((tmp_path / "metrics.json").read_text())["epochs"]
+    assert len(vals) == 2 and vals == pytest.approx([h["val/psnr"] for h in history], rel=1e-3)

@@ -17,3 +17,6 @@ metrics_file:
   dirpath: ${paths.output_dir}
   monitor: ${monitor}
   mode: ${monitor_mode}
+log_progress:             # in logs (stderr not a terminal): the plan, then a line every interval_s
+  _target_: fluidgan.callbacks.LogProgress
+  interval_s: 30
