@@ -316,3 +316,40 @@ def test_log_progress_prints_the_plan_batches_and_validation_metrics(tmp_path, c
     vals = [float(re.search(r"val/psnr=([-\d.e+]+)", ln).group(1)) for ln in lines if "validation:" in ln]
     history = json.loads((tmp_path / "metrics.json").read_text())["epochs"]
     assert len(vals) == 2 and vals == pytest.approx([h["val/psnr"] for h in history], rel=1e-3)
+
+
+def cpu_sized_command(experiment: str) -> list[str]:
+    """The overrides of the `CPU-sized: python -m fluidgan.train ...` command in the experiment's header
+    comment (the line and its indented continuation lines), without `python -m fluidgan.train`."""
+    lines = (ROOT / "conf" / "experiment" / f"{experiment}.yaml").read_text().splitlines()
+    start = next(i for i, ln in enumerate(lines) if "CPU-sized: python -m fluidgan.train" in ln)
+    words = lines[start].split("python -m fluidgan.train", 1)[1].split()
+    for ln in lines[start + 1:]:
+        body = ln.removeprefix("#").strip()
+        if not ln.startswith("#  ") or not body or "=" not in body.split()[0]:
+            break
+        words += body.split()
+    return words
+
+
+@pytest.mark.parametrize("experiment", [e for e in EXPERIMENTS if e != "quickstart"])
+def test_cpu_sized_header_comment_composes_a_cpu_sized_run(tmp_path, experiment):
+    """Every experiment's header names an exact CPU-sized command; composed as written it selects the CPU
+    trainer and CPU data, at most 128x128, with a generator of at most 3.5 M parameters."""
+    words = cpu_sized_command(experiment)
+    assert words[0] == f"+experiment={experiment}" and "trainer=cpu" in words
+    cfg = compose_cfg(words, tmp_path)
+    assert cfg.trainer.accelerator == "cpu" and cfg.data.get("device", "cpu") == "cpu"
+    res = cfg.data.resolution
+    assert max([res] if isinstance(res, int) else list(res)) <= 128
+    model = instantiate(cfg.model, _convert_="all")
+    net = getattr(model, "generator", None) or model.G_A
+    assert sum(p.numel() for p in net.parameters()) <= 3_500_000
+
+
+@pytest.mark.parametrize("experiment", ["pix2pix_raytrace", "cyclegan_normals_wgan"])
+def test_cpu_sized_header_command_trains(tmp_path, fluid_cache, experiment):
+    """The paper experiments' CPU-sized commands run as written (one fast_dev batch)."""
+    cfg = compose_cfg(cpu_sized_command(experiment) + ["trainer=fast_dev", f"paths.cache_dir={fluid_cache}",
+                                                       "data.testsets=[]"], tmp_path)
+    assert train(cfg)["global_step"] > 0

@@ -2,7 +2,8 @@
 # Pix2Pix (U-Net 512, conditional 70x70 PatchGAN, L1 x100) with a WGAN-GP critic (instance norm, n_critic 5, lambda 10)
 # on raytrace targets at paper scale: 512x512, batch 1, 40 epochs over 2000 pairs (conf/data/fluid.yaml).
 #   python -m fluidgan.train +experiment=pix2pix_raytrace_wgan            (one GPU, bf16-mixed)
-#   CPU-sized: add trainer=cpu data=fluid_tiny and smaller networks (tests/test_train.py::tiny)
+#   CPU-sized: python -m fluidgan.train +experiment=pix2pix_raytrace_wgan trainer=cpu data=fluid_tiny data.resolution=32
+#     model.generator.num_downs=5 model.generator.ngf=8 model.discriminator.ndf=8
 defaults:
   - override /data: fluid
   - override /target@data.target: raytrace

@@ -5,6 +5,8 @@
 #   python -m fluidgan.train +experiment=t2_pix2pix_chained data.input_transform.ckpt=<T1 run>/checkpoints/last.ckpt
 #   python -m fluidgan.train +experiment=t2_pix2pix_chained data.input_transform.ckpt=pretrained:t1_pix2pix_normals_128
 # Reads the T1 normals cache (same data settings). model.target=raytrace: B is a display image.
+# CPU-sized: python -m fluidgan.train +experiment=t2_pix2pix_chained trainer=cpu data.device=cpu data.input_transform.ckpt=pretrained:t1_pix2pix_normals_128
+#   data.resolution=128 data.num_sequences=2 data.val_sequences=1 data.batch_size=4 callbacks.time_budget.seconds=60
 defaults:
   - override /data: fluid_fast
   - override /target@data.target: normals

@@ -8,6 +8,8 @@
 #   python -m fluidgan.train +experiment=t3_cyclegan_raytrace
 #   python -m fluidgan.train +experiment=t3_cyclegan_raytrace data.background_input=false model.in_channels=3   # the paper's input
 # Learning rate: CycleGAN's 2e-4 at batch 1 scaled by sqrt(batch) (Adam; 4e-4 at batch 4).
+# CPU-sized: python -m fluidgan.train +experiment=t3_cyclegan_raytrace trainer=cpu data.device=cpu
+#   data.resolution=128 data.num_sequences=2 data.val_sequences=1 data.batch_size=4 callbacks.time_budget.seconds=60
 defaults:
   - override /data: fluid_fast
   - override /target@data.target: raytrace

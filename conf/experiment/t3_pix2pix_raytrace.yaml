@@ -7,6 +7,8 @@
 #   python -m fluidgan.train +experiment=t3_pix2pix_raytrace
 #   python -m fluidgan.train +experiment=t3_pix2pix_raytrace data.background_input=false model.in_channels=3   # the paper's input
 # Learning rate: pix2pix's 2e-4 at batch 1 scaled by sqrt(batch) (Adam; 8e-4 at batch 16).
+# CPU-sized: python -m fluidgan.train +experiment=t3_pix2pix_raytrace trainer=cpu data.device=cpu
+#   data.resolution=128 data.num_sequences=2 data.val_sequences=1 data.batch_size=4 callbacks.time_budget.seconds=60
 defaults:
   - override /data: fluid_fast
   - override /target@data.target: raytrace
