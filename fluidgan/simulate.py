@@ -26,6 +26,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from fluidgan.data.generator import generator_from_config
+from fluidgan.progress import Progress as LogProgress
 from fluidgan.report import save_figure
 from fluidgan.sim.frame import Frame
 
@@ -142,7 +143,10 @@ def run(cfg: DictConfig, console: Console | None = None) -> pathlib.Path:
     console.print(HEADER, highlight=False)
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeElapsedColumn(), TimeRemainingColumn())
-    with Progress(*columns, console=console, transient=True) as progress:
+    # in a log (not a terminal) the rich bar shows nothing: a done/total + ETA line every few seconds
+    log_progress = LogProgress(generator.num_frames, f"simulate {generator.name}", enabled=not console.is_terminal,
+                               tty=False)
+    with Progress(*columns, console=console, transient=True) as progress, log_progress:
         task = progress.add_task("simulating", total=generator.num_frames)
         tick = time.perf_counter()
         for frame in generator.frames(seed=int(cfg.seed), device=str(cfg.device)):
@@ -154,6 +158,7 @@ def run(cfg: DictConfig, console: Console | None = None) -> pathlib.Path:
             write_csv_atomic(csv_path, rows)
             progress.console.print(format_row(rows[-1]), highlight=False)
             progress.advance(task)
+            log_progress.advance()
     if len(rows) != generator.num_frames:
         raise RuntimeError(f"scene {generator.name!r} yielded {len(rows)} frames, expected "
                            f"{generator.num_frames}")

@@ -57,6 +57,8 @@ def test_app_writes_frames_stats_and_plot(tmp_path, sequence):
     # one console line per frame: index, time and N
     lines = [ln.split() for ln in res.stdout.splitlines()]
     assert ["2", f"{2 / 30:.3f}", "40"] in [ln[:3] for ln in lines]
+    # output is a pipe, not a terminal: the done/total progress line in the log (issue 13 s.3)
+    assert "simulate particle_files: 3/3 (100%)" in res.stderr
 
 
 def test_app_rejects_bad_overrides(tmp_path, sequence):
