@@ -14,6 +14,15 @@ replayed with the frame's positions, camera and seed; on CPU it runs eagerly, th
 Only the A-to-B generator is loaded from a checkpoint (no discriminators, no B-to-A generator).
 The network sees the impostor encoding mapped from [0,1] to [-1,1] and its tanh output is mapped
 back to [0,1], exactly as in training (`to_network` / `from_network`).
+
+Any image size (e.g. 1920x1080): the impostor is rendered and shaded at the camera's size; only the
+network input is padded, centred, to the network's size multiple (`network_multiple`: 2**num_downs
+for the U-Net, 4 for the ResNet, a probe otherwise), the pad filled by reflecting the image
+(`pad_mode="reflect"`, default; "replicate" repeats the edge pixel), and the network output is
+cropped back. 1920x1080 with a 128-multiple U-Net runs the network at 1920x1152 (36 rows above and
+below). A size that is already a multiple runs unpadded. Padding instead of rendering a wider field
+of view keeps one impostor/shading buffer of the requested size and keeps the discard-hash pattern of
+the requested image; the border cost of it is measured in experiments/realtime_padding.
 """
 from __future__ import annotations
 
@@ -30,6 +39,67 @@ STAGES = ("impostor", "network", "shading")
 
 PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}
 TARGETS = ("normals", "raytrace")
+PAD_MODES = ("reflect", "replicate")
+
+
+def network_multiple(net: nn.Module, channels: int = 3, limit: int = 1024) -> int:
+    """The size multiple the image network `net` needs (H and W divisible by it): from the
+    architecture for fluidgan's generators (UnetGenerator 2**num_downs, ResnetGenerator 4), else the
+    smallest power of two p <= `limit` for which a (1, channels, p, p) zero input goes through (a
+    probe in eval mode, no grad, on the network's device and dtype)."""
+    from fluidgan.models.networks import ResnetGenerator, UnetGenerator
+
+    if isinstance(net, UnetGenerator):
+        return 2 ** net.num_downs
+    if isinstance(net, ResnetGenerator):
+        return 4
+    p = next(net.parameters(), None)
+    kw = dict(device=p.device, dtype=p.dtype) if p is not None and p.is_floating_point() else {}
+    was, m = net.training, 1
+    net.eval()
+    try:
+        while m <= limit:
+            try:
+                with torch.no_grad():
+                    net(torch.zeros(1, channels, m, m, **kw))
+                return m
+            except (ValueError, RuntimeError):
+                m *= 2
+    finally:
+        net.train(was)
+    raise ValueError(f"{type(net).__name__} takes no square input of a power-of-two size <= {limit}")
+
+
+def padded_size(height: int, width: int, multiple: int) -> tuple[int, int]:
+    """(H, W) rounded up to `multiple` (the size the network runs at)."""
+    return -(-height // multiple) * multiple, -(-width // multiple) * multiple
+
+
+def pad_to_multiple(x: torch.Tensor, multiple: int, mode: str = "reflect") -> tuple[torch.Tensor, tuple]:
+    """Pad (B,C,H,W) `x`, centred (the odd row/column at the bottom/right), to H and W divisible by
+    `multiple` with `mode` ("reflect" | "replicate", torch.nn.functional.pad). Returns the padded
+    (B,C,Hp,Wp) tensor (`x` itself when no pad is needed) and the crop (top, left, H, W) that
+    `crop` takes back out."""
+    if mode not in PAD_MODES:
+        raise ValueError(f"pad_mode must be one of {PAD_MODES}, got {mode!r}")
+    h, w = x.shape[-2:]
+    hp, wp = padded_size(h, w, multiple)
+    top, left = (hp - h) // 2, (wp - w) // 2
+    box = (top, left, h, w)
+    if (hp, wp) == (h, w):
+        return x, box
+    if mode == "reflect" and (hp - h - top >= h or wp - w - left >= w):
+        raise ValueError(f"reflect padding of {w}x{h} to {wp}x{hp} needs a pad smaller than the image; "
+                         "use pad_mode='replicate'")
+    return torch.nn.functional.pad(x, (left, wp - w - left, top, hp - h - top), mode=mode), box
+
+
+def crop(x: torch.Tensor, box: tuple) -> torch.Tensor:
+    """The (B,C,H,W) window `box` = (top, left, H, W) of a padded (B,C,Hp,Wp) tensor (a view)."""
+    top, left, h, w = box
+    if x.shape[-2:] == (h, w):
+        return x
+    return x[..., top:top + h, left:left + w]
 
 
 def to_network(encoded01: torch.Tensor) -> torch.Tensor:
@@ -167,6 +237,9 @@ class RealtimeRenderer:
     data.background_input=true). check_finite: render() raises on NaN/inf positions (one device
     sync per frame). chain_from: the renderer of a T1 normals network whose shaded output
     is this network's input (a chained T2 model; its output is display sRGB, target "raytrace").
+    pad_mode: how an image size that is not a multiple of the network's (`size_multiple`) is padded
+    for the network pass ("reflect" | "replicate"; see the module docstring); the impostor and the
+    shading run at the camera's size.
     """
 
     def __init__(self, generator: nn.Module, target: str, device: str = "cpu",
@@ -175,7 +248,7 @@ class RealtimeRenderer:
                  discard_probability: float = 0.5, seed: int = 0, impostor_hash: str = "pcg",
                  environment=None, shading=None, info: RendererInfo | None = None,
                  background_input: bool = False, chain_from: RealtimeRenderer | None = None,
-                 exposure: float = 1.0, check_finite: bool = True):
+                 exposure: float = 1.0, check_finite: bool = True, pad_mode: str = "reflect"):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         if precision not in PRECISIONS:
@@ -190,6 +263,9 @@ class RealtimeRenderer:
         self.discard_probability, self.seed, self.impostor_hash = discard_probability, seed, impostor_hash
         self.background_input, self.chain_from, self.exposure = bool(background_input), chain_from, exposure
         self.check_finite = bool(check_finite)
+        if pad_mode not in PAD_MODES:
+            raise ValueError(f"pad_mode must be one of {PAD_MODES}, got {pad_mode!r}")
+        self.pad_mode = pad_mode
         if chain_from is not None and chain_from.target != "normals":
             raise ValueError("chain_from must render a normals (T1) network")
         if environment is None and (target == "normals" or background_input):
@@ -203,6 +279,7 @@ class RealtimeRenderer:
         self.net = net
         first = next((m for m in net.modules() if isinstance(m, nn.Conv2d)), None)
         self.in_channels = first.in_channels if first is not None else 3
+        self.size_multiple = network_multiple(net, self.in_channels)
         self.info = info or RendererInfo(target=target)
         self.info.parameters = sum(p.numel() for p in net.parameters())
         self._graphed = _GraphedNetwork(net, self.dtype, self.channels_last) if self.use_graphs else None
@@ -399,10 +476,11 @@ class RealtimeRenderer:
         if self.background_input:
             bg = background_rays(buf.rot, buf.rays, self.environment, self._consts.image, self.exposure)
             x = torch.cat([x, bg * 2.0 - 1.0], 1)  # (1,6,H,W)
+        x, box = pad_to_multiple(x, self.size_multiple, self.pad_mode)  # (1,C,Hp,Wp)
         x = x.to(self.dtype)
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
-        out = from_network(self.net(x).to(torch.float32))
+        out = from_network(crop(self.net(x), box).to(torch.float32))  # (1,3,H,W)
         if clock:
             clock.mark("network")
         if self.target == "normals":

@@ -282,3 +282,76 @@ def test_bench_suite_realtime_writes_the_stage_table(tmp_path):
     assert all(v > 0 for v in r.values())
     assert r["fps"] == pytest.approx(1e3 / r["frame_ms"], rel=1e-3)
     assert (out / "README.md").read_text().count("| cpu |") == 1 and (out / "results.png").exists()
+
+
+def _padded_reference(gen, pos, cam, target, mode):
+    """The padded network pass written out: training-path input at the camera's size, F.pad centred
+    to the next multiple, eager generator, crop, [0,1], shading at the camera's size."""
+    img = render_impostors(pos, cam, support_radius=R, discard_probability=0.5, seed=0)
+    x = torch.from_numpy(img.encoded).permute(2, 0, 1)[None] * 2 - 1  # (1,3,40,72)
+    xp = torch.nn.functional.pad(x, (12, 12, 12, 12), mode=mode)       # (1,3,64,96)
+    with torch.no_grad():
+        y = (gen.eval()(xp)[..., 12:52, 12:84] + 1) / 2
+    if target == "normals":
+        y = shade(y, None, cam)
+    return y[0].permute(1, 2, 0), xp
+
+
+@pytest.mark.parametrize("mode", ["reflect", "replicate"])
+@pytest.mark.parametrize("target", ["raytrace", "normals"])
+def test_any_size_pads_the_network_input_and_crops(target, mode):
+    """72x40 through a U-Net that needs multiples of 32: output 72x40, equal to the network run on
+    the F.pad-ed input (64x96) and cropped, bit-exact; the unpadded size is refused by the net."""
+    torch.manual_seed(0)
+    gen = UnetGenerator(num_downs=5, ngf=4)
+    pos, _ = _scene()
+    cam = Camera.look_at((1.0, 0.4, 1.0), (0.5, 0.25, 0.5), width=72, height=40, near=0.05, far=5.0)
+    ref, xp = _padded_reference(gen, pos, cam, target, mode)
+    rr = RealtimeRenderer(gen, target, channels_last=False, support_radius=R, pad_mode=mode)
+    assert rr.size_multiple == 32
+    got = rr.render(pos, cam)
+    assert got.shape == (40, 72, 3)
+    assert torch.equal(got, ref)
+    assert ref.std() > 1e-3 and xp[..., :12, :].std() > 0.1  # fluid reaches the padded band
+    with pytest.raises(ValueError, match="divisible by 32"):
+        gen(xp[..., 12:52, 12:84])
+
+
+def test_multiple_size_runs_unpadded(monkeypatch):
+    """64x32 (multiples of 32) goes through without a pad: F.pad is never called and the frame is
+    bit-identical to the direct training path."""
+    torch.manual_seed(0)
+    gen = UnetGenerator(num_downs=5, ngf=4)
+    pos, _ = _scene()
+    cam = Camera.look_at((1.8, 1.0, 1.8), (0.5, 0.25, 0.5), width=64, height=32, near=0.05, far=5.0)
+    ref = _reference(gen, pos, cam, "normals")
+    rr = RealtimeRenderer(gen, "normals", channels_last=False, support_radius=R)
+
+    def no_pad(*a, **k):
+        raise AssertionError("padded a valid size")
+
+    monkeypatch.setattr(torch.nn.functional, "pad", no_pad)
+    assert torch.equal(rr.render(pos, cam), ref)
+
+
+def test_network_multiple():
+    from fluidgan.realtime import network_multiple, pad_to_multiple
+
+    assert network_multiple(UnetGenerator(num_downs=6, ngf=2)) == 64
+    assert network_multiple(ResnetGenerator(ngf=2, n_blocks=1)) == 4
+    # an unknown architecture is probed: three stride-2 convolutions and an x8 upsample concatenated
+    # with the input fail (RuntimeError) unless H, W are multiples of 8
+    class Skip(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.down = torch.nn.Sequential(*[torch.nn.Conv2d(3, 3, 3, 2, 1) for _ in range(3)])
+
+        def forward(self, x):
+            return torch.cat([x, torch.nn.functional.interpolate(self.down(x), scale_factor=8)], 1)
+
+    assert network_multiple(Skip()) == 8
+    assert network_multiple(torch.nn.Sequential(torch.nn.Conv2d(3, 3, 3, padding=1))) == 1
+    with pytest.raises(ValueError, match="pad_mode"):
+        pad_to_multiple(torch.zeros(1, 3, 4, 4), 8, "zeros")
+    with pytest.raises(ValueError, match="smaller than the image"):
+        pad_to_multiple(torch.zeros(1, 3, 4, 4), 16, "reflect")
