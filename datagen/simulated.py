@@ -1,7 +1,8 @@
-# Shared base of the simulated scene plugins: parameter checks, seed -> Scene, warm-up, frame relabelling.
+# Shared base of the simulated scene plugins: parameter checks, seed -> Scene, warm-up (skipped output frames).
 # A subclass only says how a numpy Generator (from the seed) lays out fluids and meshes in a Scene.
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterator, Mapping
 from typing import Any
@@ -97,23 +98,16 @@ class SimulatedScene:
         """Simulate sequence `seed` on `device` and yield `num_frames` host-side Frames.
 
         The first `warmup` seconds are simulated but not emitted; emitted frames are re-indexed
-        0..num_frames-1 and keep their simulation time. Solver errors (SimulationDiverged,
-        SceneError) propagate unchanged."""
+        0..num_frames-1 and keep their simulation time; the simulator builds each Frame once with these
+        fields (index, time, seed, scene name). Solver errors (SimulationDiverged, SceneError) propagate."""
         from fluidgan.sim import simulate
 
         scene = self.scene(seed)
+        if scene.name != self.name:  # a build_scene that bypasses make_scene: its frames carry this name
+            scene = dataclasses.replace(scene, name=self.name)
         emitted = 0
-        skip_before = self.warmup - 0.5 / self.fps
-        for frame in simulate(scene, duration=self.duration, fps=self.fps, device=device, seed=int(seed)):
-            if frame.time < skip_before:
-                continue
-            # own the arrays: on CPU warp's .numpy() views the solver's buffers, which later substeps overwrite
-            frame.positions = frame.positions.copy()
-            frame.velocities = None if frame.velocities is None else np.array(frame.velocities, copy=True)
-            frame.densities = None if frame.densities is None else np.array(frame.densities, copy=True)
-            frame.index = emitted
-            frame.scene = self.name
-            frame.seed = int(seed)
+        for frame in simulate(scene, duration=self.duration, fps=self.fps, device=device, seed=int(seed),
+                              skip_frames=self.warmup_frames):
             yield frame
             emitted += 1
             if emitted == self.num_frames:

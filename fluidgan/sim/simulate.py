@@ -33,30 +33,42 @@ def frame_stats(solver: Solver, rho: np.ndarray, vel: np.ndarray) -> dict:
                 divergence_iterations=float(its[:, 1].mean()), divergence_iterations_max=int(its[:, 1].max()))
 
 
-def make_frame(solver: Solver, index: int) -> Frame:
-    """Snapshot the solver state as a host Frame (explicit device -> numpy copies)."""
+def end_frame(solver: Solver) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """Close the output step: recompute densities, copy positions, velocities, densities to numpy and
+    take the per-frame statistics, then reset the solver's per-frame accumulators. Returns (pos, vel, rho,
+    stats). Called at every output step, emitted or skipped, so skipping frames does not change the run."""
     solver._compute_density()
-    # .numpy() of a CPU warp array is a view of solver memory: copy so frames stay valid
+    # .numpy() of a CPU warp array is a view of solver memory: copy (once) so frames stay valid
     pos, vel, rho = (np.array(a.numpy(), copy=True) for a in (solver.x, solver.v, solver.rho))
+    stats = frame_stats(solver, rho, vel)
+    solver.frame_dts, solver.frame_compression = [], [0.0, 0.0]
+    if hasattr(solver, "frame_iterations"):
+        solver.frame_iterations = []
+    return pos, vel, rho, stats
+
+
+def make_frame(solver: Solver, index: int, seed: int = 0) -> Frame:
+    """Snapshot the solver state as a host Frame (explicit device -> numpy copies), built once with its
+    final fields: `index`, the solver's time, `seed`, the scene's name, meshes at that time and stats."""
+    pos, vel, rho, stats = end_frame(solver)
     scene, t = solver.scene, solver.time
     meshes = []
     for m in scene.meshes:
         vv = None if not m.moving else vertex_velocities(m.animation, m.rest_vertices, t, 1e-4).astype(np.float32)
         meshes.append(MeshInstance(m.name, m.vertices_at(t).astype(np.float32), m.faces, m.transform_at(t), vv,
                                    m.color))
-    stats = frame_stats(solver, rho, vel)
-    solver.frame_dts, solver.frame_compression = [], [0.0, 0.0]
-    if hasattr(solver, "frame_iterations"):
-        solver.frame_iterations = []
     return Frame(positions=pos, spacing=scene.spacing, support_radius=float(scene.metaball_radius), time=t, index=index,
-                 domain=scene.domain, velocities=vel, densities=rho, meshes=meshes, stats=stats, scene=scene.name)
+                 domain=scene.domain, velocities=vel, densities=rho, meshes=meshes, stats=stats, scene=scene.name,
+                 seed=int(seed))
 
 
 def simulate(scene: Scene, duration: float = 1.0, fps: float = 30.0, device: str = "cpu",
-             seed: int = 0) -> Iterator[Frame]:
-    """Simulate `scene` for `duration` s and yield Frames at t = k / fps, k = 0 .. floor(duration*fps)
-    (frame 0 is the initial state). Frames hold numpy arrays (positions (N,3) float32 m, velocities
-    (N,3) float32 m/s, densities (N,) float32 kg/m^3); `device` is a warp device ("cpu", "cuda:0").
+             seed: int = 0, skip_frames: int = 0) -> Iterator[Frame]:
+    """Simulate `scene` for `duration` s and yield Frames at t = k / fps, k = skip_frames ..
+    floor(duration*fps) (frame 0 is the initial state), indexed k - skip_frames: the first `skip_frames`
+    output steps (a warm-up) are simulated but not emitted. Frames hold numpy arrays (positions (N,3)
+    float32 m, velocities (N,3) float32 m/s, densities (N,) float32 kg/m^3); `device` is a warp device
+    ("cpu", "cuda:0").
     The same seed on CPU gives bit-identical frames. Raises SceneError for bad input at the call
     (before the first step; the iterator is returned after setup) and, while iterating, SimulationDiverged (naming
     step, time, particle, setting) for a blow-up, or its subclass CompressionExceeded (setting "stiffness") when
@@ -67,18 +79,20 @@ def simulate(scene: Scene, duration: float = 1.0, fps: float = 30.0, device: str
         raise SceneError(f"fps must be a positive number of frames per second, got {fps!r}")
     if not isinstance(scene, Scene):
         raise SceneError(f"simulate() needs a fluidgan.sim.Scene, got {type(scene).__name__}")
+    if isinstance(skip_frames, bool) or not isinstance(skip_frames, (int, np.integer)) or skip_frames < 0:
+        raise SceneError(f"skip_frames must be a whole number of output frames >= 0, got {skip_frames!r}")
     num = int(np.floor(duration * fps + 1e-9))
     solver = Solver(scene, device=device, seed=seed, duration=duration)  # all scene checks happen here
-    return _frames(solver, num, fps, seed)
+    return _frames(solver, num, fps, seed, int(skip_frames))
 
 
-def _frames(solver: Solver, num: int, fps: float, seed: int) -> Iterator[Frame]:
-    frame = make_frame(solver, 0)
-    frame.seed = seed
-    yield frame
-    for k in range(1, num + 1):
-        solver.step_to(k / fps)
-        solver.check_final()
-        frame = make_frame(solver, k)
-        frame.seed = seed
-        yield frame
+def _frames(solver: Solver, num: int, fps: float, seed: int, skip_frames: int = 0) -> Iterator[Frame]:
+    """Output steps k = 0..num at k / fps; a Frame (index k - skip_frames) for each k >= skip_frames."""
+    for k in range(num + 1):
+        if k > 0:
+            solver.step_to(k / fps)
+            solver.check_final()
+        if k < skip_frames:
+            end_frame(solver)
+        else:
+            yield make_frame(solver, k - skip_frames, seed)
