@@ -63,6 +63,7 @@ from fluidgan.report import (
 )
 from fluidgan.sim.errors import SceneError
 
+ANIMATION_FORMATS = ("gif", "mp4")
 COLUMNS = ["testset", "space", "method", "kind", "psnr", "psnr_median", "ssim", "flip", "flicker",
            "net_ms", "e2e_ms", "frames"]
 
@@ -194,6 +195,7 @@ class _Run:
     latency_repeats: int
     grid_frames: int
     animation: bool
+    animation_format: str = "gif"
 
 
 def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequence[str] = ("consecutive", "zoom"),
@@ -202,13 +204,15 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
             filter: ScreenSpaceFilter | dict | None = None, latency_repeats: int = 3,
             with_flip: bool = True, grid_frames: int = 4, renderers=None,
             cache_dir: str | Path | None = None, environment=None, shading=None,
-            animation: bool = False, progress: bool = True) -> dict:
+            animation: bool = False, progress: bool = True, animation_format: str = "gif") -> dict:
     """Score `ckpts` and the baselines on the named held-out test sets of `scene` and write the report
     under `out` (module docstring). scene: a scene name, Hydra mapping or generator object (see
     fluidgan.data.testsets.make_testset). resolution: int or [width, height]. discard_probability:
     impostor setting of the test inputs (None: the first checkpoint's training value). filter: the
     screen-space filter's settings (sigma_depth None: half the support radius). animation: also write
-    anim_<testset>.gif, every frame of the sequence with the grid's columns side by side. progress:
+    anim_<testset>.<animation_format>, every frame of the sequence with the grid's columns (input |
+    each method | reference) side by side; animation_format "gif" (Pillow) or "mp4" (H.264 yuv420p
+    through fluidgan.video, 10 fps, the strip edge-padded to an even size). progress:
     test sets done/total (a log line every few seconds when output is not a terminal). Returns the
     JSON document that results.json holds."""
     # every setting checked before a checkpoint is read or a frame simulated
@@ -226,6 +230,7 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
     discard_probability = v.number(discard_probability, "discard_probability", ge=0.0, lt=1.0, none=True)
     latency_repeats = v.integer(latency_repeats, "latency_repeats", ge=1)
     grid_frames = v.integer(grid_frames, "grid_frames", ge=1)
+    animation_format = v.choice(animation_format, "animation_format", ANIMATION_FORMATS)
     for flag, name in ((with_flip, "flip"), (animation, "animation"), (include_reference, "include_reference"),
                        (progress, "progress")):
         v.boolean(flag, name)
@@ -234,6 +239,7 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
                  include_reference, seed, discard_probability, filter, latency_repeats, with_flip,
                  grid_frames, renderers, Path(cache_dir) if cache_dir is not None else out / "cache",
                  environment, shading, animation)
+    run.animation_format = animation_format
     rows, per_frame, latency = [], {}, {}
     with Progress(len(testsets), "compare: test sets", enabled=progress) as bar:
         for name in testsets:
@@ -372,7 +378,7 @@ def _spaces(run: _Run, pairs: dict, display: dict, outs: list, ssf_enc: torch.Te
 
 
 def _write_images(run: _Run, name: str, display: dict, num_frames: int) -> None:
-    """grid_<name>.png (labelled columns, a few frames) and with `animation` anim_<name>.gif."""
+    """grid_<name>.png (labelled columns, a few frames) and with `animation` anim_<name>.gif|mp4."""
     rows_idx = _grid_rows(num_frames, run.grid_frames)
     cols = list(display)
     image_grid([[display[c][t].permute(1, 2, 0).cpu().numpy() for c in cols] for t in rows_idx],
@@ -381,8 +387,15 @@ def _write_images(run: _Run, name: str, display: dict, num_frames: int) -> None:
         strip = torch.cat([display[c].clamp(0, 1) for c in cols], 3)
         while strip.shape[2] > 160:  # small enough to commit: columns at most 160 px high
             strip = torch.nn.functional.avg_pool2d(strip, 2)
-        strip = strip.permute(0, 2, 3, 1).cpu().numpy()
-        write_gif(list(strip), run.out / f"anim_{name}.gif")
+        strip = strip.permute(0, 2, 3, 1).cpu().numpy()  # (T,H,W,3)
+        if run.animation_format == "gif":
+            write_gif(list(strip), run.out / f"anim_{name}.gif")
+        else:  # yuv420p needs even sizes: repeat the last row/column
+            from fluidgan.video import write_video
+
+            h, w = strip.shape[1:3]
+            strip = np.pad(strip, ((0, 0), (0, h % 2), (0, w % 2), (0, 0)), mode="edge")
+            write_video(strip, run.out / f"anim_{name}.mp4", fps=10.0)
 
 
 def _recorded_revision(cfg: dict) -> str:
@@ -444,7 +457,8 @@ def main_from_config(cfg) -> dict:
                    filter=dict(c.get("filter") or {}), latency_repeats=c["latency_repeats"],
                    with_flip=c["flip"], grid_frames=c["grid_frames"],
                    renderers=renderers, cache_dir=c.get("cache_dir"),
-                   animation=c.get("animation", False), progress=c.get("progress", True))
+                   animation=c.get("animation", False), progress=c.get("progress", True),
+                   animation_format=c.get("animation_format", "gif"))
 
 
 @hydra.main(config_path="../conf", config_name="compare", version_base="1.3")

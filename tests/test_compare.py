@@ -122,3 +122,31 @@ def test_missing_ckpts_is_named():
         cfg = compose("compare", overrides=["ckpts=[]"])
     with pytest.raises(ValueError, match="ckpts"):
         main_from_config(cfg)
+
+
+def test_animation_mp4_matches_gif(tmp_path):
+    """animation=true writes anim_<testset>.gif by default and, with animation_format=mp4, an MP4:
+    decoded, the MP4 has the GIF's frame count and size (even already) and the same pictures up to
+    the two codecs' losses (GIF palette, H.264 yuv420p)."""
+    from fluidgan.video import read_video
+
+    make_tiny_checkpoint(tmp_path / "a.ckpt", "pix2pix", "normals", seed=0)
+    a = tmp_path / "a.ckpt"
+    videos = {}
+    for fmt in ("gif", "mp4"):
+        with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+            cfg = compose("compare", overrides=[f"ckpts=[{a}]", "num_frames=3", "resolution=32",
+                                                "latency_repeats=1", "testsets=[consecutive]",
+                                                "flip=false", "include_reference=false",
+                                                "animation=true", f"animation_format={fmt}",
+                                                f"out={tmp_path / fmt}", f"cache_dir={tmp_path / 'cache'}",
+                                                "+renderers._target_=test_data_fakes.FakeRenderers"])
+        cfg.scene = OmegaConf.create(SCENE)
+        main_from_config(cfg)
+        videos[fmt] = read_video(tmp_path / fmt / f"anim_consecutive.{fmt}").astype(np.float32)
+    assert not (tmp_path / "mp4" / "anim_consecutive.gif").exists()
+    gif, mp4 = videos["gif"], videos["mp4"]
+    assert gif.shape == mp4.shape and gif.shape[0] == 3 and gif.shape[1] == 32
+    assert gif.std() > 10  # not a blank strip
+    assert np.abs(gif - mp4).mean() < 4.0, np.abs(gif - mp4).mean()  # 8-bit levels
+    assert np.abs(mp4 - mp4[:, :, ::-1]).mean() > 10  # the columns differ: the check can fail
