@@ -5,6 +5,10 @@ defaults:
   - _self_
 
 frame: 0                  # k-th frame (0-based) of the scene's sequence `seed`
+frames: null              # a:b[:step]: render a sequence (frame_<k>/ folders + videos), b exclusive
+video_formats: [mp4]      # with frames: mp4 | gif videos of input/normals/raytrace/preview
+fps: 10.0                 # video frame rate
+video_lossless: false     # mp4 as lossless RGB H.264 (decoded frames equal the PNGs)
 frame_file: null          # a saved Frame (.npz from fluidgan.simulate) instead of simulating scene/frame
 out: runs/render/${hydra:runtime.choices.scene}/seed${seed}_frame${frame}
 width: 512

@@ -117,3 +117,38 @@ def test_command_line_entry_point(tmp_path):
     assert meta["hash"] == "gold" and meta["frame_index"] == 0
     assert read_image(tmp_path / "normals.exr").shape == (24, 32, 3)
     assert not (tmp_path / "preview.png").exists()
+
+
+def test_sequence_writes_frames_and_videos(tmp_path):
+    """frames=0:2 renders frames 0 and 1 (one camera) into frame_<k>/ and videos of each image:
+    the lossless MP4 decodes to exactly the PNGs, the GIF to them within its palette's loss, and
+    frame 1's input equals the single-frame app's with the same camera and impostor seed."""
+    from fluidgan.video import read_video
+
+    out = tmp_path / "seq"
+    cfg = _cfg(SMALL + ["frames=0:2", f"out={out}", "video_formats=[mp4,gif]", "video_lossless=true",
+                        "targets=[normals]"])
+    seq = run(cfg, console=lambda *a: None)
+    assert seq["frames"] == [0, 1]
+    assert set(seq["videos"]) == {f"{n}.{f}" for n in ("input", "normals", "preview") for f in ("mp4", "gif")}
+    for name in ("input", "normals", "preview"):
+        pngs = np.stack([read_image(out / f"frame_{k:05d}" / f"{name}.png", raw=True)[..., :3] for k in (0, 1)])
+        mp4 = read_video(out / f"{name}.mp4")
+        assert mp4.shape == pngs.shape and mp4.shape[0] == 2
+        np.testing.assert_array_equal(mp4, pngs)
+        gif = read_video(out / f"{name}.gif").astype(np.float32)
+        assert gif.shape == pngs.shape and np.abs(gif - pngs).mean() < 3.0
+    assert not np.array_equal(pngs[0], pngs[1])  # two different frames
+    one = tmp_path / "one"
+    meta = json.loads((out / "frame_00001" / "frame.json").read_text())
+    run(_cfg(SMALL + ["frame=1", f"out={one}", "targets=[normals]", f"camera_seed={meta['camera_seed']}",
+                      f"impostor_seed={meta['impostor_seed']}"]), console=lambda *a: None)
+    np.testing.assert_array_equal(read_image(one / "input.exr"), read_image(out / "frame_00001" / "input.exr"))
+
+
+def test_sequence_bad_range(tmp_path):
+    from fluidgan.validate import ConfigError
+
+    for bad in ("2:1", "a:b", "0:5"):  # empty, not numbers, past the scene's 2 frames
+        with pytest.raises(ConfigError, match="frames"):
+            run(_cfg(SMALL + [f"frames='{bad}'", f"out={tmp_path}"]), console=lambda *a: None)

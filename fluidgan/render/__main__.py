@@ -4,6 +4,7 @@
     python -m fluidgan.render scene=drops frame=5 seed=2 width=256 height=256 device=cuda:0
     python -m fluidgan.render frame_file=runs/sim/dam_break/seed0/frame_00010.npz out=runs/f10
     python -m fluidgan.render scene=dam_break render=gold discard_probability=0.3 targets=[normals]
+    python -m fluidgan.render scene=dam_break frames=0:60 out=runs/seq video_formats=[mp4,gif]
 
 Writes into <out>:
   input.png, input.exr        stochastic impostor, normals/depth encoding (R,G = normal, B = depth)
@@ -12,6 +13,12 @@ Writes into <out>:
   raytrace.exr, raytrace.png  ray-traced target: linear HDR radiance / tone-mapped display sRGB
   preview.png                 2x2 grid: input | normals / raytrace | fluid composited with the meshes
   frame.json                  camera, seeds, particle count, settings and per-renderer wall times
+
+With `frames=a:b` (or a:b:step; Python range, b exclusive) it renders a sequence instead: the files
+above in <out>/frame_<k:05d>/ for every frame k, one camera for all (seeded from (seed, a), unless
+camera_seed), the impostor seed derived per frame, and next to the folders <out>/<image>.<fmt> for
+each image (input, normals, raytrace, preview) and fmt in video_formats (mp4 | gif, fluidgan.video;
+video_lossless=true: lossless RGB H.264, decoded frames equal the PNGs), plus sequence.json.
 """
 from __future__ import annotations
 
@@ -158,9 +165,84 @@ def check_config(cfg: DictConfig) -> None:
     v.device(str(cfg.device))
 
 
+VIDEO_FORMATS = ("mp4", "gif")
+VIDEO_IMAGES = ("input", "normals", "raytrace", "preview")
+
+
+def frame_range(text) -> range:
+    """`frames=a:b[:step]` -> range(a, b, step); a >= 0, b > a, step >= 1."""
+    parts = str(text).split(":")
+    try:
+        nums = [int(p) for p in parts]
+    except ValueError:
+        nums = []
+    if len(nums) not in (2, 3) or nums[0] < 0 or nums[1] <= nums[0] or (len(nums) == 3 and nums[2] < 1):
+        raise v.ConfigError(f"frames must be start:stop[:step] with 0 <= start < stop, step >= 1, got {text!r}")
+    return range(*nums)
+
+
+def run_sequence(cfg: DictConfig, console=print) -> dict:
+    """frames=a:b: render_frame for every frame of the range into <out>/frame_<k>/, then one video
+    per image and format (module docstring). Returns the sequence.json record."""
+    from fluidgan.render.image_io import read_image
+    from fluidgan.video import write_video
+
+    if cfg.get("frame_file"):
+        raise v.ConfigError("frames=a:b renders a simulated sequence; it cannot be used with frame_file")
+    ks = frame_range(cfg.frames)
+    formats = v.choices(list(cfg.video_formats), "video_formats", VIDEO_FORMATS)
+    fps = v.number(cfg.fps, "fps", gt=0.0)
+    lossless = v.boolean(cfg.video_lossless, "video_lossless")
+    gen = build_scene(cfg.scene)
+    if ks[-1] >= gen.num_frames:
+        raise v.ConfigError(f"frames must lie in [0, {gen.num_frames}) for scene {gen.name!r}, "
+                            f"got {cfg.frames}")
+    out = pathlib.Path(cfg.out)
+    cam_seed = derived_seeds(int(cfg.seed), ks[0])[0] if cfg.get("camera_seed") is None \
+        else int(cfg.camera_seed)
+    cam_kw = OmegaConf.to_container(cfg.camera, resolve=True) if cfg.get("camera") else {}
+    console(f"simulating {gen.name} seed {cfg.seed}, frames {cfg.frames} on {cfg.device}")
+    records, camera = [], None
+    for n, frame in enumerate(gen.frames(seed=int(cfg.seed), device=str(cfg.device))):
+        if n > ks[-1]:
+            break
+        if n not in ks:
+            continue
+        if camera is None:
+            camera = random_camera(frame.domain, seed=cam_seed, width=cfg.width, height=cfg.height,
+                                   **cam_kw)
+        imp_seed = derived_seeds(int(cfg.seed), n)[1] if cfg.get("impostor_seed") is None \
+            else int(cfg.impostor_seed)
+        rec = render_frame(frame, camera, out / f"frame_{n:05d}", impostor_seed=imp_seed,
+                           discard_probability=float(cfg.discard_probability),
+                           hash=str(cfg.render.hash), iso_level=float(cfg.render.iso_level),
+                           targets=list(cfg.targets), max_depth=int(cfg.max_depth),
+                           preview=bool(cfg.preview), device=str(cfg.device))
+        rec["camera_seed"] = cam_seed
+        _write_json(out / f"frame_{n:05d}" / "frame.json", rec)
+        records.append(rec)
+    if len(records) != len(ks):
+        raise RuntimeError(f"scene {gen.name!r} stopped after {len(records)} of {len(ks)} frames")
+    videos = []
+    for name in VIDEO_IMAGES:
+        if f"{name}.png" not in records[0]["files"]:
+            continue
+        frames = [read_image(out / f"frame_{k:05d}" / f"{name}.png", raw=True)[..., :3] for k in ks]
+        for fmt in formats:
+            videos.append(write_video(frames, out / f"{name}.{fmt}", fps=fps, lossless=lossless).name)
+    seq = dict(frames=list(ks), fps=fps, camera_seed=cam_seed, videos=videos,
+               folders=[f"frame_{k:05d}" for k in ks])
+    _write_json(out / "sequence.json", seq)
+    console(f"{gen.name} frames {cfg.frames}: {len(ks)} frames -> {out} ({', '.join(videos)})")
+    return seq
+
+
 def run(cfg: DictConfig, console=print) -> dict:
-    """The app: frame from cfg, camera from cfg (random around the frame's domain), render_frame."""
+    """The app: frame from cfg, camera from cfg (random around the frame's domain), render_frame;
+    with `frames=a:b` a sequence (run_sequence)."""
     check_config(cfg)
+    if cfg.get("frames") is not None:
+        return run_sequence(cfg, console)
     frame = load_frame(cfg, console)
     cam_seed, imp_seed = derived_seeds(int(cfg.seed), int(frame.index))
     cam_seed = cam_seed if cfg.get("camera_seed") is None else int(cfg.camera_seed)
