@@ -225,14 +225,24 @@ class Solver:
                               wp.vec3(*self.hi), s.mesh_margin * self.spacing], device=dev)
 
     def _accelerations(self, gravity):
-        s, dev = self.settings, self.device
+        dev = self.device
         wp.launch(sph.boundary_pressure, dim=self.nb, inputs=[self.fgrid.id, self.x, self.rho, self.p, self.xb,
                                                                self.support, self.kind, gravity, self.pb], device=dev)
         wp.launch(sph.reset_reduce, dim=1, inputs=[self.reduce, 1], device=dev)
-        wp.launch(sph.accelerations, dim=self.n,
-                  inputs=[self.fgrid.id, self.x, self.v, self.rho, self.p, self.bgrid.id, self.xb, self.vb, self.vol,
-                          self.pb, self.nb, self.mass, self.psi_force, s.rest_density, self.support, self.kind,
-                          s.viscosity, self.sound, s.xsph, gravity, self.acc, self.dv, self.reduce], device=dev)
+        wp.launch(sph.accelerations, dim=self.n, inputs=[self._sph_inputs(gravity), self.acc, self.dv, self.reduce],
+                  device=dev)
+
+    def _sph_inputs(self, gravity=None) -> sph.SPHInputs:
+        """The particles and constants of the SPH sums as one sph.SPHInputs (gravity: wp.vec3, m/s^2, default
+        the settings'). Built per launch: sound and tait_b may change between substeps."""
+        s, inp = self.settings, sph.SPHInputs()
+        inp.fluid_grid, inp.x, inp.v, inp.rho, inp.p = self.fgrid.id, self.x, self.v, self.rho, self.p
+        inp.boundary_grid, inp.xb, inp.vb, inp.vol, inp.pb = self.bgrid.id, self.xb, self.vb, self.vol, self.pb
+        inp.nb, inp.mass, inp.psi_density, inp.psi_force = self.nb, self.mass, self.psi_density, self.psi_force
+        inp.rest_density, inp.tait_b, inp.gamma = s.rest_density, self.tait_b, s.gamma
+        inp.support, inp.kind, inp.alpha, inp.sound, inp.xsph = self.support, self.kind, s.viscosity, self.sound, s.xsph
+        inp.gravity = wp.vec3(*map(float, s.gravity)) if gravity is None else gravity
+        return inp
 
     def _update_boundary_volumes(self):
         self.bgrid.build(self.xb, self.support)
@@ -256,11 +266,7 @@ class Solver:
 
     def _compute_density(self):
         self.fgrid.build(self.x, self.support)
-        s = self.settings
-        wp.launch(sph.density_pressure, dim=self.n,
-                  inputs=[self.fgrid.id, self.x, self.bgrid.id, self.xb, self.vol, self.nb, self.mass, self.psi_density,
-                          self.support, self.kind, s.rest_density, self.tait_b, s.gamma, self.rho, self.p],
-                  device=self.device)
+        wp.launch(sph.density_pressure, dim=self.n, inputs=[self._sph_inputs()], device=self.device)
 
     # ---- time stepping -------------------------------------------------------------------------
     def _diverged(self, reason, particle, setting, hint=""):

@@ -27,25 +27,53 @@ def boundary_volume(grid: wp.uint64, xb: wp.array(dtype=wp.vec3), support: float
     vol[b] = 1.0 / s
 
 
+@wp.struct
+class SPHInputs:
+    """Fluid and boundary particles and the constants of one substep's SPH sums: one launch argument
+    for density_pressure and accelerations (as the tracer's TraceSettings), built by Solver._sph_inputs."""
+
+    fluid_grid: wp.uint64                # hash grid of the fluid positions (cell size = support)
+    x: wp.array(dtype=wp.vec3)           # (N,) fluid positions, m
+    v: wp.array(dtype=wp.vec3)           # (N,) fluid velocities, m/s
+    rho: wp.array(dtype=float)           # (N,) densities, kg/m^3 (written by density_pressure)
+    p: wp.array(dtype=float)             # (N,) Tait pressures, Pa (written by density_pressure)
+    boundary_grid: wp.uint64             # hash grid of the boundary samples
+    xb: wp.array(dtype=wp.vec3)          # (B,) boundary sample positions, m
+    vb: wp.array(dtype=wp.vec3)          # (B,) boundary sample velocities, m/s
+    vol: wp.array(dtype=float)           # (B,) Akinci volumes V_b, m^3
+    pb: wp.array(dtype=float)            # (B,) extrapolated boundary pressures, Pa
+    nb: int                              # number of boundary samples (0: no boundary sums)
+    mass: float                          # fluid particle mass, kg
+    psi_density: float                   # psi_b / V_b in the density sum (rho0, Akinci et al. 2012)
+    psi_force: float                     # psi_b / V_b in the pressure force
+    rest_density: float                  # rho0, kg/m^3
+    tait_b: float                        # Tait stiffness B = rho0 c^2 / gamma, Pa
+    gamma: float                         # Tait exponent
+    support: float                       # kernel support radius H, m
+    kind: int                            # kernel id (kernels.KERNEL_IDS)
+    alpha: float                         # Monaghan artificial-viscosity alpha
+    sound: float                         # speed of sound c, m/s
+    xsph: float                          # XSPH epsilon
+    gravity: wp.vec3                     # m/s^2
+
+
 @wp.kernel
-def density_pressure(fgrid: wp.uint64, x: wp.array(dtype=wp.vec3), bgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
-                     vol: wp.array(dtype=float), nb: int, mass: float, psi_density: float, support: float, kind: int,
-                     rest_density: float, tait_b: float, gamma: float,
-                     rho: wp.array(dtype=float), p: wp.array(dtype=float)):
-    """rho_i = sum_j m W_ij + sum_b psi_b W_ib; p_i = max(B((rho_i/rho0)^gamma - 1), 0) (Tait, clamped)."""
+def density_pressure(s: SPHInputs):
+    """rho_i = sum_j m W_ij + sum_b psi_b W_ib; p_i = max(B((rho_i/rho0)^gamma - 1), 0) (Tait, clamped).
+    Writes s.rho, s.p."""
     i = wp.tid()
-    xi = x[i]
-    s = float(0.0)
+    xi = s.x[i]
+    acc = float(0.0)
     j = int(0)
-    q = wp.hash_grid_query(fgrid, xi, support)
+    q = wp.hash_grid_query(s.fluid_grid, xi, s.support)
     while wp.hash_grid_query_next(q, j):
-        s += mass * kernel_w(wp.length(xi - x[j]), support, kind)
-    if nb > 0:
-        qb = wp.hash_grid_query(bgrid, xi, support)
+        acc += s.mass * kernel_w(wp.length(xi - s.x[j]), s.support, s.kind)
+    if s.nb > 0:
+        qb = wp.hash_grid_query(s.boundary_grid, xi, s.support)
         while wp.hash_grid_query_next(qb, j):
-            s += psi_density * vol[j] * kernel_w(wp.length(xi - xb[j]), support, kind)
-    rho[i] = s
-    p[i] = wp.max(tait_b * (wp.pow(s / rest_density, gamma) - 1.0), 0.0)
+            acc += s.psi_density * s.vol[j] * kernel_w(wp.length(xi - s.xb[j]), s.support, s.kind)
+    s.rho[i] = acc
+    s.p[i] = wp.max(s.tait_b * (wp.pow(acc / s.rest_density, s.gamma) - 1.0), 0.0)
 
 
 @wp.kernel
@@ -73,13 +101,8 @@ def boundary_pressure(fgrid: wp.uint64, x: wp.array(dtype=wp.vec3), rho: wp.arra
 
 
 @wp.kernel
-def accelerations(fgrid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
-                  rho: wp.array(dtype=float), p: wp.array(dtype=float),
-                  bgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), vb: wp.array(dtype=wp.vec3),
-                  vol: wp.array(dtype=float), pb: wp.array(dtype=float), nb: int, mass: float, psi_force: float,
-                  rest_density: float, support: float, kind: int, alpha: float, sound: float, xsph: float,
-                  gravity: wp.vec3,
-                  acc: wp.array(dtype=wp.vec3), dv_xsph: wp.array(dtype=wp.vec3), reduce: wp.array(dtype=wp.float64)):
+def accelerations(s: SPHInputs, acc: wp.array(dtype=wp.vec3), dv_xsph: wp.array(dtype=wp.vec3),
+                  reduce: wp.array(dtype=wp.float64)):
     """a_i = g - sum_j m (p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij) grad W_ij
               - sum_b psi_b (p_i/rho_i^2 + p_b/rho0^2 + Pi_ib) grad W_ib
     with Monaghan's artificial viscosity Pi (approaching pairs only; boundaries use their own velocity).
@@ -87,46 +110,47 @@ def accelerations(fgrid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtyp
     added to the velocity once per substep. reduce[1] <- max |a_i|; reduce[5] <- sum of the compression
     max(rho_i/rho0 - 1, 0), reduce[6] <- its max (the density the pressures of this substep use)."""
     i = wp.tid()
-    xi = x[i]
-    vi = v[i]
-    rhoi = rho[i]
-    pri = p[i] / (rhoi * rhoi)
+    xi = s.x[i]
+    vi = s.v[i]
+    rhoi = s.rho[i]
+    pri = s.p[i] / (rhoi * rhoi)
+    support = s.support
     h = 0.5 * support
     eps_h2 = 0.01 * h * h
-    a = gravity
+    a = s.gravity
     dv = wp.vec3(0.0, 0.0, 0.0)
     j = int(0)
-    q = wp.hash_grid_query(fgrid, xi, support)
+    q = wp.hash_grid_query(s.fluid_grid, xi, support)
     while wp.hash_grid_query_next(q, j):
         if j != i:
-            d = xi - x[j]
+            d = xi - s.x[j]
             r = wp.length(d)
             if r < support:
-                rhoj = rho[j]
-                vij = vi - v[j]
+                rhoj = s.rho[j]
+                vij = vi - s.v[j]
                 vd = wp.dot(vij, d)
                 visc = float(0.0)
                 if vd < 0.0:
-                    visc = -(2.0 * alpha * h * sound / (rhoi + rhoj)) * vd / (r * r + eps_h2)
-                a -= mass * (pri + p[j] / (rhoj * rhoj) + visc) * kernel_grad(d, r, support, kind)
-                if xsph > 0.0:
-                    dv -= (mass * 2.0 / (rhoi + rhoj) * kernel_w(r, support, kind)) * vij
-    if nb > 0:
-        qb = wp.hash_grid_query(bgrid, xi, support)
+                    visc = -(2.0 * s.alpha * h * s.sound / (rhoi + rhoj)) * vd / (r * r + eps_h2)
+                a -= s.mass * (pri + s.p[j] / (rhoj * rhoj) + visc) * kernel_grad(d, r, support, s.kind)
+                if s.xsph > 0.0:
+                    dv -= (s.mass * 2.0 / (rhoi + rhoj) * kernel_w(r, support, s.kind)) * vij
+    if s.nb > 0:
+        qb = wp.hash_grid_query(s.boundary_grid, xi, support)
         while wp.hash_grid_query_next(qb, j):
-            d = xi - xb[j]
+            d = xi - s.xb[j]
             r = wp.length(d)
             if r < support:
-                vd = wp.dot(vi - vb[j], d)
+                vd = wp.dot(vi - s.vb[j], d)
                 visc = float(0.0)
                 if vd < 0.0:
-                    visc = -(alpha * h * sound / rhoi) * vd / (r * r + eps_h2)
-                prb = pb[j] / (rest_density * rest_density)
-                a -= psi_force * vol[j] * (pri + prb + visc) * kernel_grad(d, r, support, kind)
+                    visc = -(s.alpha * h * s.sound / rhoi) * vd / (r * r + eps_h2)
+                prb = s.pb[j] / (s.rest_density * s.rest_density)
+                a -= s.psi_force * s.vol[j] * (pri + prb + visc) * kernel_grad(d, r, support, s.kind)
     acc[i] = a
-    dv_xsph[i] = xsph * dv
+    dv_xsph[i] = s.xsph * dv
     wp.atomic_max(reduce, 1, wp.float64(wp.length(a)))
-    compression = wp.float64(wp.max(rhoi / rest_density - 1.0, 0.0))
+    compression = wp.float64(wp.max(rhoi / s.rest_density - 1.0, 0.0))
     wp.atomic_add(reduce, 5, compression)
     wp.atomic_max(reduce, 6, compression)
 
