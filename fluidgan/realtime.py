@@ -17,12 +17,13 @@ back to [0,1], exactly as in training (`to_network` / `from_network`).
 
 Any image size (e.g. 1920x1080): the impostor is rendered and shaded at the camera's size; only the
 network input is padded, centred, to the network's size multiple (`network_multiple`: 2**num_downs
-for the U-Net, 4 for the ResNet, a probe otherwise), the pad filled by reflecting the image
-(`pad_mode="reflect"`, default; "replicate" repeats the edge pixel), and the network output is
+for the U-Net, 4 for the ResNet, a probe otherwise), the pad filled with the edge pixels repeated
+(`pad_mode="replicate"`, default; "reflect" mirrors the image), and the network output is
 cropped back. 1920x1080 with a 128-multiple U-Net runs the network at 1920x1152 (36 rows above and
 below). A size that is already a multiple runs unpadded. Padding instead of rendering a wider field
 of view keeps one impostor/shading buffer of the requested size and keeps the discard-hash pattern of
-the requested image; the border cost of it is measured in experiments/realtime_padding.
+the requested image; the border cost is measured in experiments/realtime_padding (1080p, noise-free impostor: mean
+abs sRGB difference 0.019 in the 4 edge rows, 0.003 at 32-64 rows, 0.0002 beyond; reflect 0.024).
 """
 from __future__ import annotations
 
@@ -248,7 +249,7 @@ class RealtimeRenderer:
                  discard_probability: float = 0.5, seed: int = 0, impostor_hash: str = "pcg",
                  environment=None, shading=None, info: RendererInfo | None = None,
                  background_input: bool = False, chain_from: RealtimeRenderer | None = None,
-                 exposure: float = 1.0, check_finite: bool = True, pad_mode: str = "reflect"):
+                 exposure: float = 1.0, check_finite: bool = True, pad_mode: str = "replicate"):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         if precision not in PRECISIONS:
