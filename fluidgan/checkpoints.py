@@ -31,9 +31,12 @@ from pathlib import Path, PurePath
 from typing import Any
 
 import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import nn
 
 from fluidgan.render.encoding import TARGETS
+from fluidgan.report import write_atomic
 
 # state_dict prefix of the A-to-B generator for each LightningModule
 GENERATOR_PREFIXES = {"pix2pix": "generator.", "cyclegan": "G_A."}
@@ -72,13 +75,8 @@ class LoadedGenerator:
 def to_plain(x: Any) -> Any:
     """`x` with omegaconf containers, mappings and sequences turned into dicts and lists (resolved)
     and paths into str, recursively; anything else unchanged."""
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-
-        if isinstance(x, (DictConfig, ListConfig)):
-            x = OmegaConf.to_container(x, resolve=True)
-    except ImportError:  # pragma: no cover
-        pass
+    if isinstance(x, (DictConfig, ListConfig)):
+        x = OmegaConf.to_container(x, resolve=True)
     if isinstance(x, Mapping):
         return {k: to_plain(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -177,8 +175,6 @@ def upgrade_checkpoint(path, out=None) -> Path:
 
     This unpickles with weights_only=False, which can run code embedded in the file: use it only on
     checkpoints you wrote yourself."""
-    from fluidgan.data.cache import atomic_write_bytes
-
     path = Path(path)
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
     for key in ("hyper_parameters", "datamodule_hyper_parameters", *CONFIG_KEYS):
@@ -190,7 +186,7 @@ def upgrade_checkpoint(path, out=None) -> Path:
     buf = io.BytesIO()
     torch.save(ckpt, buf)
     out = Path(out) if out is not None else path
-    atomic_write_bytes(out, buf.getvalue())
+    write_atomic(out, buf.getvalue())
     return out
 
 
@@ -274,8 +270,6 @@ def _run_config(ckpt: Mapping, path: Path) -> tuple[dict, str]:
     for _ in range(4):
         f = folder / ".hydra" / "config.yaml"
         if f.is_file():
-            from omegaconf import OmegaConf
-
             return to_plain(OmegaConf.load(f)), str(f)
         folder = folder.parent
     return {}, ""
@@ -294,8 +288,6 @@ def generator_state_dict(state_dict: Mapping[str, torch.Tensor], kind: str) -> d
 def build_generator(generator_config: Mapping, in_channels: int, out_channels: int) -> nn.Module:
     """Instantiate a generator from its Hydra mapping (``_target_``, optional ``_partial_``) with
     input_nc / output_nc set from the module's channel counts."""
-    from hydra.utils import instantiate
-
     cfg = dict(generator_config)
     if "_target_" not in cfg:
         raise CheckpointError(f"generator config needs a '_target_', got keys {sorted(cfg)}")

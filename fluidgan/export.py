@@ -19,10 +19,14 @@ import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import hydra
 import numpy as np
 import torch
+from omegaconf import OmegaConf
 
 from fluidgan import validate as v
+from fluidgan.checkpoints import CheckpointError
+from fluidgan.pretrained import PREFIX, resolve_generator
 from fluidgan.report import atomic_path, write_atomic
 
 DEFAULT_ATOL = 1e-4
@@ -97,7 +101,7 @@ def export_onnx(generator: torch.nn.Module, example: torch.Tensor, path: str | o
             kwargs["opset_version"] = int(opset)
         with torch.no_grad():
             torch.onnx.export(generator, (example,), str(tmp), **kwargs)
-        import onnx
+        import onnx  # lazy: onnx takes ~0.7 s to import; only the onnx format's check needs it
 
         onnx.checker.check_model(onnx.load(str(tmp)), full_check=True)
     return path
@@ -108,13 +112,14 @@ def run_onnx(path: str | os.PathLike, example: torch.Tensor) -> tuple[np.ndarray
     onnxruntime's CPU provider when installed, else onnx.reference.ReferenceEvaluator."""
     x = example.detach().cpu().numpy().astype(np.float32)
     try:
-        import onnxruntime as ort
+        import onnxruntime as ort  # lazy and optional: without it, onnx.reference evaluates the file
     except ImportError:
         ort = None
     if ort is not None:
         sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
         name = sess.get_inputs()[0].name
         return sess.run(None, {name: x})[0], f"onnxruntime {ort.__version__}"
+    # lazy: onnx (~0.8 s with its reference evaluator), the fallback when onnxruntime is missing
     import onnx
     from onnx.reference import ReferenceEvaluator
 
@@ -187,8 +192,6 @@ def export_checkpoint(ckpt: str | os.PathLike, out_dir: str | os.PathLike, resol
     """Export the A-to-B generator of a Pix2Pix/CycleGAN checkpoint (fluidgan.checkpoints) at
     `resolution` (int or [width, height]) and check each file against the eager generator on a
     seeded random input in [-1,1] (fp32, CPU). Files: <out_dir>/generator.{pt,onnx,export.json}."""
-    from fluidgan.pretrained import PREFIX, resolve_generator
-
     # every argument checked before the checkpoint is read and anything is written
     formats = v.choices(formats, "formats", FORMATS)
     w, h = v.resolution(resolution)
@@ -212,8 +215,6 @@ def export_checkpoint(ckpt: str | os.PathLike, out_dir: str | os.PathLike, resol
 def main_from_config(cfg) -> list[ExportCheck]:
     """The export app on a composed conf/export.yaml (DictConfig or mapping); a bad setting raises
     ConfigError naming it before anything is read or written."""
-    from omegaconf import OmegaConf
-
     c = OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
     if not c.get("ckpt") or c["ckpt"] == "???":
         raise v.ConfigError("ckpt is required: python -m fluidgan.export ckpt=path/to/last.ckpt")
@@ -225,12 +226,8 @@ def main_from_config(cfg) -> list[ExportCheck]:
 
 
 def _main() -> None:
-    import hydra
-
     @hydra.main(config_path="../conf", config_name="export", version_base="1.3")
     def run(cfg) -> None:
-        from fluidgan.checkpoints import CheckpointError
-
         with v.app_errors("fluidgan.export", CheckpointError, FileNotFoundError):
             main_from_config(cfg)
 

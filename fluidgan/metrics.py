@@ -26,6 +26,7 @@ where it happens; a change in the wrong place is PSNR's business.
 """
 from __future__ import annotations
 
+import flip_evaluator
 import numpy as np
 import torch
 from torchmetrics.functional.image import peak_signal_noise_ratio, structural_similarity_index_measure
@@ -86,8 +87,6 @@ def flip(output: torch.Tensor, target: torch.Tensor,
     pixels_per_degree: viewing condition; None keeps FLIP's default, 67.02 (a 0.7 m wide 3840 px
     monitor seen from 0.7 m).
     """
-    import flip_evaluator
-
     o, t = _pair(output, target)
     if o.shape[1] != 3:
         raise ValueError(f"flip needs 3-channel (RGB) images, got {o.shape[1]} channels")

@@ -31,6 +31,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from fluidgan.report import git_revision, markdown_table, write_atomic, write_json
+
 PACKAGE_WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 ENV_VAR = "FLUIDGAN_WEIGHTS_DIR"
 PREFIX = "pretrained:"
@@ -117,6 +119,7 @@ def load_pretrained(name: str, map_location="cpu", root: str | os.PathLike | Non
 
     Raises UnknownWeightsError (a KeyError) listing the available names, DamagedWeightsError when
     generator.pt's sha256 or size differs from the manifest (the file is not unpickled then)."""
+    # lazy: torch (~1 s) and the modules built on it; `python -m fluidgan.pretrained` lists weights without it
     import torch
 
     from fluidgan.checkpoints import LoadedGenerator, build_generator
@@ -155,7 +158,7 @@ def resolve_generator(spec, map_location="cpu"):
     s = str(spec)
     if s.startswith(PREFIX):
         return load_pretrained(s[len(PREFIX):], map_location=map_location)
-    from fluidgan.checkpoints import load_generator
+    from fluidgan.checkpoints import load_generator  # lazy: imports torch (~1 s); see load_pretrained
 
     return load_generator(spec, map_location=map_location)
 
@@ -177,6 +180,7 @@ def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
     normals network is scored after the compare app's shading pass against the shaded ray-cast
     target, a raytrace network against the ray-traced display image. settings["renderers"]: an
     optional Hydra mapping of alternative renderers (tests); None means fluidgan.render."""
+    # lazy: torch, warp and the render/metrics modules on them (~1.5 s); the listing CLI skips them
     import torch
     from hydra.utils import instantiate
 
@@ -217,8 +221,6 @@ def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
 
 
 def _git_revisions(config: Mapping) -> tuple[str, str]:
-    from fluidgan.report import git_revision
-
     rec = next((config[k] for k in ("git_revision", "git") if isinstance(config.get(k), str)
                 and config.get(k)), "not recorded")
     return git_revision(), rec
@@ -243,9 +245,7 @@ def export_pretrained(ckpt_path, name: str, out_root: str | os.PathLike = PACKAG
     would exceed `max_bytes`, or all generator.pt under out_root together `max_total_bytes`.
     generator.pt is written before manifest.json, each atomically: a reader in between sees a
     sha256 mismatch, never a mixed pair that loads."""
-    import torch
-
-    from fluidgan.report import write_atomic, write_json
+    import torch  # lazy: torch (~1 s); the listing CLI does not need it
 
     if not isinstance(name, str) or not NAME_RE.fullmatch(name):
         raise ValueError(f"weights name must match {NAME_RE.pattern} (lower case), got {name!r}")
@@ -271,7 +271,7 @@ def export_pretrained(ckpt_path, name: str, out_root: str | os.PathLike = PACKAG
         widened = {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
         loaded.generator.load_state_dict(widened)  # score exactly what load_pretrained returns
         settings = {**CHECK_DEFAULTS, **dict(check)}
-        from fluidgan.chain import conditioning
+        from fluidgan.chain import conditioning  # lazy: chain imports torch and warp (render)
 
         chained = conditioning(loaded)[1] is not None  # T2 is scored on shaded normals
         check_entry = {"psnr": check_frame_psnr(loaded, settings),
@@ -325,8 +325,6 @@ def headline_metric(manifest: Mapping) -> str:
 
 def listing(root: str | os.PathLike | None = None) -> str:
     """Markdown table of the available weights (one row each)."""
-    from fluidgan.report import markdown_table
-
     rows = [{"name": n, "model": m.get("model"), "target": m.get("target"),
              "resolution": m.get("resolution") or "-", "parameters": f"{m.get('parameters', 0):,}",
              "size_MB": f"{m.get('size_bytes', 0) / 1e6:.2f}", "headline": headline_metric(m)}

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import lightning as L
 
+from fluidgan.report import write_json
+
 
 class TimeBudget(L.Callback):
     """seconds: wall-time budget of the fit (s, > 0). decay_start: fraction of it after which the
@@ -72,8 +74,6 @@ class TimeBudget(L.Callback):
 
     def on_train_end(self, trainer, pl_module) -> None:
         """Write <run>/time_budget.json: training seconds (this fit), epochs, batches, images, images/s."""
-        from fluidgan.report import write_json
-
         seconds = self.elapsed() - self.elapsed_before
         write_json(Path(trainer.default_root_dir) / "time_budget.json",
                    {"budget_s": self.seconds, "train_seconds": seconds, "epochs": self.epochs_done,

@@ -9,18 +9,23 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from fluidgan.render.camera import Camera, random_camera
+from fluidgan.render.camera import BYTES_PER_PIXEL, Camera, random_camera
 from fluidgan.render.encoding import TARGETS
+from fluidgan.render.environment import Environment
+from fluidgan.render.impostor import render_impostors
+from fluidgan.render.raycast import raycast
+from fluidgan.render.raytrace import raytrace
 from fluidgan.sim.frame import Frame
+from fluidgan.validate import boolean, check_memory, choice, integer, number
+from fluidgan.validate import resolution as check_resolution
 
 # target options that take numbers: a string for one is refused with its key (floats must be finite)
 _NUMERIC_OPTIONS = {"ior", "absorption", "exposure", "step"}
 
 
 def _check_option(key: str, value) -> None:
-    from fluidgan.validate import number
-
     if isinstance(value, (list, tuple)):
         for i, x in enumerate(value):
             _check_option(f"{key}[{i}]", x)
@@ -41,10 +46,6 @@ def config_hash(obj: Any, length: int = 16) -> str:
 
 def plain(cfg: Any) -> Any:
     """OmegaConf containers -> plain dicts/lists (resolved); anything else unchanged."""
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-    except ImportError:  # pragma: no cover
-        return cfg
     if isinstance(cfg, (DictConfig, ListConfig)):
         return OmegaConf.to_container(cfg, resolve=True)
     return cfg
@@ -95,9 +96,6 @@ class PairSettings:
     options: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        from fluidgan.render.camera import BYTES_PER_PIXEL
-        from fluidgan.validate import boolean, check_memory, choice, integer, number
-
         put = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
         choice(self.target, "target", TARGETS)
         put("width", integer(self.width, "resolution (width)", ge=1))
@@ -127,8 +125,6 @@ class PairSettings:
         if "kind" not in t:
             raise ValueError(f"target config needs a 'kind' ({TARGETS}), got keys {sorted(t)}")
         kind = t.pop("kind")
-        from fluidgan.validate import resolution as check_resolution
-
         w, h = check_resolution(resolution)
         fields = {"iso_level", "method", "max_depth", "environment", "keep_radiance"}
         options = dict(t.pop("options", None) or {})
@@ -205,24 +201,17 @@ class Renderers:
 
     def impostors(self, positions, camera, support_radius, iso_level, discard_probability, hash, seed,
                   device):
-        from fluidgan.render.impostor import render_impostors
-
         return render_impostors(positions, camera, support_radius=support_radius, iso_level=iso_level,
                                 discard_probability=discard_probability, seed=seed, hash=hash,
                                 device=device)
 
     def raycast(self, positions, camera, support_radius, iso_level, method, device, **options):
-        from fluidgan.render.raycast import raycast
-
         _check_options(raycast, options, "normals")
         return raycast(positions, camera, support_radius=support_radius, iso_level=iso_level,
                        method=method, device=device, **options)
 
     def raytrace(self, positions, camera, support_radius, iso_level, method, environment, max_depth,
                  meshes, device, **options):
-        from fluidgan.render.environment import Environment
-        from fluidgan.render.raytrace import raytrace
-
         if environment != "default":
             raise ValueError(f"environment {environment!r} is not known; expected 'default'")
         _check_options(raytrace, options, "raytrace")
