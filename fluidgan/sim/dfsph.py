@@ -18,14 +18,29 @@ DIVERGENCE, DENSITY = 0, 1  # solve modes
 DEFAULT_VISCOSITY = 0.01  # m^2/s when SolverSettings.kinematic_viscosity is None (SPlisHSPlasH's default)
 
 
+@wp.func
+def wall_mirror(gf: wp.vec3, gb: wp.vec3, mirrored: int) -> float:
+    """beta_i, the weight of particle i's boundary terms: 1 = Akinci et al. 2012 / SPlisHSPlasH; mirrored:
+    beta = -2 (G_f . G_b) / |G_b|^2 in [1, 2] (G_f = sum_j V_j grad W_ij, G_b = sum_b V_b grad W_ib), so a
+    uniform pressure exerts no net force along the wall normal, -(2 G_f + beta G_b) . G_b = 0 (the wall acts
+    as the particle's mirror image: pressure (k_i + k_b) with k_b = k_i; 2 where G_b fully replaces the
+    missing fluid, 1.8 at a flat lattice wall, 1.6 in a corner)."""
+    beta = float(1.0)
+    gb2 = wp.dot(gb, gb)
+    if mirrored != 0 and gb2 > FACTOR_EPS:
+        beta = wp.clamp(-2.0 * wp.dot(gf, gb) / gb2, 1.0, 2.0)
+    return beta
+
+
 @wp.kernel
 def dfsph_factor(start_f: wp.array(dtype=wp.int32), count_f: wp.array(dtype=wp.int32), grad_f: wp.array(dtype=wp.vec3),
                  start_b: wp.array(dtype=wp.int32), count_b: wp.array(dtype=wp.int32), grad_b: wp.array(dtype=wp.vec3),
-                 density_ratio: wp.array(dtype=float), rest_density: float, factor: wp.array(dtype=float),
-                 rho: wp.array(dtype=float), reduce: wp.array(dtype=wp.float64)):
-    """alpha_i / rho_i in density-ratio form (Bender & Koschier 2017 eq. 11 with V_j = m_j / rho0):
-    factor_i = 1 / (|sum_j V_j grad W_ij + sum_b V_b grad W_ib|^2 + sum_j |V_j grad W_ij|^2), 0 for an
-    isolated particle. rho_i = rho0 * density_ratio_i; reduce[5], [6] <- sum and max of max(rho_i/rho0 - 1, 0)."""
+                 density_ratio: wp.array(dtype=float), rest_density: float, mirrored: int, factor: wp.array(dtype=float),
+                 mirror: wp.array(dtype=float), rho: wp.array(dtype=float), reduce: wp.array(dtype=wp.float64)):
+    """alpha_i / rho_i in density-ratio form (Bender & Koschier 2017 eq. 11 with V_j = m_j / rho0), with the
+    boundary weight beta_i (`wall_mirror`, stored in mirror[i]): factor_i = 1 / (|G_f + beta_i G_b|^2 +
+    sum_j |V_j grad W_ij|^2) (beta = 1: the published form), 0 for an isolated particle. rho_i = rho0 *
+    density_ratio_i; reduce[5], [6] <- sum and max of max(rho_i/rho0 - 1, 0)."""
     i = wp.tid()
     gsum = wp.vec3(0.0, 0.0, 0.0)
     sq = float(0.0)
@@ -34,10 +49,13 @@ def dfsph_factor(start_f: wp.array(dtype=wp.int32), count_f: wp.array(dtype=wp.i
         g = grad_f[k]
         gsum += g
         sq += wp.dot(g, g)
+    gb = wp.vec3(0.0, 0.0, 0.0)
     s = start_b[i]
     for k in range(s, s + count_b[i]):
-        gsum += grad_b[k]
-    sq += wp.dot(gsum, gsum)
+        gb += grad_b[k]
+    beta = wall_mirror(gsum, gb, mirrored)
+    mirror[i] = beta
+    sq += wp.dot(gsum + beta * gb, gsum + beta * gb)
     f = float(0.0)
     if sq > FACTOR_EPS:
         f = 1.0 / sq
@@ -53,19 +71,22 @@ def dfsph_factor(start_f: wp.array(dtype=wp.int32), count_f: wp.array(dtype=wp.i
 def density_rate(start_f: wp.array(dtype=wp.int32), count_f: wp.array(dtype=wp.int32), nbr_f: wp.array(dtype=wp.int32),
                  grad_f: wp.array(dtype=wp.vec3), start_b: wp.array(dtype=wp.int32), count_b: wp.array(dtype=wp.int32),
                  nbr_b: wp.array(dtype=wp.int32), grad_b: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
-                 vb: wp.array(dtype=wp.vec3), rate: wp.array(dtype=float)):
-    """D(rho_i/rho0)/Dt = sum_j V_j (v_i - v_j) . grad W_ij + sum_b V_b (v_i - v_b) . grad W_ib (1/s;
-    Bender & Koschier 2017 eq. 9, boundary particles move with their mesh)."""
+                 vb: wp.array(dtype=wp.vec3), mirror: wp.array(dtype=float), rate: wp.array(dtype=float)):
+    """D(rho_i/rho0)/Dt = sum_j V_j (v_i - v_j) . grad W_ij + beta_i sum_b V_b (v_i - v_b) . grad W_ib (1/s;
+    Bender & Koschier 2017 eq. 9, boundary particles move with their mesh; beta_i = 1 is the published form,
+    beta_i > 1 the mirrored wall, whose image particle approaches too: the divergence stays the exact
+    negative adjoint of `pressure_accel`, so both solves remain symmetric projections)."""
     i = wp.tid()
     vi = v[i]
     d = float(0.0)
     s = start_f[i]
     for k in range(s, s + count_f[i]):
         d += wp.dot(vi - v[nbr_f[k]], grad_f[k])
+    db = float(0.0)
     s = start_b[i]
     for k in range(s, s + count_b[i]):
-        d += wp.dot(vi - vb[nbr_b[k]], grad_b[k])
-    rate[i] = d
+        db += wp.dot(vi - vb[nbr_b[k]], grad_b[k])
+    rate[i] = d + mirror[i] * db
 
 
 @wp.kernel
@@ -96,18 +117,27 @@ def solve_init(mode: int, rate: wp.array(dtype=float), density_ratio: wp.array(d
 @wp.kernel
 def pressure_accel(start_f: wp.array(dtype=wp.int32), count_f: wp.array(dtype=wp.int32), nbr_f: wp.array(dtype=wp.int32),
                    grad_f: wp.array(dtype=wp.vec3), start_b: wp.array(dtype=wp.int32), count_b: wp.array(dtype=wp.int32),
-                   grad_b: wp.array(dtype=wp.vec3), kappa: wp.array(dtype=float), acc: wp.array(dtype=wp.vec3)):
-    """a_i = -sum_j V_j (kappa_i + kappa_j) grad W_ij - kappa_i sum_b V_b grad W_ib (kappa = rho0 p / rho^2,
-    m^2/s^2: the symmetric SPH pressure gradient; boundaries mirror the particle's own pressure)."""
+                   nbr_b: wp.array(dtype=wp.int32), grad_b: wp.array(dtype=wp.vec3), kappa: wp.array(dtype=float),
+                   mirror: wp.array(dtype=float), x: wp.array(dtype=wp.vec3), xb: wp.array(dtype=wp.vec3),
+                   gravity: wp.vec3, acc: wp.array(dtype=wp.vec3)):
+    """a_i = -sum_j V_j (kappa_i + kappa_j) grad W_ij - sum_b V_b kappa_ib grad W_ib (kappa = rho0 p / rho^2,
+    m^2/s^2: the symmetric SPH pressure gradient). The wall carries the particle's own pressure, kappa_ib =
+    beta_i kappa_i (beta = 1: Akinci et al. 2012), plus, where kappa_i > 0, its hydrostatic extrapolation to
+    the sample, max(beta_i kappa_i + g . (x_b - x_i), 0) (Adami et al. 2012 eq. 27 for a wall at rest; pass
+    gravity = 0 to leave it out)."""
     i = wp.tid()
     ki = kappa[i]
+    kb = mirror[i] * ki
     a = wp.vec3(0.0, 0.0, 0.0)
     s = start_f[i]
     for k in range(s, s + count_f[i]):
         a -= (ki + kappa[nbr_f[k]]) * grad_f[k]
     s = start_b[i]
     for k in range(s, s + count_b[i]):
-        a -= ki * grad_b[k]
+        kk = kb
+        if ki > 0.0:
+            kk = wp.max(kb + wp.dot(gravity, xb[nbr_b[k]] - x[i]), 0.0)
+        a -= kk * grad_b[k]
     acc[i] = a
 
 
@@ -116,9 +146,9 @@ def jacobi_update(mode: int, start_f: wp.array(dtype=wp.int32), count_f: wp.arra
                   nbr_f: wp.array(dtype=wp.int32), grad_f: wp.array(dtype=wp.vec3), start_b: wp.array(dtype=wp.int32),
                   count_b: wp.array(dtype=wp.int32), grad_b: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3),
                   source: wp.array(dtype=float), factor: wp.array(dtype=float), dt: float,
-                  kappa: wp.array(dtype=float), err: wp.array(dtype=wp.float64)):
+                  kappa: wp.array(dtype=float), mirror: wp.array(dtype=float), err: wp.array(dtype=wp.float64)):
     """One relaxed Jacobi step (omega = 1/2) of BK17 Algorithms 2/3 in SPlisHSPlasH's form:
-    (A kappa)_i = dt^m sum_j V_j (a_i - a_j) . grad W_ij + dt^m sum_b V_b a_i . grad W_ib (m = 1 divergence,
+    (A kappa)_i = dt^m sum_j V_j (a_i - a_j) . grad W_ij + dt^m beta_i sum_b V_b a_i . grad W_ib (m = 1 divergence,
     2 density), s_i = -Drho_i/Dt resp. 1 - rho*_i/rho0, kappa_i <- max(kappa_i - (s_i - (A kappa)_i) factor_i
     / (2 dt^m), 0); err[0] += max((A kappa)_i - s_i, 0), the remaining compression (rate)."""
     i = wp.tid()
@@ -127,9 +157,11 @@ def jacobi_update(mode: int, start_f: wp.array(dtype=wp.int32), count_f: wp.arra
     s = start_f[i]
     for k in range(s, s + count_f[i]):
         aij += wp.dot(ai - acc[nbr_f[k]], grad_f[k])
+    ab = float(0.0)
     s = start_b[i]
     for k in range(s, s + count_b[i]):
-        aij += wp.dot(ai, grad_b[k])
+        ab += wp.dot(ai, grad_b[k])
+    aij += mirror[i] * ab
     hm = dt
     src = -source[i]
     if mode == 1:
@@ -227,6 +259,7 @@ class DFSPHSolver(Solver):
                                        self.support, self.kind, dev)
             f = dict(dtype=float, device=dev)
             self.factor, self.kappa, self.kappa_v = wp.zeros(self.n, **f), wp.zeros(self.n, **f), wp.zeros(self.n, **f)
+            self.mirror = wp.ones(self.n, **f)  # beta_i, the boundary weight of `wall_mirror`
             self.rate, self.source = wp.zeros(self.n, **f), wp.zeros(self.n, **f)
             self.err = wp.zeros(1, dtype=wp.float64, device=dev)
             self.zero3 = wp.zeros(self.n, dtype=wp.vec3, device=dev)
@@ -241,8 +274,9 @@ class DFSPHSolver(Solver):
         nl.build(self.x, self.xb, self.vol)
         wp.launch(sph.reset_reduce, dim=1, inputs=[self.reduce, 1], device=self.device)
         wp.launch(dfsph_factor, dim=self.n, inputs=[nl.start_f, nl.count_f, nl.grad_f, nl.start_b, nl.count_b, nl.grad_b,
-                                                     nl.density_ratio, self.settings.rest_density, self.factor, self.rho,
-                                                     self.reduce], device=self.device)
+                                                     nl.density_ratio, self.settings.rest_density,
+                                                     int(self.settings.boundary_pressure == "mirrored"), self.factor,
+                                                     self.mirror, self.rho, self.reduce], device=self.device)
 
     def _soft_setting(self) -> str:
         return "max_iterations" if self.hit_max_iterations else "density_tolerance"
@@ -259,20 +293,24 @@ class DFSPHSolver(Solver):
         max_it; then v += dt a(kappa). Returns the iteration count."""
         nl, dev, n = self.nbrs, self.device, self.n
         wp.launch(density_rate, dim=n, inputs=[nl.start_f, nl.count_f, nl.nbr_f, nl.grad_f, nl.start_b, nl.count_b,
-                                               nl.nbr_b, nl.grad_b, self.v, self.vb, self.rate], device=dev)
+                                               nl.nbr_b, nl.grad_b, self.v, self.vb, self.mirror, self.rate], device=dev)
         wp.launch(solve_init, dim=n, inputs=[mode, self.rate, nl.density_ratio, nl.count_f, nl.count_b, dt,
                                              float(self.settings.warm_start), kappa, self.source], device=dev)
         lists = [nl.start_f, nl.count_f, nl.nbr_f, nl.grad_f, nl.start_b, nl.count_b]
+        # the hydrostatic wall pressure belongs to the pressure of the constant-density solve only
+        hydro = self.settings.boundary_pressure == "mirrored" and mode == DENSITY
+        gravity = wp.vec3(*map(float, self.settings.gravity)) if hydro else wp.vec3(0.0, 0.0, 0.0)
+        accel = lists + [nl.nbr_b, nl.grad_b, kappa, self.mirror, self.x, self.xb, gravity, self.acc]
         it = 0
         while it < max_it:
-            wp.launch(pressure_accel, dim=n, inputs=lists + [nl.grad_b, kappa, self.acc], device=dev)
+            wp.launch(pressure_accel, dim=n, inputs=accel, device=dev)
             self.err.zero_()
             wp.launch(jacobi_update, dim=n, inputs=[mode] + lists + [nl.grad_b, self.acc, self.source, self.factor, dt,
-                                                                   kappa, self.err], device=dev)
+                                                                   kappa, self.mirror, self.err], device=dev)
             it += 1
             if it >= min_it and float(self.err.numpy()[0]) / n <= tolerance:
                 break
-        wp.launch(pressure_accel, dim=n, inputs=lists + [nl.grad_b, kappa, self.acc], device=dev)
+        wp.launch(pressure_accel, dim=n, inputs=accel, device=dev)
         wp.launch(apply_pressure, dim=n, inputs=[self.acc, dt, dt if mode == DIVERGENCE else dt * dt, nl.density_ratio,
                                                  self.settings.rest_density, int(mode == DENSITY), self.v, kappa, self.p],
                   device=dev)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 KERNELS = ("cubic", "wendland")
 SOLVERS = ("wcsph", "dfsph")
+BOUNDARY_PRESSURES = ("mirrored", "akinci")
 COMPRESSION_ACTIONS = ("raise", "warn")
 MAX_SPEED_FACTOR = 5.0  # default max_speed = MAX_SPEED_FACTOR * v_ref (v_ref >= sqrt(2 g H_fall))
 
@@ -42,6 +43,17 @@ class SolverSettings:
         (Monaghan 2005 eq. 6.7 / Morris 1997; the "standard" model of SPlisHSPlasH), d = 3.
     boundary_viscosity: nu_b in m^2/s, the same operator between fluid and boundary particles (wall
         friction); 0 (default) = free-slip walls.
+    boundary_pressure: DFSPH wall pressure on the Akinci boundary samples. "akinci" (default): kappa_b =
+        kappa_i, the form of Akinci et al. 2012 and SPlisHSPlasH; under a uniform pressure it presses the
+        first fluid layer into the wall (net -(2 G_f + G_b) kappa along the normal, ~4.5 g at the floor of a
+        0.25 m column), so a resting lattice column has no static equilibrium. "mirrored" (experimental):
+        the wall is the particle's mirror image, kappa_b = beta_i kappa_i with beta_i in [1, 2] chosen so a
+        uniform pressure exerts no normal force, plus the hydrostatic extrapolation g . (x_b - x_i) (Adami et
+        al. 2012) in the constant-density solve; the divergence uses the same beta_i, so both solves stay
+        symmetric projections. Measured (experiments/sim_dambreak/README.md): it halves the early motion of a
+        resting column and brings the dam-break front from 6.0 % / 10.7 % to 4.4 % / 7.5 % off Martin &
+        Moyce, but its beta-weighted wall divergence is not the summation density's rate, so the density
+        error grows (0.064 % vs 0.015 % in a resting column at nu = 1e-6, 0.12 % in a coarse dam break).
     rest_density: rho0 in kg/m^3. gamma: Tait exponent (7 for water).
     speed_of_sound: c in m/s; None -> stiffness * v_ref with v_ref = max(sqrt(2 |g| H_fall), initial
         fluid speeds, mesh speeds), H_fall = height of the highest fluid particle above the domain floor.
@@ -105,6 +117,7 @@ class SolverSettings:
     max_dt: float = 0.005
     kinematic_viscosity: float | None = None
     boundary_viscosity: float = 0.0
+    boundary_pressure: str = "akinci"
 
     def __post_init__(self):
         for name in ("rest_density", "gamma", "speed_of_sound", "stiffness", "cfl", "viscosity", "xsph", "max_speed",
@@ -131,6 +144,9 @@ class SolverSettings:
         if self.kinematic_viscosity is not None and not self.kinematic_viscosity >= 0:
             raise ValueError(f"SolverSettings.kinematic_viscosity must be >= 0 (m^2/s) or None, got "
                              f"{self.kinematic_viscosity!r}")
+        if self.boundary_pressure not in BOUNDARY_PRESSURES:
+            raise ValueError(f"SolverSettings.boundary_pressure must be one of {BOUNDARY_PRESSURES}, got "
+                             f"{self.boundary_pressure!r}")
         if self.solver not in SOLVERS:
             raise ValueError(f"SolverSettings.solver must be one of {SOLVERS}, got {self.solver!r}")
         for name in ("min_iterations", "max_iterations", "max_iterations_divergence"):
