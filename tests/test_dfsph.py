@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 import warp as wp
 from scipy.spatial import cKDTree
+from sph_reference import density
 
 from fluidgan.sim import CompressionExceeded, FluidBox, Scene, SolverSettings, simulate
 from fluidgan.sim.dfsph import DENSITY, DIVERGENCE, MIN_NEIGHBOURS, DFSPHSolver
 from fluidgan.sim.dfsph import pressure_accel as DFSPH_ACCEL
 from fluidgan.sim.kernels import kernel_grad_np
 from fluidgan.sim.solver import Solver
-from sph_reference import density
 
 wp.config.quiet = True
 G = 9.81
@@ -251,9 +251,10 @@ def test_loose_tolerance_is_caught_by_the_compression_watch():
 
 
 def test_hydra_override_selects_the_solver():
+    import os
+
     from hydra import compose, initialize_config_dir
     from hydra.utils import instantiate
-    import os
 
     conf = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "conf")
     with initialize_config_dir(config_dir=conf, version_base=None):

@@ -2,9 +2,6 @@
 # constant-density Jacobi solves on per-substep neighbour lists (warm-started), physical viscosity.
 from __future__ import annotations
 
-import math
-
-import numpy as np
 import warp as wp
 
 from . import sph
