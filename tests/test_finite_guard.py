@@ -2,34 +2,17 @@
 # host between checks (counted at the aten level), a deferred check names term, step and window.
 from __future__ import annotations
 
-import functools
 import traceback
 
 import lightning as L
 import pytest
 import torch
-from lightning_helpers import trainer
+from lightning_helpers import cyclegan, pix2pix, trainer
 from test_pix2pix import _Poison  # sets one weight to NaN before a batch
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from fluidgan.data.synthetic import SyntheticPairDataModule
 from fluidgan.models.common import FiniteGuard, NonFiniteLoss
-from fluidgan.models.cyclegan import CycleGANModule
-from fluidgan.models.networks import NLayerDiscriminator, ResnetGenerator, UnetGenerator
-from fluidgan.models.pix2pix import Pix2PixModule
-
-
-def pix2pix(**kw) -> Pix2PixModule:
-    return Pix2PixModule(functools.partial(UnetGenerator, num_downs=5, ngf=8, use_dropout=False),
-                         functools.partial(NLayerDiscriminator, ndf=8, n_layers=2),
-                         n_epochs=1, n_epochs_decay=0, val_flip=False, **kw)
-
-
-def cyclegan(**kw) -> CycleGANModule:
-    return CycleGANModule(functools.partial(ResnetGenerator, ngf=8, n_blocks=1),
-                          functools.partial(NLayerDiscriminator, ndf=8, n_layers=2),
-                          n_epochs=1, n_epochs_decay=0, val_flip=False, **kw)
-
 
 _HOST_SIDE = ("torch/optim/", "torch/utils/data/")
 

@@ -410,16 +410,8 @@ class Solver:
 
     def check_final(self) -> None:
         """Raise for a divergence detected in the last integrate (normally checked at the next substep)."""
-        if self.substep == 0:
-            return
-        red = self.reduce.numpy()
-        if red[4] < sph.BIG:
-            self._input_fault(red[4])
-        if red[2] < sph.BIG:
-            setting, hint = self._blow_up_setting()
-            self._diverged("non-finite position or velocity produced by the step", red[2], setting, hint)
-        if red[3] < sph.BIG:
-            self._overspeed(red[3])
+        if self.substep > 0:
+            self._check_motion(self.reduce.numpy())
 
     def pressure(self, rho: np.ndarray) -> np.ndarray:
         """Tait pressure (Pa, clamped at 0) for densities rho (kg/m^3), float64."""

@@ -3,7 +3,6 @@
 # setting), and that what is on disk (checkpoints, metrics) is the healthy state from before the fault.
 from __future__ import annotations
 
-import functools
 import json
 import math
 import os
@@ -14,7 +13,7 @@ from pathlib import Path
 import lightning as L
 import pytest
 import torch
-from lightning_helpers import compose_cfg, trainer
+from lightning_helpers import compose_cfg, cyclegan, pix2pix, trainer
 
 from fluidgan.callbacks import BatchLimit
 from fluidgan.data.synthetic import SyntheticPairDataModule
@@ -26,9 +25,6 @@ from fluidgan.models.common import (
     NonFiniteLoss,
     TrainingDiverged,
 )
-from fluidgan.models.cyclegan import CycleGANModule
-from fluidgan.models.networks import NLayerDiscriminator, ResnetGenerator, UnetGenerator
-from fluidgan.models.pix2pix import Pix2PixModule
 from fluidgan.train import train
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -38,16 +34,6 @@ TINY = ["data=synthetic", "data.resolution=32", "data.num_train=4", "data.num_va
         "trainer=cpu", "logger=none", "trainer.enable_progress_bar=false"]
 
 
-def pix2pix(**kw) -> Pix2PixModule:
-    return Pix2PixModule(functools.partial(UnetGenerator, num_downs=5, ngf=8, use_dropout=False),
-                         functools.partial(NLayerDiscriminator, ndf=8, n_layers=2),
-                         n_epochs=1, n_epochs_decay=0, val_flip=False, **kw)
-
-
-def cyclegan(**kw) -> CycleGANModule:
-    return CycleGANModule(functools.partial(ResnetGenerator, ngf=8, n_blocks=1),
-                          functools.partial(NLayerDiscriminator, ndf=8, n_layers=2),
-                          n_epochs=1, n_epochs_decay=0, val_flip=False, **kw)
 
 
 class _LrBoost(L.Callback):
