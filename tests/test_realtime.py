@@ -273,15 +273,18 @@ def test_bench_suite_realtime_writes_the_stage_table(tmp_path):
     with initialize_config_dir(config_dir=conf, version_base="1.3"):
         cfg = compose("bench", overrides=["suite=realtime", f"suite.experiments_dir={tmp_path}",
                                           "suite.devices=[cpu]", "suite.sizes.cpu.frames=2",
-                                          "suite.sizes.cpu.particles=[300]"])
+                                          "suite.sizes.cpu.particles=[300]",
+                                          "suite.sizes.cpu.resolutions=[128,[160,90]]"])  # 160x90: padded input
     out = run(cfg.suite)
     rows = list(csv.DictReader(open(out / "results.csv")))
-    assert len(rows) == 1 and rows[0]["device"] == "cpu" and int(rows[0]["particles"]) == 343  # 7^3
-    r = {k: float(rows[0][k]) for k in ("impostor_ms", "network_ms", "shading_ms", "staged_total_ms",
+    assert [(r["width"], r["height"]) for r in rows] == [("128", "128"), ("160", "90")]
+    assert all(r["device"] == "cpu" and int(r["particles"]) == 343 for r in rows)  # 7^3
+    for row in rows:
+        r = {k: float(row[k]) for k in ("impostor_ms", "network_ms", "shading_ms", "staged_total_ms",
                                         "frame_ms", "fps")}
-    assert all(v > 0 for v in r.values())
-    assert r["fps"] == pytest.approx(1e3 / r["frame_ms"], rel=1e-3)
-    assert (out / "README.md").read_text().count("| cpu |") == 1 and (out / "results.png").exists()
+        assert all(v > 0 for v in r.values())
+        assert r["fps"] == pytest.approx(1e3 / r["frame_ms"], rel=1e-3)
+    assert (out / "README.md").read_text().count("| cpu |") == 2 and (out / "results.png").exists()
 
 
 def _padded_reference(gen, pos, cam, target, mode):

@@ -13,7 +13,7 @@ sizes:
     threads: 1
   cuda:                   # issue 11 s.2 goals: median of >= 200 frames
     networks: ["pretrained:t1_pix2pix_normals_128", unet8, resnet9]
-    resolutions: [512, [1920, 1152]]   # 1080p rounded up to the U-Net's multiple of 128 (rendered at that size)
+    resolutions: [512, [1920, 1080]]   # 1080p: impostor and shading at 1920x1080, the U-Net input padded to 1920x1152
     particles: [29791, 250047]
     precision: bf16
     frames: 200
