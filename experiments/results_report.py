@@ -57,7 +57,7 @@ def main(src: Path, dst: Path) -> None:
     for r in lat["rows"]:
         lat_rows.append(r)
     write_csv(dst / "results.csv", rows, ["compare", "testset", "space", "method", "kind", "psnr", "ssim",
-                                          "flip", "flicker", "net_ms", "e2e_ms", "frames"])
+                                          "flip", "flicker", "tchange", "net_ms", "e2e_ms", "frames"])
     write_json(dst / "results.json", {"device": device, "rows": rows, "latency_512": lat, "training": train})
     # headline tables -------------------------------------------------------------------------
     parts = [f"Device: {device}" + (f"; latency device: {lat.get('device')}, {lat.get('particles')} particles"
@@ -68,7 +68,7 @@ def main(src: Path, dst: Path) -> None:
         sel = [r for r in rows if r["space"] == space]
         if sel:
             parts.append(f"### {title}\n\n" + markdown_table(
-                sel, ["testset", "method", "kind", "psnr", "ssim", "flip", "flicker", "e2e_ms"]) + "\n")
+                sel, ["testset", "method", "kind", "psnr", "ssim", "flip", "flicker", "tchange", "e2e_ms"]) + "\n")
     if lat_rows:
         parts.append("### Latency at 512x512 (median, ms)\n\n" + markdown_table(
             lat_rows, ["method", "precision", "parameters", "net_ms", "e2e_ms", "error"]) + "\n")

@@ -65,19 +65,20 @@ from fluidgan.sim.errors import SceneError
 
 ANIMATION_FORMATS = ("gif", "mp4")
 COLUMNS = ["testset", "space", "method", "kind", "psnr", "psnr_median", "ssim", "flip", "flicker",
-           "net_ms", "e2e_ms", "frames"]
+           "tchange", "net_ms", "e2e_ms", "frames"]
 
 
 def score_sequence(outputs: torch.Tensor, targets: torch.Tensor, with_flip: bool = True) -> dict:
     """Per-frame PSNR (dB), SSIM, FLIP and the sequence's temporal flicker of `outputs` against
     `targets`, both (T,3,H,W) display values in [0,1] (T >= 2 for flicker, else NaN).
-    Returns {"psnr": [T], "ssim": [T], "flip": [T] (if with_flip), "flicker": float}."""
+    Returns {"psnr": [T], "ssim": [T], "flip": [T] (if with_flip), "flicker": float, "tchange": float}."""
     out = {"psnr": metrics.psnr(outputs, targets).tolist(),
            "ssim": metrics.ssim(outputs, targets).tolist()}
     if with_flip:
         out["flip"] = metrics.flip(outputs, targets).tolist()
-    out["flicker"] = (float(metrics.temporal_flicker(outputs, targets)) if outputs.shape[0] >= 2
-                      else math.nan)
+    several = outputs.shape[0] >= 2
+    out["flicker"] = float(metrics.temporal_flicker(outputs, targets)) if several else math.nan
+    out["tchange"] = float(metrics.temporal_change_error(outputs, targets)) if several else math.nan
     return out
 
 
@@ -85,6 +86,7 @@ def summarize(scores: dict) -> dict:
     """Means over frames (PSNR mean is +inf when a frame matches exactly; psnr_median is robust)."""
     s = {"psnr": float(np.mean(scores["psnr"])), "psnr_median": float(np.median(scores["psnr"])),
          "ssim": float(np.mean(scores["ssim"])), "flicker": scores["flicker"],
+         "tchange": scores.get("tchange", math.nan),
          "frames": len(scores["psnr"])}
     if "flip" in scores:
         s["flip"] = float(np.mean(scores["flip"]))
@@ -316,7 +318,7 @@ def _score_testset(run: _Run, name: str, rows: list, per_frame: dict) -> dict:
         series = {}
         for method, images in methods.items():
             sc = score_sequence(images, target, run.with_flip)
-            series[method] = {k: val for k, val in sc.items() if k != "flicker"}
+            series[method] = {k: val for k, val in sc.items() if k not in ("flicker", "tchange")}
             kind = ("checkpoint" if method in run.labels else
                     "reference" if method.startswith(("raycast", "raytrace")) else "baseline")
             lat_m = lat.get(method, {})
@@ -421,7 +423,7 @@ def _write_report(out: Path, doc: dict, labels: Sequence[str]) -> None:
                           f"- settings: `{doc['settings']['testsets']}`, {doc['settings']['num_frames']} "
                           f"frames, resolution {doc['settings']['resolution']}, impostor discard "
                           f"probability {doc['settings']['discard_probability']}\n"
-                          "- higher is better for PSNR (dB) and SSIM; lower for FLIP and flicker; "
+                          "- higher is better for PSNR (dB) and SSIM; lower for FLIP, flicker and tchange; "
                           "PSNR mean is inf when a frame matches exactly (see psnr_median)")]
     for name in dict.fromkeys(r["testset"] for r in rows):
         for space in dict.fromkeys(r["space"] for r in rows if r["testset"] == name):

@@ -9,6 +9,7 @@ metric       definition                                                   identi
 ``ssim``     mean SSIM, Gaussian window 11 px, sigma 1.5, k1 .01, k2 .03  1
 ``flip``     mean LDR FLIP (Andersson et al. 2020), 67 px/degree          0
 ``flicker``  mean_t max(0, mean|O_t - O_{t-1}| - mean|T_t - T_{t-1}|)     0
+``tchange``  mean_t mean|(O_t - O_{t-1}) - (T_t - T_{t-1})|               0
 ===========  ===========================================================  =============
 
 Higher is better for PSNR and SSIM, lower for FLIP and flicker. PSNR of an exact match is +inf
@@ -22,7 +23,13 @@ output changes than the target does, mean absolute change over all pixels and ch
 credit against another pair's flicker), averaged over the T - 1 pairs. It is 0 when the output
 follows the target's motion exactly, and it sees per-frame noise (stochastic impostors are
 re-drawn every frame) that a per-frame metric cannot. It compares amounts of change per frame, not
-where it happens; a change in the wrong place is PSNR's business.
+where it happens; a change in the wrong place is PSNR's business, and ``tchange``'s.
+
+Temporal change error ``tchange`` (units of the data range): the mean absolute difference between
+the output's and the target's frame-to-frame change, per pixel and channel, averaged over the T - 1
+pairs. Where flicker compares how much changes, it compares where and how: an output that moves
+as much as its target but in other places, or that stays still while the target moves, scores
+above 0, and an output equal to the target plus a constant (in time) error scores exactly 0.
 """
 from __future__ import annotations
 
@@ -113,6 +120,19 @@ def temporal_flicker(outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tens
     change_out = (o[1:] - o[:-1]).abs().mean(dim=(1, 2, 3))  # (T-1,)
     change_target = (t[1:] - t[:-1]).abs().mean(dim=(1, 2, 3))
     return (change_out - change_target).clamp(min=0.0).mean()
+
+
+def temporal_change_error(outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """Mean |(O_t - O_{t-1}) - (T_t - T_{t-1})| over pixels, channels and the T - 1 frame pairs
+    (module docstring), units of the data range: scalar float64 tensor on the input device.
+
+    outputs, targets: (T, C, H, W) consecutive frames in [0, 1], T >= 2, same shape.
+    """
+    o, t = _pair(outputs, targets)
+    if o.shape[0] < 2:
+        raise ValueError(f"temporal_change_error needs T >= 2 frames, got {o.shape[0]}")
+    o, t = o.double(), t.double()
+    return ((o[1:] - o[:-1]) - (t[1:] - t[:-1])).abs().mean()
 
 
 def image_metrics(output: torch.Tensor, target: torch.Tensor, with_flip: bool = True) -> dict:

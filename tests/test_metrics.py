@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from fluidgan.metrics import flip, image_metrics, psnr, ssim, temporal_flicker
+from fluidgan.metrics import flip, image_metrics, psnr, ssim, temporal_change_error, temporal_flicker
 
 
 def _scene(size=64, shift=0.0):
@@ -86,6 +86,26 @@ def test_temporal_flicker_matches_hand_formula_and_ranks_noise():
     # an output that moves less than its target (frozen frame) is not flicker
     frozen = targets[:1].expand(5, -1, -1, -1).contiguous()
     assert temporal_flicker(frozen, targets).item() == 0.0
+
+
+def test_temporal_change_error_matches_float64_and_sees_where_change_happens():
+    """tchange = mean |(O_t - O_t-1) - (T_t - T_t-1)| (float64 numpy reference); 0 for a constant-in-time
+    error, where flicker is blind: a frozen output (flicker 0) and an output that moves the same amount
+    in the wrong direction (flicker ~0) both score far above 0."""
+    targets = torch.cat([_scene(shift=0.04 * k) for k in range(5)])  # a disk moving right
+    noisy = torch.cat([_noisy(targets[k:k + 1], 0.05, 10 + k) for k in range(5)])
+    o, t = noisy.numpy().astype(np.float64), targets.numpy().astype(np.float64)
+    hand = np.mean([np.abs((o[k] - o[k - 1]) - (t[k] - t[k - 1])).mean() for k in range(1, 5)])
+    assert temporal_change_error(noisy, targets).item() == pytest.approx(hand, rel=1e-12)
+    offset = (targets * 0.8 + 0.1)[:1] - targets[:1]  # one fixed error pattern in every frame
+    assert temporal_change_error(targets + offset, targets).item() == pytest.approx(0.0, abs=1e-7)
+    frozen = targets[:1].expand(5, -1, -1, -1).contiguous()
+    backwards = targets.flip(0)  # moves as much, the other way
+    for wrong in (frozen, backwards):
+        blind = temporal_flicker(wrong, targets).item()
+        assert blind < 1e-4 and temporal_change_error(wrong, targets).item() > max(0.01, 100 * blind)
+    with pytest.raises(ValueError, match="T >= 2"):
+        temporal_change_error(targets[:1], targets[:1])
 
 
 def test_bad_inputs_are_refused():
