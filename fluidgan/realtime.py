@@ -35,11 +35,11 @@ import torch
 from torch import nn
 
 from fluidgan.render.camera import Camera
+from fluidgan.render.encoding import TARGETS
 
 STAGES = ("impostor", "network", "shading")
 
 PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}
-TARGETS = ("normals", "raytrace")
 PAD_MODES = ("reflect", "replicate")
 
 
