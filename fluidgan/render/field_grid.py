@@ -169,10 +169,11 @@ def empty_field_grid(device: str) -> FieldGrid:
 
 
 @wp.func
-def grid_exit(grid: FieldGrid, o: wp.vec3, d: wp.vec3):
-    """t at which the ray o + t d (t >= 0) leaves the grid box, where F = 0 beyond (-1 if it misses)."""
-    t0 = float(0.0)
-    t1 = float(1.0e30)
+def grid_slabs(grid: FieldGrid, o: wp.vec3, d: wp.vec3, t_min: float, t_max: float):
+    """The ray o + t d, t in [t_min, t_max], clipped to the grid box (slab test): (t0, t1), with
+    t1 < t0 (or t1 = -1) when it misses the box."""
+    t0 = t_min
+    t1 = t_max
     for a in range(3):
         lo = grid.lower[a]
         hi = lo + grid.cell * float(wp.where(a == 0, grid.nx, wp.where(a == 1, grid.ny, grid.nz)))
@@ -183,6 +184,13 @@ def grid_exit(grid: FieldGrid, o: wp.vec3, d: wp.vec3):
             t1 = wp.min(t1, wp.max(ta, tb))
         elif o[a] < lo or o[a] > hi:
             t1 = -1.0
+    return t0, t1
+
+
+@wp.func
+def grid_exit(grid: FieldGrid, o: wp.vec3, d: wp.vec3):
+    """t at which the ray o + t d (t >= 0) leaves the grid box, where F = 0 beyond (-1 if it misses)."""
+    t0, t1 = grid_slabs(grid, o, d, 0.0, 1.0e30)
     if t1 < t0:
         return -1.0
     return t1

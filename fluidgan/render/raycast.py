@@ -119,12 +119,11 @@ def surface_normal(bvh: wp.uint64, positions: wp.array(dtype=wp.vec3), x: wp.vec
 
 
 @wp.func
-def _write_hit(tid: int, t: float, t_max: float, eye: wp.vec3, d: wp.vec3, dz: float,
-               basis: wp.mat33, bvh: wp.uint64, positions: wp.array(dtype=wp.vec3), inv_r2: float,
+def _store_hit(tid: int, t: float, t_max: float, dz: float, basis: wp.mat33, n: wp.vec3,
                depth: wp.array(dtype=float), normal: wp.array(dtype=wp.vec3),
                hit: wp.array(dtype=wp.int32)):
+    """Camera-space depth and normal of a hit at t < t_max (world normal n), else a miss."""
     if t < t_max:
-        n = surface_normal(bvh, positions, eye + t * d, inv_r2, d)
         depth[tid] = t * dz
         normal[tid] = basis * n
         hit[tid] = 1
@@ -132,6 +131,17 @@ def _write_hit(tid: int, t: float, t_max: float, eye: wp.vec3, d: wp.vec3, dz: f
         depth[tid] = wp.inf
         normal[tid] = wp.vec3(0.0)
         hit[tid] = 0
+
+
+@wp.func
+def _write_hit(tid: int, t: float, t_max: float, eye: wp.vec3, d: wp.vec3, dz: float,
+               basis: wp.mat33, bvh: wp.uint64, positions: wp.array(dtype=wp.vec3), inv_r2: float,
+               depth: wp.array(dtype=float), normal: wp.array(dtype=wp.vec3),
+               hit: wp.array(dtype=wp.int32)):
+    n = wp.vec3(0.0)
+    if t < t_max:  # the normal from a BVH point query, only for hits
+        n = surface_normal(bvh, positions, eye + t * d, inv_r2, d)
+    _store_hit(tid, t, t_max, dz, basis, n, depth, normal, hit)
 
 
 @functools.cache
@@ -160,14 +170,8 @@ def exact_kernel(cap: int):
         t, flag, n = first_hit_grid(grid, eye, d, t_min, t_max, inside, radius, iso,
                                     window, c_tc, c_rr, c_in, c_out, c_id, cap)
         overflow[tid] = flag
-        if t < t_max:  # the normal comes from the particles the walk gathered (no BVH query)
-            depth[tid] = t * dz
-            normal[tid] = basis * n
-            hit[tid] = 1
-        else:
-            depth[tid] = wp.inf
-            normal[tid] = wp.vec3(0.0)
-            hit[tid] = 0
+        # the normal comes from the particles the walk gathered (no BVH query)
+        _store_hit(tid, t, t_max, dz, basis, n, depth, normal, hit)
 
     return raycast_exact
 

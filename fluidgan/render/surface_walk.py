@@ -16,7 +16,7 @@ from __future__ import annotations
 import warp as wp
 
 from fluidgan.render.field import particle_ray_poly, vec7, wyvill_dq_wp, wyvill_q_wp
-from fluidgan.render.field_grid import FieldGrid
+from fluidgan.render.field_grid import FieldGrid, grid_slabs
 from fluidgan.render.polyroot import NO_ROOT, bernstein_may_have_root, first_root, poly_eval
 
 BOUND_MARGIN = wp.constant(1.0e-4)  # relative safety margin on the float32 cell bounds
@@ -216,19 +216,7 @@ def first_hit_grid(grid: FieldGrid, o: wp.vec3, d: wp.vec3, t_min: float, t_max:
     caller's scratch for the gathered intervals."""
     if t_max <= t_min:
         return float(NO_ROOT), 0, wp.vec3(0.0)
-    # the ray against the grid box (slabs)
-    t0 = t_min
-    t1 = t_max
-    for a in range(3):
-        lo = grid.lower[a]
-        hi = lo + grid.cell * float(wp.where(a == 0, grid.nx, wp.where(a == 1, grid.ny, grid.nz)))
-        if d[a] != 0.0:
-            ta = (lo - o[a]) / d[a]
-            tb = (hi - o[a]) / d[a]
-            t0 = wp.max(t0, wp.min(ta, tb))
-            t1 = wp.min(t1, wp.max(ta, tb))
-        elif o[a] < lo or o[a] > hi:
-            t1 = -1.0
+    t0, t1 = grid_slabs(grid, o, d, t_min, t_max)  # the ray against the grid box
     if t0 > t_min or t1 <= t0:  # the start lies outside the grid, where F = 0 < T
         if inside == 1:
             return t_min, 0, -d  # (no particle within R: grad F = 0)
