@@ -13,7 +13,8 @@ Stages (each logged to <out>/logs/<stage>.log; <out>/status.txt says what runs):
 3. T2 (pix2pix chained on T1 pix2pix's best checkpoint), while compare scores T1 and T3;
 4. compare T1 vs T2; latency of every generator at 512 (fp32, bf16); fp16 weight export; train
    against held-out PSNR (experiments/gpu/results_fit.py);
-5. `bench suite=train` with what is left of --total-s.
+5. `bench suite=train` with what is left of --total-s;
+6. `bench suite=stress` on the device at the CPU table's sizes, with what is left.
 """
 from __future__ import annotations
 
@@ -177,6 +178,12 @@ def main() -> None:
                                         f"suite.out={out / 'bench_train'}",
                                         f"suite.budget_s={int(left - 30)}"])
         wait_all(out, {"bench_train": b}, left)
+    # 6. SPH stress runs on the device at the CPU table's sizes (experiments/stress_cpu), time permitting --
+    left = a.total_s - (time.time() - T0) - 20
+    if "stress" not in skip and not cpu and left > 60:
+        st = launch(out, "stress", ["-m", "fluidgan.bench", "suite=stress", f"suite.devices=[{dev}]",
+                                    "suite.size=cpu", "suite.tag=cuda", f"suite.experiments_dir={out / 'stress'}"])
+        wait_all(out, {"stress": st}, left)
     log_status(out, "DONE")
 
 
