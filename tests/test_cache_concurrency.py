@@ -3,21 +3,16 @@
 import json
 import multiprocessing as mp
 import os
-import stat
-import sys
-import tempfile
 import time
 import zlib
-from pathlib import Path
 
 import pytest
+from cache_helpers import as_nobody, fake_factory, filled_fake_cache, read_only, tree
+from test_data_fakes import FakeRenderers, FakeScene
 
-sys.path.insert(0, os.path.dirname(__file__))
-from test_data_fakes import FakeRenderers, FakeScene  # noqa: E402
-
-from fluidgan.data.cache import CacheError, PairCache  # noqa: E402
-from fluidgan.data.pairs import PairSettings, sample_key  # noqa: E402
-from fluidgan.generate import PairFactory, SceneSource, cache_config, fill_cache, sample_keys  # noqa: E402
+from fluidgan.data.cache import CacheError, PairCache
+from fluidgan.data.pairs import PairSettings, sample_key
+from fluidgan.generate import cache_config, fill_cache, sample_keys
 
 SETTINGS = PairSettings(width=16, height=16)
 CTX = mp.get_context("fork")
@@ -35,7 +30,7 @@ def _writer(root, writer, delay, queue, keys):
     """Child process: fill the cache, report (stats, wait messages) or the error."""
     try:
         cache = _open(root)
-        f = PairFactory(SceneSource(_scene()), SETTINGS, cache.hash, FakeRenderers(delay))
+        f = fake_factory(cache, _scene(), SETTINGS, delay)
         msgs = []
         stats = fill_cache(cache, f, keys, writer=writer, progress=False, message=msgs.append)
         queue.put(("ok", stats, msgs))
@@ -121,7 +116,7 @@ def test_a_lock_left_by_a_killed_writer_does_not_block(tmp_path):
     p.start()
     p.join(30)
     assert (cache.path / "locks" / "sequence_000000003.lock").is_file()
-    f = PairFactory(SceneSource(_scene()), SETTINGS, cache.hash, FakeRenderers())
+    f = fake_factory(cache, _scene(), SETTINGS)
     msgs = []
     assert fill_cache(cache, f, keys, progress=False, message=msgs.append)["written"] == 2
     assert msgs == []
@@ -129,9 +124,7 @@ def test_a_lock_left_by_a_killed_writer_does_not_block(tmp_path):
 
 def test_damaged_crc32_in_a_manifest_line_is_repaired_by_generate_and_by_a_read(tmp_path):
     keys = sample_keys([0], 2, 1)
-    cache = _open(tmp_path)
-    f = PairFactory(SceneSource(_scene()), SETTINGS, cache.hash, FakeRenderers())
-    fill_cache(cache, f, keys, progress=False)
+    cache, f = filled_fake_cache(tmp_path, _scene(), SETTINGS, keys)
     log = next((cache.path / "manifest").glob("*.jsonl"))
     entries = [json.loads(x) for x in log.read_text().splitlines()]
     # a line of the former format (no line checksum) whose crc32 field took a flipped bit
@@ -162,9 +155,7 @@ def test_dataset_repair_of_a_damaged_line_happens_once(tmp_path):
     from fluidgan.data.datasets import CachedPairs
 
     keys = sample_keys([0], 2, 1)
-    cache = _open(tmp_path)
-    f = PairFactory(SceneSource(_scene()), SETTINGS, cache.hash, FakeRenderers())
-    fill_cache(cache, f, keys, progress=False)
+    cache, f = filled_fake_cache(tmp_path, _scene(), SETTINGS, keys)
     log = next((cache.path / "manifest").glob("*.jsonl"))
     entries = [json.loads(x) for x in log.read_text().splitlines()]
     entries[0].pop("line")
@@ -189,57 +180,24 @@ def test_cache_dir_that_is_a_file_is_one_clear_error(tmp_path):
     assert p.read_text() == "not a cache"
 
 
-def _as_nobody(fn):
-    """Run fn() in a forked child without root's permission override (uid/gid nobody)."""
-    q = CTX.Queue()
+def test_read_only_cache_is_read_and_a_write_names_path_and_fix(nobody_reachable_dir):
+    base = nobody_reachable_dir
+    keys = sample_keys([0], 2, 1)
+    cache, f = filled_fake_cache(base, _scene(), SETTINGS, keys)
+    read_only(cache.path)
+    before = tree(cache.path)
 
-    def child():
-        try:
-            if os.getuid() == 0:
-                os.setgid(65534)
-                os.setuid(65534)
-            q.put(("ok", fn()))
-        except BaseException as e:  # noqa: BLE001
-            q.put(("error", f"{type(e).__name__}: {e}"))
+    def complete():
+        c = _open(base)
+        return fill_cache(c, f, keys, progress=False)
 
-    p = CTX.Process(target=child)
-    p.start()
-    out = q.get(timeout=60)
-    p.join(30)
-    return out
+    def missing():
+        c = _open(base)
+        return fill_cache(c, f, sample_keys([0, 1], 2, 1), progress=False)
 
-
-def test_read_only_cache_is_read_and_a_write_names_path_and_fix():
-    base = Path(tempfile.mkdtemp(prefix="fg-ro-", dir="/tmp"))
-    try:
-        os.chmod(base, 0o755)
-        keys = sample_keys([0], 2, 1)
-        cache = _open(base)
-        f = PairFactory(SceneSource(_scene()), SETTINGS, cache.hash, FakeRenderers())
-        fill_cache(cache, f, keys, progress=False)
-        for d in [cache.path, *cache.path.rglob("*")]:
-            if d.is_dir():
-                os.chmod(d, 0o555)
-        before = {p: p.read_bytes() for p in cache.path.rglob("*") if p.is_file()}
-
-        def complete():
-            c = _open(base)
-            return fill_cache(c, f, keys, progress=False)
-
-        def missing():
-            c = _open(base)
-            return fill_cache(c, f, sample_keys([0, 1], 2, 1), progress=False)
-
-        status, stats = _as_nobody(complete)
-        assert status == "ok" and stats["skipped"] == 2, stats
-        status, err = _as_nobody(missing)
-        assert status == "error" and err.startswith("CacheError")
-        assert str(cache.path) in err and "not writable" in err and "chmod -R u+w" in err
-        assert {p: p.read_bytes() for p in cache.path.rglob("*") if p.is_file()} == before
-    finally:
-        for d in [base, *base.rglob("*")]:
-            if d.is_dir():
-                os.chmod(d, stat.S_IRWXU)
-        import shutil
-
-        shutil.rmtree(base)
+    status, stats = as_nobody(complete)
+    assert status == "ok" and stats["skipped"] == 2, stats
+    kind, err = as_nobody(missing)
+    assert kind == "CacheError", err
+    assert str(cache.path) in err and "not writable" in err and "chmod -R u+w" in err
+    assert tree(cache.path) == before

@@ -1,33 +1,22 @@
 # First contact (issue 13 s.3): the generate plan before any work, test-set lengths checked against the
 # scene before simulating, progress lines in logs, one scene resolver for every kind of scene argument.
 import io
-import os
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
+from cache_helpers import compose_generate
 
-sys.path.insert(0, os.path.dirname(__file__))
-
-from fluidgan.data.cache import encode_sample  # noqa: E402
-from fluidgan.data.generator import UnknownGenerator, build_scene  # noqa: E402
-from fluidgan.data.pairs import Pair  # noqa: E402
-from fluidgan.generate import format_plan, plan, run  # noqa: E402
-from fluidgan.progress import Progress, clock, progress_line  # noqa: E402
-from fluidgan.validate import ConfigError  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
-FAKE = ["~scene", "+scene._target_=test_data_fakes.FakeScene", "+scene.num_particles=80",
-        "+scene.num_frames=3", "+renderers._target_=test_data_fakes.FakeRenderers"]
+from fluidgan.data.cache import encode_sample
+from fluidgan.data.generator import UnknownGenerator, build_scene
+from fluidgan.data.pairs import Pair
+from fluidgan.generate import format_plan, plan, run
+from fluidgan.progress import Progress, clock, progress_line
+from fluidgan.validate import ConfigError
 
 
 def _cfg(tmp_path, *overrides):
-    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        return compose("generate", overrides=[*FAKE, "resolution=32", "num_sequences=2",
-                                              "cameras_per_frame=1", "progress=false",
-                                              f"cache_dir={tmp_path}", *overrides])
+    return compose_generate(tmp_path, "num_sequences=2", "cameras_per_frame=1", *overrides)
 
 
 def test_plan_printed_before_work_with_exact_disk_size(tmp_path, capsys):

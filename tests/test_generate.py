@@ -6,49 +6,20 @@ import signal
 import subprocess
 import sys
 import time
-from collections import Counter
-from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
+from cache_helpers import ROOT, child_env, compose_generate, generate_overrides, logged_keys, open_cache
 
-sys.path.insert(0, os.path.dirname(__file__))
+from fluidgan.data.cache import SAMPLE_SUFFIX
+from fluidgan.data.pairs import sample_key
+from fluidgan.generate import run, sample_keys
+from fluidgan.report import process_token
 
-from fluidgan.data.cache import SAMPLE_SUFFIX, PairCache  # noqa: E402
-from fluidgan.data.pairs import sample_key  # noqa: E402
-from fluidgan.generate import run, sample_keys  # noqa: E402
-from fluidgan.report import process_token  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
-FAKE = ["~scene", "+scene._target_=test_data_fakes.FakeScene", "+scene.num_particles=80",
-        "+scene.num_frames=3", "+renderers._target_=test_data_fakes.FakeRenderers"]
+SIZE = ["num_sequences=3", "frames_per_sequence=3", "cameras_per_frame=2"]  # 18 samples
 
 
 def _cfg(tmp_path, *overrides):
-    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        return compose("generate", overrides=[*FAKE, "resolution=32", "num_sequences=3",
-                                              "frames_per_sequence=3", "cameras_per_frame=2",
-                                              "progress=false", f"cache_dir={tmp_path}", *overrides])
-
-
-def _logged_keys(cache: PairCache) -> Counter:
-    c = Counter()
-    for log in (cache.path / "manifest").glob("*.jsonl"):
-        for line in log.read_text().splitlines():
-            if line.strip():
-                try:
-                    c[json.loads(line)["key"]] += 1
-                except ValueError:
-                    pass
-    return c
-
-
-def _open(cfg):
-    from fluidgan.data.pairs import PairSettings
-    from fluidgan.generate import cache_config
-
-    s = PairSettings.from_config(cfg.target, cfg.resolution, cfg.input, cfg.camera)
-    return PairCache(cfg.cache_dir, cache_config(cfg.scene, s))
+    return compose_generate(tmp_path, *SIZE, *overrides)
 
 
 def test_shards_are_disjoint_and_match_an_unsharded_run(tmp_path):
@@ -56,16 +27,16 @@ def test_shards_are_disjoint_and_match_an_unsharded_run(tmp_path):
     per_shard = []
     for i in range(3):
         cfg = _cfg(tmp_path / "sharded", f"shard={i}", "num_shards=3")
-        before = set(_open(cfg).manifest(refresh=True))
+        before = set(open_cache(cfg).manifest(refresh=True))
         stats = run(cfg)
-        after = set(_open(cfg).manifest(refresh=True))
+        after = set(open_cache(cfg).manifest(refresh=True))
         per_shard.append(after - before)
         assert stats["written"] == len(after - before) == 6
     assert set().union(*per_shard) == expected
     assert sum(map(len, per_shard)) == len(expected)  # no overlap
     single = _cfg(tmp_path / "single")
     run(single)
-    a, b = _open(_cfg(tmp_path / "sharded")), _open(single)
+    a, b = open_cache(_cfg(tmp_path / "sharded")), open_cache(single)
     assert a.hash == b.hash
     assert {k: e["sha256"] for k, e in a.manifest().items()} == {k: e["sha256"] for k, e in b.manifest().items()}
     # a rerun writes nothing and checks everything
@@ -75,41 +46,41 @@ def test_shards_are_disjoint_and_match_an_unsharded_run(tmp_path):
 def test_rerun_repairs_a_flipped_byte(tmp_path):
     cfg = _cfg(tmp_path)
     run(cfg)
-    c = _open(cfg)
+    c = open_cache(cfg)
     e = c.manifest()[sample_key(1, 2, 1)]
     p = c.path / e["file"]
     raw = bytearray(p.read_bytes())
     raw[100] ^= 0x10
     p.write_bytes(bytes(raw))
     assert run(cfg) == {"written": 0, "skipped": 17, "repaired": 1}
-    assert _open(cfg).verify() == {}
+    assert open_cache(cfg).verify() == {}
 
 
 def test_kill_9_then_rerun_completes_without_corrupt_missing_or_duplicate(tmp_path):
-    env = dict(os.environ, PYTHONPATH=f"{ROOT / 'tests'}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
-    args = [sys.executable, "-m", "fluidgan.generate", *FAKE, "+renderers.delay=0.15", "resolution=32",
-            "num_sequences=2", "frames_per_sequence=3", "cameras_per_frame=2", "progress=false",
-            f"cache_dir={tmp_path}", f"hydra.run.dir={tmp_path}/hydra"]
+    env = child_env()
+    args = [sys.executable, "-m", "fluidgan.generate",
+            *generate_overrides(tmp_path, "+renderers.delay=0.15", "num_sequences=2", "frames_per_sequence=3",
+                                "cameras_per_frame=2"), f"hydra.run.dir={tmp_path}/hydra"]
     cfg = _cfg(tmp_path, "+renderers.delay=0.15", "num_sequences=2")
-    cache_dir = _open(cfg).path
+    cache_dir = open_cache(cfg).path
     proc = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     deadline = time.time() + 60
     try:
-        while time.time() < deadline and len(_logged_keys(_open(cfg))) < 3:
+        while time.time() < deadline and len(logged_keys(open_cache(cfg))) < 3:
             assert proc.poll() is None, proc.stdout.read().decode()
             time.sleep(0.05)
         os.kill(proc.pid, signal.SIGKILL)
     finally:
         proc.wait()
     assert proc.returncode == -signal.SIGKILL
-    n_before = len(_logged_keys(_open(cfg)))
+    n_before = len(logged_keys(open_cache(cfg)))
     assert 3 <= n_before < 12  # killed mid-run
     out = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
-    c = _open(cfg)
+    c = open_cache(cfg)
     assert c.path == cache_dir
     expected = {sample_key(*k) for k in sample_keys(range(2), 3, 2)}
-    logged = _logged_keys(c)
+    logged = logged_keys(c)
     assert set(logged) == expected and set(logged.values()) == {1}  # none missing, none twice
     assert c.verify() == {}  # every file matches its checksum
     assert sorted(p.name for p in (c.path / "samples").iterdir()) == sorted(f"{k}{SAMPLE_SUFFIX}" for k in expected)
@@ -126,7 +97,7 @@ def test_kill_between_rename_and_log_line_and_stale_temporaries_are_handled(tmp_
     # line, and a temporary file of a sample that was being written
     cfg = _cfg(tmp_path)
     run(cfg)
-    c = _open(cfg)
+    c = open_cache(cfg)
     log = next((c.path / "manifest").glob("*.jsonl"))
     lines = log.read_text().splitlines()
     log.write_text("\n".join(lines[:-1]) + "\n")  # last sample's line never made it
@@ -146,8 +117,8 @@ def test_kill_between_rename_and_log_line_and_stale_temporaries_are_handled(tmp_
     finally:
         live.kill()
         live.wait()
-    c = _open(cfg)
-    assert c.verify() == {} and set(_logged_keys(c).values()) == {1}
+    c = open_cache(cfg)
+    assert c.verify() == {} and set(logged_keys(c).values()) == {1}
     assert run(cfg)["written"] == 0 and not busy.exists()  # its writer has gone now
 
 

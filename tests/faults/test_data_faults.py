@@ -1,30 +1,21 @@
 # Fault suite, data side (issue 14 s.3/s.6): damaged, foreign, read-only or misplaced caches and frame
 # files end in a specific error naming the path (nothing else touched) or are repaired to identical bytes.
 import json
-import multiprocessing as mp
-import os
 import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import pytest
+from cache_helpers import as_nobody, filled_fake_cache, read_only, tree
+from test_data_fakes import FakeScene
 
-TESTS = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(TESTS))
-from test_data_fakes import FakeRenderers, FakeScene  # noqa: E402
-
-from fluidgan.data.cache import CacheConfigMismatch, CacheError, CorruptSample, PairCache  # noqa: E402
-from fluidgan.data.pairs import PairSettings, sample_key  # noqa: E402
-from fluidgan.generate import PairFactory, SceneSource, cache_config, fill_cache, sample_keys  # noqa: E402
-from fluidgan.report import process_token  # noqa: E402
+from fluidgan.data.cache import CacheConfigMismatch, CacheError, CorruptSample, PairCache
+from fluidgan.data.pairs import PairSettings, sample_key
+from fluidgan.generate import SceneSource, cache_config, fill_cache, sample_keys
+from fluidgan.report import process_token
 
 SETTINGS = PairSettings(width=16, height=16)
 KEYS = sample_keys([0, 1], 2, 1)
-
-
-def tree(path: Path) -> dict:
-    return {p.relative_to(path): p.read_bytes() for p in path.rglob("*") if p.is_file()} if path.exists() else {}
 
 
 def _cache(root, settings=SETTINGS):
@@ -32,10 +23,7 @@ def _cache(root, settings=SETTINGS):
 
 
 def _filled(root):
-    c = _cache(root)
-    f = PairFactory(SceneSource(FakeScene(40, 2)), SETTINGS, c.hash, FakeRenderers())
-    fill_cache(c, f, KEYS, progress=False)
-    return c, f
+    return filled_fake_cache(root, FakeScene(40, 2), SETTINGS, KEYS)
 
 
 def _samples(c):
@@ -193,51 +181,22 @@ def test_samples_folder_that_is_a_file_is_named(tmp_path):
         _cache(tmp_path)
 
 
-def _as_nobody(fn):
-    ctx = mp.get_context("fork")
-    q = ctx.Queue()
-
-    def child():
-        try:
-            if os.getuid() == 0:
-                os.setgid(65534)
-                os.setuid(65534)
-            q.put(("ok", fn()))
-        except BaseException as e:  # noqa: BLE001
-            q.put((type(e).__name__, str(e)))
-
-    p = ctx.Process(target=child)
-    p.start()
-    out = q.get(timeout=60)
-    p.join(30)
-    return out
-
-
 @pytest.mark.parametrize("case", ["new_cache_in_read_only_root", "missing_samples"])
-def test_read_only_cache_gives_path_and_fix(case):
-    base = Path(tempfile.mkdtemp(prefix="fg-ro-", dir="/tmp"))
-    try:
-        os.chmod(base, 0o755)
-        if case == "missing_samples":
-            c, f = _filled(base)
-            target = c.path
-            run = lambda: fill_cache(_cache(base), f, sample_keys([0, 1, 2], 2, 1), progress=False)  # noqa: E731
-        else:
-            target = base
-            run = lambda: _cache(base).path  # noqa: E731
-        for d in [base, *base.rglob("*")]:
-            if d.is_dir():
-                os.chmod(d, 0o555)
-        before = tree(base)
-        kind, msg = _as_nobody(run)
-        assert kind == "CacheError", msg
-        assert str(target) in msg and "not writable" in msg and "chmod -R u+w" in msg
-        assert tree(base) == before
-    finally:
-        for d in [base, *base.rglob("*")]:
-            if d.is_dir():
-                os.chmod(d, 0o755)
-        shutil.rmtree(base)
+def test_read_only_cache_gives_path_and_fix(case, nobody_reachable_dir):
+    base = nobody_reachable_dir
+    if case == "missing_samples":
+        c, f = _filled(base)
+        target = c.path
+        run = lambda: fill_cache(_cache(base), f, sample_keys([0, 1, 2], 2, 1), progress=False)  # noqa: E731
+    else:
+        target = base
+        run = lambda: _cache(base).path  # noqa: E731
+    read_only(base)
+    before = tree(base)
+    kind, msg = as_nobody(run)
+    assert kind == "CacheError", msg
+    assert str(target) in msg and "not writable" in msg and "chmod -R u+w" in msg
+    assert tree(base) == before
 
 
 # --- frame files ----------------------------------------------------------------------------------
