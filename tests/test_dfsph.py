@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 import warp as wp
 from scipy.spatial import cKDTree
-from sph_reference import density
+from sph_reference import cubic_w, density
 
 from fluidgan.sim import CompressionExceeded, FluidBox, Scene, SolverSettings, simulate
+from fluidgan.sim.boundary import balanced_wall
 from fluidgan.sim.dfsph import DENSITY, DIVERGENCE, MIN_NEIGHBOURS, DFSPHSolver
 from fluidgan.sim.dfsph import pressure_accel as DFSPH_ACCEL
 from fluidgan.sim.kernels import kernel_grad_np
@@ -121,6 +122,56 @@ def test_mirrored_wall_balances_a_uniform_pressure_where_akinci_presses_into_the
     assert out["mirrored"] < 1e-6 * out["akinci"] + 1e-3
 
 
+def density_vol(x, xb, vol, volume, support):
+    """float64 rho/rho0 = V sum_j W_ij + sum_b vol_b W_ib with the given boundary volumes (cKDTree, sph_reference's
+    cubic_w): the summation density of a wall whose volumes are not Akinci's 1 / sum_k W_bk."""
+    tree, btree = cKDTree(x), cKDTree(xb)
+    out = np.zeros(len(x))
+    for i in range(len(x)):
+        out[i] = volume * cubic_w(np.linalg.norm(x[tree.query_ball_point(x[i], support)] - x[i], axis=1), support).sum()
+        b = btree.query_ball_point(x[i], support)
+        out[i] += np.sum(vol[b] * cubic_w(np.linalg.norm(xb[b] - x[i], axis=1), support))
+    return out
+
+
+def test_balanced_wall_planar_calibration_against_float64():
+    # a lattice half-space over a wall sampled at 0.75 spacing, set back and scaled as balanced_wall says: the first
+    # layer has rho0 and d(rho/rho0)/dz (central differences of the float64 sum) of the wall is -2x the fluid's
+    offset, scale, lam_n, lam_t = balanced_wall(0.75, "cubic")
+    g = np.arange(-5, 6, dtype=np.float64)
+    lat = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    volume = 1.0 / cubic_w(np.linalg.norm(lat, axis=1), 2.0).sum()
+    fluid = lat[lat[:, 2] >= 0] + [0.0, 0.0, 0.5]  # first layer spacing/2 above the wall z = 0
+    gb = np.arange(-8, 9) * 0.75
+    wall = np.stack(np.meshgrid(gb, gb, [-offset], indexing="ij"), -1).reshape(-1, 3)
+    vb = scale / cubic_w(np.linalg.norm(wall - wall[len(wall) // 2], axis=1), 2.0).sum()
+    x = np.array([0.0, 0.0, 0.5])
+
+    def rho(points, vol, at):
+        return vol * cubic_w(np.linalg.norm(points - at, axis=1), 2.0).sum()
+
+    assert rho(fluid, volume, x) + rho(wall, vb, x) == pytest.approx(1.0, abs=1e-9)
+    e, dz = 1e-6, np.array([0.0, 0.0, 1e-6])
+    grad_fluid = (rho(fluid, volume, x + dz) - rho(fluid, volume, x - dz)) / (2 * e)  # self term: W'(0) = 0
+    grad_wall = (rho(wall, vb, x + dz) - rho(wall, vb, x - dz)) / (2 * e)
+    assert grad_wall == pytest.approx(-2.0 * grad_fluid, rel=1e-5)
+    assert 1.3 < offset + 0.5 < 1.6 and 4.0 < scale < 8.0 and 0.0 < lam_n < lam_t < 1.0
+
+
+def test_balanced_wall_holds_every_lattice_particle_at_rest_density():
+    # the fitted wall volumes: every particle of a resting lattice column (floor, side walls, edges, corners) at
+    # rho0 in a float64 recomputation with the solver's volumes; Akinci volumes leave the edges -0.3 %
+    solver = Solver(column(width=0.2, height=0.25, dx=0.025, boundary_pressure="balanced"))
+    x, xb = solver.x.numpy().astype(np.float64), solver.xb.numpy().astype(np.float64)
+    vol = solver.vol.numpy().astype(np.float64)
+    ratio = density_vol(x, xb, vol, solver.mass / RHO0, solver.support)
+    below_top = x[:, 1] < 0.25 - solver.spacing
+    assert np.abs(ratio[below_top] - 1.0).max() < 1e-5
+    assert np.allclose(solver.nbrs.density_ratio.numpy(), ratio, rtol=2e-5)
+    akinci = density(x, xb, solver.mass, RHO0, solver.support) / RHO0
+    assert np.abs(akinci[below_top] - 1.0).max() > 1e-3
+
+
 def converging(solver, strength):
     """v = -strength (x - centre of the block): uniform compression at rate 3 strength (1/s)."""
     x = solver.x.numpy().astype(np.float64)
@@ -195,12 +246,13 @@ def column(width=0.125, height=0.25, dx=0.025, **settings):
 
 
 # measured on the 640-particle column at nu = 0.01 (per boundary_pressure): peak speed / sqrt(gH) over every
-# frame after 0.1 s, over 0.6-1 s, mean float64 compression at 1 s, hydrostatic slope. Issue 10's 1 % goal
-# for every frame after 0.1 s is NOT met by either (experiments/sim_dambreak/README.md says why)
-RESTING = {"akinci": (0.0542, 0.0216, 0.96e-4, 1.030), "mirrored": (0.0395, 0.0181, 1.10e-4, 0.929)}
+# frame after 0.1 s, over 0.6-1 s, mean float64 compression at 1 s (with the solver's wall volumes), hydrostatic
+# slope. Issue 10's 1 % goal for every frame after 0.1 s is NOT met by any (experiments/sim_dambreak/README.md)
+RESTING = {"akinci": (0.0542, 0.0216, 0.96e-4, 1.030), "mirrored": (0.0395, 0.0181, 1.10e-4, 0.929),
+           "balanced": (0.0255, 0.0113, 0.97e-4, 0.965)}
 
 
-@pytest.mark.parametrize("boundary_pressure", ["akinci", "mirrored"])
+@pytest.mark.parametrize("boundary_pressure", ["akinci", "mirrored", "balanced"])
 def test_resting_column_density_and_hydrostatic_pressure(boundary_pressure):
     width, height, dx = 0.2, 0.25, 0.025  # 8 x 10 x 8 = 640 particles
     solver = Solver(column(width=width, height=height, dx=dx, boundary_pressure=boundary_pressure))
@@ -209,8 +261,8 @@ def test_resting_column_density_and_hydrostatic_pressure(boundary_pressure):
         solver.step_to(0.1 * k)
         frame_v = np.linalg.norm(solver.v.numpy(), axis=1).max()
         speeds.append(frame_v / np.sqrt(G * height))
-    x = solver.x.numpy().astype(np.float64)
-    rho = density(x, solver.xb.numpy().astype(np.float64), solver.mass, RHO0, solver.support)
+    x, xb = solver.x.numpy().astype(np.float64), solver.xb.numpy().astype(np.float64)
+    rho = RHO0 * density_vol(x, xb, solver.vol.numpy().astype(np.float64), solver.mass / RHO0, solver.support)
     assert solver.n == 640
     peak, late, compression, slope_want = RESTING[boundary_pressure]
     assert np.maximum(rho / RHO0 - 1, 0).mean() <= 1.5 * compression  # issue 10: <= 0.1 % (DFSPH)

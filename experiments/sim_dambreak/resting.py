@@ -3,6 +3,7 @@ density error at the end, hydrostatic pressure slope (interior, same fit as test
 
     python experiments/sim_dambreak/resting.py                                  # 0.2 x 0.25 x 0.2 m, dx 0.025
     python experiments/sim_dambreak/resting.py --set boundary_pressure="'akinci'" kinematic_viscosity=1e-6
+    python experiments/sim_dambreak/resting.py --set boundary_pressure="'balanced'"   # the fitted wall
 """
 import argparse
 import os
@@ -13,12 +14,24 @@ import numpy as np
 import warp as wp
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "tests"))
-from sph_reference import density  # noqa: E402  (float64 cKDTree summation density)
+from scipy.spatial import cKDTree  # noqa: E402
+from sph_reference import cubic_w  # noqa: E402  (float64 cubic B-spline)
 
 from fluidgan.sim import FluidBox, Scene, SolverSettings  # noqa: E402
 from fluidgan.sim.solver import Solver  # noqa: E402
 
 G, RHO0 = 9.81, 1000.0
+
+
+def density_ratio(x, xb, vol, volume, support):
+    """float64 rho/rho0 = V sum_j W_ij + sum_b vol_b W_ib with the solver's own boundary volumes (Akinci's
+    1 / sum_k W_bk for akinci/mirrored, the fitted ones of the balanced wall)."""
+    tree, btree = cKDTree(x), cKDTree(xb)
+    out = np.array([volume * cubic_w(np.linalg.norm(x[n] - p, axis=1), support).sum()
+                    for p, n in zip(x, tree.query_ball_point(x, support))])
+    for i, b in enumerate(btree.query_ball_point(x, support)):
+        out[i] += np.sum(vol[b] * cubic_w(np.linalg.norm(xb[b] - x[i], axis=1), support))
+    return out
 
 
 def resting(width=0.2, height=0.25, dx=0.025, duration=1.0, fps=20, **settings):
@@ -32,12 +45,13 @@ def resting(width=0.2, height=0.25, dx=0.025, duration=1.0, fps=20, **settings):
         solver.step_to(k / fps)
         speeds.append(np.linalg.norm(solver.v.numpy(), axis=1).max() / np.sqrt(G * height))
     x = solver.x.numpy().astype(np.float64)
-    rho = density(x, solver.xb.numpy().astype(np.float64), solver.mass, RHO0, solver.support)
+    ratio = density_ratio(x, solver.xb.numpy().astype(np.float64), solver.vol.numpy().astype(np.float64),
+                          solver.mass / RHO0, solver.support)
     y, p = x[:, 1], solver.p.numpy().astype(np.float64)
     centre = (np.abs(x[:, 0] - width / 2) < width / 2 - 2 * dx) & (np.abs(x[:, 2] - width / 2) < width / 2 - 2 * dx)
     interior = centre & (y > 2 * dx) & (y < height - 3 * dx)
     slope = -np.polyfit(y[interior], p[interior], 1)[0] / (RHO0 * G)
-    return np.array(speeds), float(np.maximum(rho / RHO0 - 1, 0).mean()), float(slope)
+    return np.array(speeds), float(np.maximum(ratio - 1, 0).mean()), float(slope)
 
 
 def main():

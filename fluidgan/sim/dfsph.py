@@ -2,9 +2,11 @@
 # constant-density Jacobi solves on per-substep neighbour lists (warm-started), physical viscosity.
 from __future__ import annotations
 
+import numpy as np
 import warp as wp
 
 from . import sph
+from .boundary import balanced_wall, fit_lattice_volumes
 from .kernels import kernel_w
 from .neighbours import NeighbourLists
 from .solver import Solver
@@ -192,12 +194,16 @@ def non_pressure(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), xb: wp.
                  nbr_f: wp.array(dtype=wp.int32), grad_f: wp.array(dtype=wp.vec3), start_b: wp.array(dtype=wp.int32),
                  count_b: wp.array(dtype=wp.int32), nbr_b: wp.array(dtype=wp.int32), grad_b: wp.array(dtype=wp.vec3),
                  density_ratio: wp.array(dtype=float), fluid_volume: float, support: float, kind: int, nu: float,
-                 nu_b: float, xsph: float, gravity: wp.vec3, acc: wp.array(dtype=wp.vec3), dv: wp.array(dtype=wp.vec3),
-                 reduce: wp.array(dtype=wp.float64)):
+                 nu_b: float, xsph: float, gravity: wp.vec3, kappa: wp.array(dtype=float), hydro: wp.vec2,
+                 acc: wp.array(dtype=wp.vec3), dv: wp.array(dtype=wp.vec3), reduce: wp.array(dtype=wp.float64)):
     """a_i = g + 10 nu sum_j (V_j / rho_j*) (v_ij . x_ij) / (r^2 + 0.01 h^2) grad W_ij
              + 10 nu_b sum_b (V_b / rho_i*) (v_ib . x_ib) / (r^2 + 0.01 h^2) grad W_ib
     (Monaghan 2005 eq. 6.7, 2 (d+2) = 10; rho* = rho/rho0; V grad W as stored in the lists) and the XSPH
-    correction dv_i = eps sum_j V_j / rho*_ij (v_j - v_i) W_ij. reduce[1] <- max |a_i|."""
+    correction dv_i = eps sum_j V_j / rho*_ij (v_j - v_i) W_ij. Balanced wall (hydro = (lam_n, lam_t) from
+    boundary.balanced_wall, (0, 0) otherwise): where the last constant-density solve left kappa_i > 0, the wall's
+    hydrostatic part a_i -= sum_b (lam_n g_n + lam_t g_t) . (x_b - x_i) V_b grad W_ib (Adami et al. 2012 eq. 27;
+    g_n, g_t: gravity along / across the wall normal n = G_b / |G_b|), a body force, so the solves stay
+    symmetric. reduce[1] <- max |a_i|."""
     i = wp.tid()
     xi = x[i]
     vi = v[i]
@@ -216,12 +222,25 @@ def non_pressure(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), xb: wp.
             a += (10.0 * nu / density_ratio[j] * wp.dot(vij, xij) / (r2 + eps_h2)) * grad_f[k]
         if xsph > 0.0:
             d -= (fluid_volume * 2.0 / (ri + density_ratio[j]) * kernel_w(wp.sqrt(r2), support, kind)) * vij
-    if nu_b > 0.0:
+    wall = hydro.x > 0.0 and kappa[i] > 0.0
+    normal = wp.vec3(0.0, 0.0, 0.0)
+    if wall:  # the wall normal n = G_b / |G_b|
+        s = start_b[i]
+        for k in range(s, s + count_b[i]):
+            normal += grad_b[k]
+        if wp.length(normal) > 0.0:
+            normal = wp.normalize(normal)
+    gn = wp.dot(gravity, normal) * normal
+    gt = gravity - gn
+    if nu_b > 0.0 or wall:
         s = start_b[i]
         for k in range(s, s + count_b[i]):
             j = nbr_b[k]
             xib = xi - xb[j]
-            a += (10.0 * nu_b / ri * wp.dot(vi - vb[j], xib) / (wp.dot(xib, xib) + eps_h2)) * grad_b[k]
+            if nu_b > 0.0:
+                a += (10.0 * nu_b / ri * wp.dot(vi - vb[j], xib) / (wp.dot(xib, xib) + eps_h2)) * grad_b[k]
+            if wall:
+                a += (hydro.x * wp.dot(gn, xib) + hydro.y * wp.dot(gt, xib)) * grad_b[k]
     acc[i] = a
     dv[i] = xsph * d
     wp.atomic_max(reduce, 1, wp.float64(wp.length(a)))
@@ -232,6 +251,13 @@ def advance_velocity(v: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), d
     """v* = v + dt a_nonpressure + dv_xsph (the predicted velocity of the constant-density solve)."""
     i = wp.tid()
     v[i] = v[i] + dt * acc[i] + dv[i]
+
+
+@wp.kernel
+def scale_volumes(scale: wp.array(dtype=float), vol: wp.array(dtype=float)):
+    """vol_b *= scale_b (the balanced wall's per-sample volume scale)."""
+    b = wp.tid()
+    vol[b] = vol[b] * scale[b]
 
 
 class DFSPHSolver(Solver):
@@ -248,6 +274,35 @@ class DFSPHSolver(Solver):
         self.sound, self.tait_b = 0.0, 0.0  # incompressible: no equation of state
         self.dt_nominal = min(s.max_dt, s.cfl * self.h / v_ref)
         self.nu = DEFAULT_VISCOSITY if s.kinematic_viscosity is None else float(s.kinematic_viscosity)
+
+    def _sample_boundaries(self, step: float) -> np.ndarray:
+        """As Solver's; the balanced wall sets its samples back by boundary.balanced_wall's offset."""
+        self.hydro_scale = (0.0, 0.0)
+        if self.settings.boundary_pressure == "balanced":
+            offset, self.wall_volume_scale, *self.hydro_scale = balanced_wall(self.settings.boundary_sampling,
+                                                                              self.settings.kernel)
+            self.setback = offset * self.spacing
+        return super()._sample_boundaries(step)
+
+    def _update_boundary_volumes(self):
+        """Akinci volumes V_b = 1 / sum_k W_bk; the balanced wall multiplies them by a per-sample scale fixed at
+        the first call: domain walls fitted to the fluid lattice (boundary.fit_lattice_volumes, from the planar
+        scale), closed-mesh samples the planar scale, open-mesh samples 1."""
+        super()._update_boundary_volumes()
+        if self.settings.boundary_pressure != "balanced":
+            return
+        if getattr(self, "vol_scale", None) is None:
+            akinci = self.vol.numpy().astype(np.float64)
+            scale = np.ones(self.nb)
+            walls = self.mesh_samples[0][0] if self.mesh_samples else self.nb
+            for offset, _, _, count, setback in self.mesh_samples:
+                scale[offset:offset + count] = self.wall_volume_scale if setback > 0 else 1.0
+            scale[:walls] = self.wall_volume_scale
+            fitted = fit_lattice_volumes(self.xb.numpy().astype(np.float64), akinci * scale, self.lo, self.hi,
+                                         self.spacing, self.mass / self.settings.rest_density, self.settings.kernel)
+            scale[:walls] = fitted[:walls] / akinci[:walls]
+            self.vol_scale = wp.array(scale.astype(np.float32), dtype=float, device=self.device)
+        wp.launch(scale_volumes, dim=self.nb, inputs=[self.vol_scale, self.vol], device=self.device)
 
     def _lists(self) -> NeighbourLists:
         if getattr(self, "nbrs", None) is None:
@@ -346,8 +401,8 @@ class DFSPHSolver(Solver):
         wp.launch(non_pressure, dim=n,
                   inputs=[self.x, self.v, self.xb, self.vb, nl.start_f, nl.count_f, nl.nbr_f, nl.grad_f, nl.start_b,
                           nl.count_b, nl.nbr_b, nl.grad_b, nl.density_ratio, nl.fluid_volume, self.support, self.kind,
-                          self.nu, float(s.boundary_viscosity), float(s.xsph), gravity, self.acc,
-                          self.dv, self.reduce], device=dev)
+                          self.nu, float(s.boundary_viscosity), float(s.xsph), gravity, self.kappa, wp.vec2(*self.hydro_scale),
+                          self.acc, self.dv, self.reduce], device=dev)
         wp.launch(advance_velocity, dim=n, inputs=[self.v, self.acc, self.dv, float(dt)], device=dev)
         it = self._solve(DENSITY, dt, s.density_tolerance, s.min_iterations, s.max_iterations, self.kappa)
         self.hit_max_iterations = it >= s.max_iterations

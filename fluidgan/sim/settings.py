@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 KERNELS = ("cubic", "wendland")
 SOLVERS = ("wcsph", "dfsph")
-BOUNDARY_PRESSURES = ("mirrored", "akinci")
+BOUNDARY_PRESSURES = ("mirrored", "akinci", "balanced")
 COMPRESSION_ACTIONS = ("raise", "warn")
 MAX_SPEED_FACTOR = 5.0  # default max_speed = MAX_SPEED_FACTOR * v_ref (v_ref >= sqrt(2 g H_fall))
 
@@ -56,6 +56,17 @@ class SolverSettings:
         resting column and brings the dam-break front from 6.0 % / 10.7 % to 4.4 % / 7.5 % off Martin &
         Moyce, but its beta-weighted wall divergence is not the summation density's rate, so the density
         error grows (0.064 % vs 0.015 % in a resting column at nu = 1e-6, 0.12 % in a coarse dam break).
+        "balanced": kappa_b = kappa_i as akinci (the wall force stays the adjoint of the summation density's
+        rate, so both solves are exact projections), but the wall is calibrated so that a resting lattice is
+        in equilibrium: samples set back 0.94 spacing with 5.7x Akinci's volume (boundary.balanced_wall:
+        first layer at rho0 and wall gradient -2 G_f, so a uniform pressure exerts no force), domain-wall
+        volumes refitted so every lattice site, edges and corners included, starts at rho0
+        (boundary.fit_lattice_volumes), and the wall's hydrostatic pressure (Adami et al. 2012) as a body
+        force on pressurised wall neighbours. Measured at nu = 0.01 (experiments/sim_dambreak/README.md):
+        resting-column peak 7.6 % -> 2.6 % of sqrt(gH), density error 0.010 % both, slope 1.030 -> 0.965;
+        dam-break front 6.0 % / 10.7 % -> 2.8 % / 6.0 % at dx 0.01 (not resolution-converged: 9.2 % / 12.7 %
+        at 0.0075). Closed meshes get the planar calibration, open meshes Akinci's volumes; not yet measured
+        on mesh scenes, hence not the default.
     rest_density: rho0 in kg/m^3. gamma: Tait exponent (7 for water).
     speed_of_sound: c in m/s; None -> stiffness * v_ref with v_ref = max(sqrt(2 |g| H_fall), initial
         fluid speeds, mesh speeds), H_fall = height of the highest fluid particle above the domain floor.
