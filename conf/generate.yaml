@@ -14,6 +14,8 @@ resolution: 512           # int or [width, height]
 input:
   discard_probability: 0.5
 camera: {}                # keyword arguments of fluidgan.render.random_camera (distance, elevation_deg, ...)
+camera_path: false        # true: camera c of a sequence is one path (a slow orbit), see data.camera_path
+orbit_deg_per_frame: 0.0  # camera-path azimuth step per frame (degrees; 0: fixed camera)
 testsets: []              # also cache held-out sets: [consecutive, zoom] (written by shard 0)
 testset_frames: null       # frames per held-out set; null: the scene's num_frames
 shard: 0

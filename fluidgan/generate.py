@@ -64,6 +64,7 @@ def check_config(cfg: dict) -> dict:
     v.device(cfg.get("device", "cpu"))
     for key in ("verify", "progress"):
         v.boolean(cfg.get(key, True), key)
+    v.boolean(cfg.get("camera_path", False), "camera_path")
     if not isinstance(cfg.get("cache_dir"), str) or not cfg["cache_dir"]:
         raise v.ConfigError(f"cache_dir must be a directory path, got {cfg.get('cache_dir')!r}")
     cfg["testsets"] = v.choices(cfg.get("testsets") or [], "testsets", sorted(TESTSETS))
@@ -115,7 +116,8 @@ def run(cfg) -> dict[str, int]:
     the plan before any simulation."""
     cfg = check_config(plain(cfg))
     settings = PairSettings.from_config(cfg["target"], cfg["resolution"], cfg.get("input"),
-                                        cfg.get("camera"))
+                                        cfg.get("camera"), bool(cfg.get("camera_path", False)),
+                                        cfg.get("orbit_deg_per_frame", 0.0))
     source = SceneSource(cfg["scene"], cfg["frames_per_sequence"],
                          frame_cache_dir=Path(cfg["cache_dir"]) / "frames", device=cfg["device"])
     gen = source.generator  # build it now: a bad scene parameter fails before anything is written

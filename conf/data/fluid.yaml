@@ -26,6 +26,11 @@ input:
   discard_probability: 0.5
   hash: pcg               # pcg | gold (the paper's gold noise)
 camera: {}                # random_camera kwargs: distance, elevation_deg, fov_y, target_jitter
+camera_path: false        # true: camera c of a sequence is one path, an orbit of the domain centre (the
+                          # consecutive test set's) from a random start; its own cache address
+orbit_deg_per_frame: 0.0  # camera-path azimuth step per frame, degrees (0: a fixed camera per path)
+temporal_pairs: false     # true: training batches hold frames t and t+1 of one path (A_next, B_next, ...)
+                          # for model.lambda_temporal; needs camera_path and paired
 testsets: [consecutive, zoom]
 testset_frames: null       # frames per held-out set; null: the scene's num_frames
 shuffle: true

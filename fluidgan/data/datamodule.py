@@ -1,5 +1,6 @@
 # LightningDataModule of fluid image pairs: train/val split by simulation sequence (seed), samples
-# rendered on the fly or read from the checksummed cache, plus the named held-out test sequences.
+# rendered on the fly or read from the checksummed cache (optionally as consecutive frames of one camera
+# path), plus the named held-out test sequences.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
@@ -15,7 +16,17 @@ from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, S
 from fluidgan import validate as v
 from fluidgan.checkpoints import find_unplain, to_plain
 from fluidgan.data.cache import CacheError, PairCache
-from fluidgan.data.datasets import CachedPairs, EpochLoader, OnTheFlyPairs, collate_pairs, to_tensors
+from fluidgan.data.datasets import (
+    NEXT,
+    CachedPairs,
+    EpochLoader,
+    OnTheFlyPairs,
+    TemporalPairs,
+    collate_pairs,
+    join_next,
+    split_next,
+    to_tensors,
+)
 from fluidgan.data.fill import fill_cache
 from fluidgan.data.pairs import PairSettings, Renderers, sample_key
 from fluidgan.data.source import PairFactory, SceneSource, cache_config, sample_keys, scene_config
@@ -40,22 +51,31 @@ class _PairList(Dataset):
 class ResidentPairs(Dataset):
     """Every item of `ds` stacked once into device tensors; indexed by a list of item indices it
     returns the whole batch (gathered on the device, no worker, no host copy per step). Used with a
-    BatchSampler and batch_size=None (`resident_loader`)."""
+    BatchSampler and batch_size=None (`resident_loader`). A `TemporalPairs` is held as its samples,
+    each once, and its items are gathered as (t, t+1) index pairs."""
 
     KEYS = ("A", "B", "mask", "mask_A")
 
     def __init__(self, ds: Dataset, device: torch.device | str):
+        self.pairs = ds.pairs if isinstance(ds, TemporalPairs) else None  # [(t, t+1)] sample indices
+        ds = ds.base if isinstance(ds, TemporalPairs) else ds
         items = [ds[i] for i in range(len(ds))]
         self.tensors = {k: torch.stack([it[k] for it in items]).to(device) for k in self.KEYS}
         self.meta = [it["meta"] for it in items]
 
     def __len__(self) -> int:
-        return len(self.meta)
+        return len(self.meta) if self.pairs is None else len(self.pairs)
 
-    def __getitem__(self, idx: list[int]) -> dict[str, Any]:
+    def _gather(self, idx: list[int]) -> dict[str, Any]:
         i = torch.as_tensor(idx, device=self.tensors["A"].device)
         return {**{k: v.index_select(0, i) for k, v in self.tensors.items()},
                 "meta": [self.meta[j] for j in idx]}
+
+    def __getitem__(self, idx: list[int]) -> dict[str, Any]:
+        if self.pairs is None:
+            return self._gather(idx)
+        return join_next(self._gather([self.pairs[n][0] for n in idx]),
+                         self._gather([self.pairs[n][1] for n in idx]))
 
 
 def resident_loader(ds: ResidentPairs, batch_size: int, shuffle: bool, seed: int) -> DataLoader:
@@ -94,6 +114,12 @@ class FluidPairDataModule(L.LightningDataModule):
     | input_transform     | a batch -> batch callable (or its Hydra mapping with `_target_`) run on |
     |                     | the device after transfer, e.g. fluidgan.chain.ChainedInput (T2 input:  |
     |                     | a trained T1 generator's output, shaded; target: the shaded target)     |
+    | camera_path         | camera c of a sequence is one path, a slow orbit (PairSettings)         |
+    | orbit_deg_per_frame | the path's azimuth step per frame in degrees (0: a fixed camera)        |
+    | temporal_pairs      | training batches hold frames t and t+1 of one camera path (needs paired |
+    |                     | and camera_path): A/B/mask/mask_A plus A_next/B_next/mask_next/         |
+    |                     | mask_A_next, meta with A_next/B_next; cached mode reads the same cached |
+    |                     | samples (each once in preload); validation stays single frames          |
     """
 
     def __init__(self, scene: Any, target: Any = "normals", resolution: Any = 64, mode: str = "cached",
@@ -105,7 +131,8 @@ class FluidPairDataModule(L.LightningDataModule):
                  shuffle: bool = True, verify: bool = True, generate_missing: bool = True,
                  pin_memory: bool = False, renderers: Renderers | None = None, progress: bool = False,
                  compresslevel: int = 0, preload: bool = False, background_input: bool = False,
-                 input_transform: Any = None):
+                 input_transform: Any = None, camera_path: bool = False, orbit_deg_per_frame: float = 0.0,
+                 temporal_pairs: bool = False):
         super().__init__()
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -127,8 +154,13 @@ class FluidPairDataModule(L.LightningDataModule):
         for name, flag in (("paired", paired), ("shuffle", shuffle), ("verify", verify),
                            ("generate_missing", generate_missing), ("pin_memory", pin_memory),
                            ("progress", progress), ("preload", preload),
-                           ("background_input", background_input)):
+                           ("background_input", background_input), ("camera_path", camera_path),
+                           ("temporal_pairs", temporal_pairs)):
             v.boolean(flag, f"data.{name}")
+        if temporal_pairs and not (camera_path and paired):
+            raise v.ConfigError(f"data.temporal_pairs=true pairs frames t and t+1 of one camera path with "
+                                f"their own targets: it needs data.camera_path=true and data.paired=true, "
+                                f"got camera_path={camera_path}, paired={paired}")
         testsets = v.choices(testsets, "data.testsets", sorted(TESTSETS))
         # a complete cache read without generating needs no render device (a GPU config on a CPU host)
         v.device(str(device), "data.device", present=mode == "on_the_fly" or bool(generate_missing))
@@ -136,15 +168,11 @@ class FluidPairDataModule(L.LightningDataModule):
             raise ValueError(f"train/val sequence seeds must stay in [0, {TESTSET_SEED_BASE}) (test sets "
                              f"own the rest), got seed={seed} with {num_sequences + val_sequences} sequences")
         self.save_hyperparameters(ignore=["renderers"], logger=False)
-        # Checkpoints hold plain containers only (torch.load(weights_only=True) reads them): Hydra's
-        # omegaconf nodes become dicts / lists, paths str, a generator instance its scene_config, and
-        # any other object (e.g. a callable input_transform) the name of its class.
-        for k, val in list(self.hparams.items()):
-            val = scene_config(val) if k == "scene" and hasattr(val, "frames") else to_plain(val)
-            self.hparams[k] = (val if find_unplain(val) is None
-                               else f"<{type(val).__module__}.{type(val).__qualname__}>")
+        self._plain_hparams()
         self.scene, self.mode, self.paired, self.device = scene, mode, paired, device
-        self.settings = PairSettings.from_config(target, resolution, input, camera)
+        self.settings = PairSettings.from_config(target, resolution, input, camera, camera_path,
+                                                 orbit_deg_per_frame)
+        self.temporal_pairs = temporal_pairs
         self.batch_size, self.num_workers, self.pin_memory = batch_size, num_workers, pin_memory
         self.cache_dir = Path(cache_dir) if cache_dir is not None else None
         self.compresslevel = compresslevel
@@ -156,12 +184,7 @@ class FluidPairDataModule(L.LightningDataModule):
         if preload and mode != "cached":
             raise ValueError(f"preload=true holds cached samples in device memory; it needs "
                              f"mode='cached', got mode={mode!r}")
-        if isinstance(input_transform, Mapping) or OmegaConf.is_config(input_transform):
-            input_transform = instantiate(input_transform, _convert_="all")
-        if input_transform is not None and not callable(input_transform):
-            raise TypeError(f"input_transform must be a batch -> batch callable or a Hydra mapping "
-                            f"with _target_, got {type(input_transform).__name__}")
-        self.input_transform = input_transform
+        self.input_transform = self._batch_transform(input_transform)
         self.source = SceneSource(scene, frames_per_sequence,
                                   frame_cache_dir=self.cache_dir / "frames" if self.cache_dir else None,
                                   device=device)
@@ -173,6 +196,25 @@ class FluidPairDataModule(L.LightningDataModule):
                                     fps, cameras_per_frame) if val_sequences else []
         self._cache: PairCache | None = None
         self.train_set = self.val_set = None
+
+    def _plain_hparams(self) -> None:
+        """Checkpoints hold plain containers only (torch.load(weights_only=True) reads them): Hydra's
+        omegaconf nodes become dicts / lists, paths str, a generator instance its scene_config, and
+        any other object (e.g. a callable input_transform) the name of its class."""
+        for k, val in list(self.hparams.items()):
+            val = scene_config(val) if k == "scene" and hasattr(val, "frames") else to_plain(val)
+            self.hparams[k] = (val if find_unplain(val) is None
+                               else f"<{type(val).__module__}.{type(val).__qualname__}>")
+
+    @staticmethod
+    def _batch_transform(input_transform: Any):
+        """`input_transform` as a callable (a Hydra mapping instantiated), or None."""
+        if isinstance(input_transform, Mapping) or OmegaConf.is_config(input_transform):
+            input_transform = instantiate(input_transform, _convert_="all")
+        if input_transform is not None and not callable(input_transform):
+            raise TypeError(f"input_transform must be a batch -> batch callable or a Hydra mapping "
+                            f"with _target_, got {type(input_transform).__name__}")
+        return input_transform
 
     @property
     def cache(self) -> PairCache:
@@ -195,7 +237,8 @@ class FluidPairDataModule(L.LightningDataModule):
     def setup(self, stage: str | None = None) -> None:
         f = self.factory()
         if self.mode == "on_the_fly":
-            self.train_set = OnTheFlyPairs(self.train_keys, f, self.paired, self.shuffle, self.seed)
+            self.train_set = OnTheFlyPairs(self.train_keys, f, self.paired, self.shuffle, self.seed,
+                                           self.temporal_pairs)
             # validation is always paired: its metrics compare an output with the target of the same input
             self.val_set = OnTheFlyPairs(self.val_keys, f, True, False, self.seed + 1)
             return
@@ -210,6 +253,8 @@ class FluidPairDataModule(L.LightningDataModule):
         # (prepare_data has already checked every checksum in the main process)
         repair = None if str(self.device).startswith("cuda") and self.num_workers > 0 else f
         self.train_set = CachedPairs(self.train_keys, self.cache, self.paired, repair, self.seed, self.verify)
+        if self.temporal_pairs:
+            self.train_set = TemporalPairs(self.train_set)
         self.val_set = CachedPairs(self.val_keys, self.cache, True, repair, self.seed + 1, self.verify)  # paired
         if self.preload:
             device = self.trainer.strategy.root_device if self.trainer is not None else "cpu"
@@ -222,7 +267,13 @@ class FluidPairDataModule(L.LightningDataModule):
     def condition(self, batch: dict) -> dict:
         """The network's view of a batch on its device: `input_transform` (e.g. the chained T1
         pass), then the background channels appended to A (`background_input`). compare and the
-        real-time renderer apply the same steps to their inputs."""
+        real-time renderer apply the same steps to their inputs. A temporal batch's frame t+1
+        (A_next, B_next, ...) gets the same steps as its frame t."""
+        if "A" + NEXT in batch:
+            return join_next(*(self._condition(half) for half in split_next(batch)))
+        return self._condition(batch)
+
+    def _condition(self, batch: dict) -> dict:
         if self.input_transform is not None:
             batch = self.input_transform(batch)
         if self.background_input:

@@ -1,5 +1,6 @@
 # Torch datasets of pairs: rendered on the fly (iterable, each worker owns a contiguous slice of the
-# samples) or read from the checksummed cache (map-style); paired for Pix2Pix, unpaired for CycleGAN.
+# samples) or read from the checksummed cache (map-style); paired for Pix2Pix, unpaired for CycleGAN,
+# or consecutive frames of one camera path (temporal pairs).
 from __future__ import annotations
 
 import json
@@ -51,13 +52,53 @@ def to_tensors(a: Pair, b: Pair | None = None) -> dict[str, Any]:
             "meta": {"A": a.meta, "B": b.meta}}
 
 
+ITEM_KEYS = ("A", "B", "mask", "mask_A")  # the image tensors of one item
+NEXT = "_next"  # suffix of frame t+1's tensors and meta in a temporal item (A_next, B_next, ...)
+
+
+def temporal_keys(keys: list[Key]) -> list[tuple[Key, Key]]:
+    """(frame t, frame t+1) key pairs of one sequence and camera index, in `keys` order: every key
+    whose next frame is in `keys` too. With camera paths (PairSettings.camera_path) both are frames
+    of one camera path."""
+    present = set(keys)
+    return [(k, (k[0], k[1] + 1, k[2])) for k in keys if (k[0], k[1] + 1, k[2]) in present]
+
+
+def with_next(item: dict[str, Any], nxt: dict[str, Any]) -> dict[str, Any]:
+    """One temporal item: `item`'s tensors and meta (frame t) plus `nxt`'s (frame t+1) under the
+    NEXT suffix: A_next, B_next, mask_next, mask_A_next, meta {"A", "B", "A_next", "B_next"}."""
+    out = {**item, **{k + NEXT: nxt[k] for k in ITEM_KEYS}}
+    out["meta"] = {**item["meta"], "A" + NEXT: nxt["meta"]["A"], "B" + NEXT: nxt["meta"]["B"]}
+    return out
+
+
+def split_next(batch: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A temporal batch as two plain batches (frame t, frame t+1), each with its own meta list; the
+    inverse is `join_next`. Other keys stay with frame t."""
+    now = {k: v for k, v in batch.items() if not k.endswith(NEXT) and k != "meta"}
+    nxt = {k[:-len(NEXT)]: v for k, v in batch.items() if k.endswith(NEXT)}
+    now["meta"] = [{"A": m["A"], "B": m["B"]} for m in batch["meta"]]
+    nxt["meta"] = [{"A": m["A" + NEXT], "B": m["B" + NEXT]} for m in batch["meta"]]
+    return now, nxt
+
+
+def join_next(now: dict[str, Any], nxt: dict[str, Any]) -> dict[str, Any]:
+    """The temporal batch of `split_next`'s two halves."""
+    out = {**{k: v for k, v in now.items() if k != "meta"},
+           **{k + NEXT: v for k, v in nxt.items() if k != "meta"}}
+    out["meta"] = [{**a, "A" + NEXT: b["A"], "B" + NEXT: b["B"]} for a, b in zip(now["meta"], nxt["meta"])]
+    return out
+
+
 def collate_pairs(items: list[dict]) -> dict[str, Any]:
-    """Stack A/B/mask/mask_A to (B,C,H,W); meta stays a list of dicts."""
+    """Stack every tensor of the items (A/B/mask/mask_A, and their _next twins in temporal items) to
+    (B,C,H,W); meta stays a list of dicts."""
+    keys = [k for k, val in items[0].items() if isinstance(val, torch.Tensor)]
     if len(items) == 1:  # batch 1: a view, no copy (each item's tensors are its own fresh buffers)
-        out = {k: items[0][k][None] for k in ("A", "B", "mask", "mask_A")}
+        out = {k: items[0][k][None] for k in keys}
     else:
         out = {}
-        for k in ("A", "B", "mask", "mask_A"):
+        for k in keys:
             ts = [it[k] for it in items]
             buf = None
             if get_worker_info() is not None:  # stack straight into shared memory: no copy to send it
@@ -125,36 +166,45 @@ class OnTheFlyPairs(IterableDataset):
     keys: (sequence seed, frame, camera) in sequence order. factory: PairFactory. paired: A and B of
     one sample, else B is the target of `unpaired_partners` (another frame and camera). shuffle:
     reorder sequences and samples within them by (seed, epoch); the sample contents never change.
+    temporal: yield `with_next` items of the (t, t+1) key pairs of `temporal_keys(keys)` instead
+    (paired only; each inner frame is rendered for both of its pairs, twice an epoch).
     """
 
     def __init__(self, keys: list[Key], factory: PairFactory, paired: bool = True, shuffle: bool = False,
-                 seed: int = 0):
+                 seed: int = 0, temporal: bool = False):
         self.keys, self.factory, self.paired, self.shuffle, self.seed = list(keys), factory, paired, shuffle, seed
+        if temporal and not paired:
+            raise ValueError("temporal pairs need paired samples (B the target of A's own frame)")
+        self.temporal = temporal
+        # what an epoch yields: sample keys, or (t, t+1) key pairs
+        self.units = temporal_keys(self.keys) if temporal else self.keys
         self.partners = None if paired else unpaired_partners(self.keys, seed)
         self.epoch = 0
 
     def __len__(self) -> int:
-        return len(self.keys)
+        return len(self.units)
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
 
-    def shard_keys(self, shard: int, num_shards: int) -> list[Key]:
-        """The keys shard `shard` of `num_shards` yields: whole sequences (a contiguous range of them)
-        when there are at least as many sequences as shards, so no sequence is simulated twice;
-        otherwise a contiguous range of samples."""
-        seqs = list(dict.fromkeys(k[0] for k in self.keys))
+    def shard_keys(self, shard: int, num_shards: int) -> list:
+        """The keys (temporal: key pairs) shard `shard` of `num_shards` yields: whole sequences (a
+        contiguous range of them) when there are at least as many sequences as shards, so no sequence
+        is simulated twice; otherwise a contiguous range of samples (pairs)."""
+        seq = (lambda u: u[0][0]) if self.temporal else (lambda u: u[0])  # noqa: E731
+        units = self.units
+        seqs = list(dict.fromkeys(seq(u) for u in units))
         if len(seqs) >= num_shards:
             own = {seqs[i] for i in shard_range(len(seqs), shard, num_shards)}
-            mine = [k for k in self.keys if k[0] in own]
+            mine = [u for u in units if seq(u) in own]
         else:
-            mine = [self.keys[i] for i in shard_range(len(self.keys), shard, num_shards)]
+            mine = [units[i] for i in shard_range(len(units), shard, num_shards)]
         if not self.shuffle:
             return mine
         rng = np.random.default_rng([self.seed, self.epoch, shard, 0x5F1])
-        groups: dict[int, list[Key]] = defaultdict(list)
-        for k in mine:
-            groups[k[0]].append(k)
+        groups: dict[int, list] = defaultdict(list)
+        for u in mine:
+            groups[seq(u)].append(u)
         seqs = list(groups)
         out = []
         for i in rng.permutation(len(seqs)):
@@ -166,6 +216,9 @@ class OnTheFlyPairs(IterableDataset):
         shard, n = worker_shard()
         f = self.factory
         for k in self.shard_keys(shard, n):
+            if self.temporal:
+                yield with_next(to_tensors(f.render(k[0])), to_tensors(f.render(k[1])))
+                continue
             a = f.render(k)
             if self.paired:
                 yield to_tensors(a)
@@ -234,6 +287,31 @@ class CachedPairs(Dataset):
         b, mb = (a, ma) if self.paired else self._read_tensors(self.partners[key])
         return {"A": a["A"], "B": b["B"], "mask": b["mask"], "mask_A": a["mask_A"],
                 "meta": {"A": ma, "B": mb}}
+
+
+class TemporalPairs(Dataset):
+    """Consecutive frames of one camera path read from a paired `CachedPairs` (the same cached
+    samples, nothing rendered twice): item n is `with_next(base[t], base[t + 1])` for the n-th key
+    pair of `temporal_keys(base.keys)`, so an epoch sees every (t, t+1) pair once.
+    A/B/mask/mask_A: frame t as in `to_tensors`; A_next/B_next/mask_next/mask_A_next: frame t+1."""
+
+    def __init__(self, base: CachedPairs):
+        if not base.paired:
+            raise ValueError("temporal pairs need paired samples (B the target of A's own frame); "
+                             "got an unpaired CachedPairs")
+        self.base = base
+        index = {k: i for i, k in enumerate(base.keys)}
+        self.pairs = [(index[a], index[b]) for a, b in temporal_keys(base.keys)]  # (t, t+1) item indices
+        if not self.pairs:
+            raise ValueError(f"temporal pairs need >= 2 consecutive frames of one sequence and camera; "
+                             f"the {len(base.keys)} keys hold none")
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def __getitem__(self, n: int) -> dict[str, Any]:
+        t, t1 = self.pairs[n]
+        return with_next(self.base[t], self.base[t1])
 
 
 class EpochLoader(DataLoader):

@@ -1,5 +1,6 @@
 # Training pairs from a simulated Frame and a Camera: stochastic impostor input, ray-cast normals or
-# ray-traced target, coverage masks and the metadata (scene, frame, camera, seeds, hash) that rebuild it.
+# ray-traced target, coverage masks and the metadata (scene, frame, camera, seeds, hash) that rebuild it;
+# the camera is drawn per sample or, with camera paths, follows one slow orbit per (sequence, camera).
 from __future__ import annotations
 
 import hashlib
@@ -11,7 +12,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from fluidgan.render.camera import BYTES_PER_PIXEL, Camera, random_camera
+from fluidgan.render.camera import BYTES_PER_PIXEL, Camera, orbit_path, random_camera
 from fluidgan.render.encoding import TARGETS
 from fluidgan.render.environment import Environment
 from fluidgan.render.impostor import render_impostors
@@ -67,6 +68,23 @@ def sample_seeds(sequence_seed: int, frame: int, camera: int) -> tuple[int, int]
     return int(cam_seed), int(imp_seed)
 
 
+def path_seed(sequence_seed: int, camera: int) -> int:
+    """Camera seed (uint32) of camera path `camera` of sequence `sequence_seed`: the same for every frame
+    of the sequence (the impostor seed still changes per frame, `sample_seeds`)."""
+    ss = np.random.SeedSequence([int(sequence_seed), int(camera), 0xCA9A7])
+    return int(ss.generate_state(1, dtype=np.uint32)[0])
+
+
+def orbit_camera(bounds, azimuth_deg: float, width: int, height: int, distance: float = 1.8,
+                 elevation_deg: float = 30.0, fov_y: float = 45.0) -> Camera:
+    """The camera of the held-out `consecutive` orbit (`fluidgan.render.camera.orbit_path`: looking at
+    the centre of the box `bounds` from `distance` bounding radii at `elevation_deg`) at azimuth
+    `azimuth_deg` degrees. It is the second camera of a 2-frame orbit_path of azimuth_deg / 180 turns,
+    whose azimuth is 2 pi turns * 1 / 2, so both sets use one orbit."""
+    return orbit_path(bounds, 2, width=width, height=height, distance=distance,
+                      elevation_deg=elevation_deg, turns=float(azimuth_deg) / 180.0, fov_y=fov_y)[1]
+
+
 @dataclass(frozen=True)
 class PairSettings:
     """Everything that fixes how a pair is rendered (it is hashed into the cache address).
@@ -78,6 +96,13 @@ class PairSettings:
     max_depth: ray-tracing recursion depth. environment: environment map name ("default").
     keep_radiance: also keep the linear HDR radiance of a raytrace target.
     camera: keyword arguments of `fluidgan.render.random_camera` (distance, elevation_deg, fov_y, ...).
+    camera_path: False (default): every sample draws its own random camera from (sequence seed, frame,
+    camera index). True: camera c of a sequence is one path, an orbit of the domain centre (the
+    `consecutive` test set's, `orbit_camera`) whose distance, elevation and start azimuth come from a
+    random camera of seed `path_seed(sequence seed, c)`; frame f adds f * orbit_deg_per_frame degrees
+    of azimuth (0: a fixed camera). Path cameras look at the domain centre with the orbit's near/far,
+    so camera.target_jitter / near / far are refused with it. Both fields enter the cache address only
+    when camera_path is on (caches of per-sample cameras keep their addresses).
     options: further keyword arguments of the target renderer (raycast or raytrace: ior, absorption,
     exposure, step, ...), checked against its signature when rendering.
     """
@@ -94,6 +119,8 @@ class PairSettings:
     keep_radiance: bool = True
     camera: dict = field(default_factory=dict)
     options: dict = field(default_factory=dict)
+    camera_path: bool = False
+    orbit_deg_per_frame: float = 0.0
 
     def __post_init__(self):
         put = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
@@ -110,12 +137,22 @@ class PairSettings:
         boolean(self.keep_radiance, "target.keep_radiance")
         for k, v in self.options.items():
             _check_option(k, v)
+        boolean(self.camera_path, "data.camera_path")
+        put("orbit_deg_per_frame", number(self.orbit_deg_per_frame, "data.orbit_deg_per_frame (degrees)"))
+        if not self.camera_path and self.orbit_deg_per_frame != 0.0:
+            raise ValueError(f"data.orbit_deg_per_frame={self.orbit_deg_per_frame} moves a camera path: "
+                             "set data.camera_path=true (per-sample random cameras do not orbit)")
+        fixed = sorted({"target_jitter", "near", "far"} & set(self.camera)) if self.camera_path else []
+        if fixed:
+            raise ValueError(f"camera {fixed} do not apply to camera paths (they orbit the domain centre "
+                             "with the consecutive orbit's near/far): drop them or set data.camera_path=false")
         check_memory(self.width * self.height * BYTES_PER_PIXEL,
                      f"a {self.width}x{self.height} pair ({BYTES_PER_PIXEL} B per pixel)", "lower resolution")
 
     @classmethod
     def from_config(cls, target: Any = "normals", resolution: Any = 64, input: dict | None = None,
-                    camera: dict | None = None) -> PairSettings:
+                    camera: dict | None = None, camera_path: bool = False,
+                    orbit_deg_per_frame: float = 0.0) -> PairSettings:
         """Build from the Hydra groups: `target` is a name or a conf/target/*.yaml mapping (key `kind`),
         `resolution` an int (square) or [width, height], `input` holds impostor settings."""
         target, resolution, input, camera = (plain(x) for x in (target, resolution, input, camera))
@@ -137,10 +174,13 @@ class PairSettings:
         if unknown:
             raise ValueError(f"unknown input settings {sorted(unknown)}; expected 'discard_probability', 'hash'")
         cam = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in dict(camera or {}).items()}
-        return cls(target=kind, width=w, height=h, camera=cam, options=options, **inp, **t)
+        return cls(target=kind, width=w, height=h, camera=cam, options=options, camera_path=camera_path,
+                   orbit_deg_per_frame=orbit_deg_per_frame, **inp, **t)
 
     def to_dict(self) -> dict:
         d = asdict(self)
+        if not self.camera_path:  # the address of a per-sample-camera cache predates camera paths
+            del d["camera_path"], d["orbit_deg_per_frame"]
         d["format"] = PAIR_FORMAT_VERSION
         return json.loads(canonical_json(d))
 
@@ -148,6 +188,20 @@ class PairSettings:
         """The random camera of a sample around the scene `domain`."""
         return random_camera(domain, seed=camera_seed, width=self.width, height=self.height,
                              **self.camera)
+
+    def path_camera(self, domain, camera_seed: int, frame_number: int) -> Camera:
+        """Camera of frame `frame_number` on the camera path of seed `camera_seed` (camera_path=True):
+        the random camera of that seed fixes distance (bounding radii), elevation and start azimuth,
+        read back from its eye - target offset; the orbit adds frame_number * orbit_deg_per_frame."""
+        start = self.camera_for(domain, camera_seed)
+        offset = np.asarray(start.eye, np.float64) - np.asarray(start.target, np.float64)
+        dist = float(np.linalg.norm(offset))
+        lo, hi = (np.asarray(b, np.float64) for b in domain)
+        radius = 0.5 * float(np.linalg.norm(hi - lo))  # the bounding radius both samplers use
+        azimuth = np.degrees(np.arctan2(offset[0], offset[2])) + frame_number * self.orbit_deg_per_frame
+        return orbit_camera(domain, float(azimuth), self.width, self.height, distance=dist / radius,
+                            elevation_deg=float(np.degrees(np.arcsin(offset[1] / dist))),
+                            fov_y=start.fov_y)
 
 
 @dataclass
@@ -270,13 +324,19 @@ def sample_meta(frame: Frame, sequence_seed: int, frame_number: int, camera_inde
                 frame_index=int(frame.index), time=float(frame.time), camera_index=int(camera_index),
                 camera=camera.to_dict(), impostor_seed=int(impostor_seed), target=settings.target,
                 config_hash=cache_hash, key=sample_key(sequence_seed, frame_number, camera_index))
+    if settings.camera_path:  # absent otherwise: per-sample-camera samples keep their bytes
+        meta["camera_path"] = {"camera_seed": path_seed(sequence_seed, camera_index),
+                               "orbit_deg_per_frame": settings.orbit_deg_per_frame}
     return json.loads(canonical_json(meta))
 
 
 def sample_camera(frame: Frame, sequence_seed: int, frame_number: int, camera_index: int,
                   settings: PairSettings) -> tuple[Camera, int]:
-    """(camera, impostor_seed) of sample (sequence_seed, frame_number, camera_index)."""
+    """(camera, impostor_seed) of sample (sequence_seed, frame_number, camera_index): a random camera
+    of the sample's own seed, or frame_number's camera on path camera_index (settings.camera_path)."""
     cam_seed, imp_seed = sample_seeds(sequence_seed, frame_number, camera_index)
+    if settings.camera_path:
+        return settings.path_camera(frame.domain, path_seed(sequence_seed, camera_index), frame_number), imp_seed
     return settings.camera_for(frame.domain, cam_seed), imp_seed
 
 

@@ -350,11 +350,12 @@ class GANModule(L.LightningModule):
             self._finite = FiniteGuard(every, self._loss_bound)
         return self._finite
 
-    def guard_inputs(self, batch: Mapping[str, torch.Tensor], batch_idx: int) -> None:
-        """Record max |pixel| of batch['A'] and batch['B'] (NaN/inf propagate) as one guard group, so a
+    def guard_inputs(self, batch: Mapping[str, torch.Tensor], batch_idx: int,
+                     keys: Sequence[str] = ("A", "B")) -> None:
+        """Record max |pixel| of the batch images `keys` (NaN/inf propagate) as one guard group, so a
         non-finite batch raises `NonFiniteInput` naming the image instead of a NaN loss term. Device
-        work only (two reductions) when the guard is deferred."""
-        terms = {f"{INPUT_PREFIX}batch[{k!r}]": batch[k].detach().abs().amax().float() for k in ("A", "B")}
+        work only (one reduction per image) when the guard is deferred."""
+        terms = {f"{INPUT_PREFIX}batch[{k!r}]": batch[k].detach().abs().amax().float() for k in keys}
         self.guard(terms, batch_idx)
 
     def guard(self, terms: Mapping[str, torch.Tensor], batch_idx: int) -> None:

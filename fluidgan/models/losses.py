@@ -1,5 +1,6 @@
 # GAN objectives (vanilla BCE, least squares, hinge, Wasserstein) and the WGAN-GP gradient penalty,
-# computed in fp32 on the mean-over-patches score, the same at every resolution and precision.
+# computed in fp32 on the mean-over-patches score, the same at every resolution and precision; the
+# temporal-change L1 term of consecutive frames.
 """GAN losses for patch discriminators.
 
 A discriminator (critic) returns a score map (B, 1, h, w) (one logit per patch) or (B,) / (B, 1);
@@ -194,3 +195,22 @@ def gradient_penalty(critic: nn.Module, real: torch.Tensor, fake: torch.Tensor,
         cond = None if condition is None else condition.detach().float()
         norm = critic_gradient_norm(critic, x_hat, cond, create_graph=True)  # (B,)
         return lambda_gp * (norm - 1.0).square().mean()
+
+
+def temporal_change_loss(output: torch.Tensor, output_next: torch.Tensor, target: torch.Tensor,
+                         target_next: torch.Tensor) -> torch.Tensor:
+    """mean |(G(A_t+1) - G(A_t)) - (B_t+1 - B_t)| over batch, channels and pixels: the output's
+    frame-to-frame change against the target's (L1), the training form of the `tchange` metric
+    (fluidgan.metrics.temporal_change_error; here in the networks' [-1, 1] range, so 2x tchange).
+
+    All four: (N, C, H, W), any float dtype (bf16 under autocast) and one device; computed in fp32,
+    returns an fp32 scalar. 0 when the output changes exactly as the target does, whatever its
+    constant-in-time error.
+    """
+    shapes = {tuple(x.shape) for x in (output, output_next, target, target_next)}
+    if len(shapes) != 1 or output.ndim != 4:
+        raise ValueError(f"temporal_change_loss needs four (N, C, H, W) tensors of one shape, got "
+                         f"{[tuple(x.shape) for x in (output, output_next, target, target_next)]}")
+    change_out = output_next.float() - output.float()  # (N, C, H, W)
+    change_target = target_next.float() - target.float()
+    return (change_out - change_target).abs().mean()

@@ -1,5 +1,6 @@
 # Pix2Pix (Isola et al. 2017): conditional GAN with an L1 term, G: A -> B, a PatchGAN critic that
-# judges cat(A, B); optionally WGAN-GP (Gulrajani et al. 2017) with n_critic critic steps per G step.
+# judges cat(A, B); optionally WGAN-GP (Gulrajani et al. 2017) with n_critic critic steps per G step,
+# and a temporal-change L1 term on consecutive frames of one camera path.
 """Pix2PixModule: paired image-to-image translation, manual optimization (D step, then G step)."""
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from fluidgan.models.common import DEFAULT_LOSS_BOUND, GANModule, check_init_args, maybe_compile
+from fluidgan.models.losses import temporal_change_loss
 
 
 class Pix2PixModule(GANModule):
@@ -26,6 +28,12 @@ class Pix2PixModule(GANModule):
         penalty (weight `gp_lambda`) and steps on every batch, the generator every `n_critic`-th.
     lr, betas: Adam settings of both networks (pix2pix: 2e-4, (0.5, 0.999)).
     lambda_l1: weight of the L1 term.
+    lambda_temporal: weight of the temporal term lambda_temporal * mean |(G(A_t+1) - G(A_t)) -
+        (B_t+1 - B_t)| (`fluidgan.models.losses.temporal_change_loss`) on batches of consecutive
+        frames of one camera path (``data.temporal_pairs=true``: A_next, B_next). 0 (default): off,
+        no second generator input, the step is that of plain Pix2Pix. When > 0, G runs once on
+        cat(A, A_next) (batch norm sees both frames, as one frame's statistics at test time); the
+        GAN and L1 terms and the critic use frame t only.
     n_epochs, n_epochs_decay: constant learning rate for n_epochs, then linear decay over
         n_epochs_decay epochs (train for n_epochs + n_epochs_decay epochs).
     gradient_clip_val: max global gradient norm per optimizer (unscaled under 16-mixed), or None.
@@ -49,14 +57,16 @@ class Pix2PixModule(GANModule):
     val_examples: how many images of the first validation batch to keep for the image grid.
     target: "normals" | "raytrace" (what B holds; the image-grid callback shades normals targets).
 
-    Batches are dicts with "A" and "B": float (N, C, H, W) in [-1, 1]. Logged: train/loss_D,
-    train/loss_D_gp (wgan-gp), train/loss_G_gan, train/loss_G_l1, val/l1, val/psnr, val/ssim, val/flip.
+    Batches are dicts with "A" and "B": float (N, C, H, W) in [-1, 1] (and "A_next", "B_next" of the
+    same shape for the temporal term). Logged: train/loss_D, train/loss_D_gp (wgan-gp), train/loss_G_gan,
+    train/loss_G_l1, train/loss_G_temporal (lambda_temporal > 0), val/l1, val/psnr, val/ssim, val/flip.
     """
 
     def __init__(self, generator: Callable[..., nn.Module], discriminator: Callable[..., nn.Module],
                  in_channels: int = 3, out_channels: int = 3, gan_mode: str = "vanilla",
                  lr: float = 2e-4, betas: Sequence[float] = (0.5, 0.999), n_critic: int | None = None,
-                 gp_lambda: float | None = None, lambda_l1: float = 100.0, n_epochs: int = 100,
+                 gp_lambda: float | None = None, lambda_l1: float = 100.0, lambda_temporal: float = 0.0,
+                 n_epochs: int = 100,
                  n_epochs_decay: int = 100, gradient_clip_val: float | None = None,
                  channels_last: bool = False, compile_generator: bool = False,
                  compile_discriminator: bool = False, val_flip: bool = True,
@@ -72,8 +82,8 @@ class Pix2PixModule(GANModule):
                            gradient_clip_val=gradient_clip_val, channels_last=channels_last,
                            val_flip=val_flip, val_examples=val_examples, fused_adam=fused_adam,
                            finite_check_every=finite_check_every, loss_bound=loss_bound)
-        if lambda_l1 < 0:
-            raise ValueError(f"lambda_l1 must be >= 0, got {lambda_l1}")
+        if lambda_l1 < 0 or lambda_temporal < 0:
+            raise ValueError(f"lambda_l1 and lambda_temporal must be >= 0, got {lambda_l1}, {lambda_temporal}")
         self.generator = generator(input_nc=in_channels, output_nc=out_channels)
         self.discriminator = discriminator(input_nc=in_channels + out_channels)
         self._check_critics([self.discriminator], compile_discriminator)
@@ -92,14 +102,28 @@ class Pix2PixModule(GANModule):
     def translate(self, A: torch.Tensor) -> torch.Tensor:
         return self._G(A)
 
+    @staticmethod
+    def next_images(batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """(A_next, B_next) of a temporal batch, each the shape of A / B."""
+        if "A_next" not in batch or "B_next" not in batch:
+            raise KeyError(f"model.lambda_temporal > 0 needs batches of consecutive frames (A_next, B_next): "
+                           f"set data.temporal_pairs=true and data.camera_path=true; got keys {sorted(batch)}")
+        return batch["A_next"], batch["B_next"]
+
     def training_step(self, batch, batch_idx: int) -> None:
         opt_g, opt_d = self.optimizers()
         A, B = self.images(batch)  # (N, C_in, H, W), (N, C_out, H, W)
-        self.guard_inputs(batch, batch_idx)
         hp = self.hparams
+        temporal = hp.lambda_temporal > 0
+        if temporal:
+            A_next, B_next = self.next_images(batch)
+        self.guard_inputs(batch, batch_idx, ("A", "B", "A_next", "B_next") if temporal else ("A", "B"))
 
         with self.toggled(opt_g):  # G forward with G trainable, D frozen
-            fake_B = self._G(A)
+            if temporal:  # one pass over both frames: (2N, C_out, H, W) -> two (N, C_out, H, W)
+                fake_B, fake_B_next = self._G(torch.cat([A, A_next])).chunk(2)
+            else:
+                fake_B = self._G(A)
 
         # Critic step: real pair cat(A, B) against fake pair cat(A, G(A)).
         with self.toggled(opt_d):
@@ -119,6 +143,9 @@ class Pix2PixModule(GANModule):
             with self.toggled(opt_g):
                 g_terms = {"loss_G_gan": self.gan.generator_loss(self._D(torch.cat([A, fake_B], 1)).float()),
                            "loss_G_l1": hp.lambda_l1 * F.l1_loss(fake_B.float(), B.float())}
+                if temporal:
+                    g_terms["loss_G_temporal"] = hp.lambda_temporal * temporal_change_loss(
+                        fake_B, fake_B_next, B, B_next)
                 self.guard(g_terms, batch_idx)
                 self.step_optimizer(opt_g, sum(g_terms.values()))
             log.update({f"train/{k}": v.detach() for k, v in g_terms.items()})
