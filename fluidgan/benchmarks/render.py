@@ -16,6 +16,8 @@ from __future__ import annotations
 import csv
 import io
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -114,6 +116,26 @@ def _row(**kw) -> dict:
 
 # --- measurements ------------------------------------------------------------------------------
 
+@dataclass
+class _Scene:
+    """One scene on one device as the measurement steps share it: positions (N,3) float32 (m),
+    support radius (m; `R` in the steps), camera, (lower, upper) bounds (m), the particles'
+    ParticleBvh, the row fields naming the scene (`base`) and the log."""
+
+    device: str
+    positions: np.ndarray
+    support_radius: float
+    cam: Camera
+    bounds: tuple
+    pb: ParticleBvh
+    base: dict
+    log: Callable
+
+    @property
+    def pixels(self) -> int:
+        return self.cam.width * self.cam.height
+
+
 def measure_scene(device: str, kind: str, particles: int, width: int, height: int, steps,
                   depths, repeats: int, reference_pixels: int, seed: int = 0, log=print,
                   skip_repeats: int = 3, reference_depth: int = 8,
@@ -122,29 +144,42 @@ def measure_scene(device: str, kind: str, particles: int, width: int, height: in
     the exact method at `reference_depth` with pruning below `reference_min_throughput`."""
     p, R, cam, bounds = make_scene(kind, particles, width, height, seed)
     base = dict(device=device, scene=kind, particles=len(p), width=width, height=height)
-    rows = []
     t0 = time.perf_counter()
     pb = ParticleBvh(p, R, device)
     wp.synchronize_device(device)
-    rows.append(_row(**base, task="bvh_build", ms_per_image=1e3 * (time.perf_counter() - t0)))
-    # reference on sampled pixels where something could be hit (the float64 caster is slow)
+    rows = [_row(**base, task="bvh_build", ms_per_image=1e3 * (time.perf_counter() - t0))]
+    sc = _Scene(device, p, R, cam, bounds, pb, base, log)
+    cast_rows, covered = _cast_rows(sc, steps, repeats, reference_pixels, seed)
+    sm_none = SceneMeshes([], device, origin=pb.origin)
+    trace_rows = _trace_rows(sc, sm_none, steps, depths, repeats, reference_depth,
+                             reference_min_throughput)
+    skip_rows = _skip_rows(sc, sm_none, max(depths), len(covered) / sc.pixels, skip_repeats)
+    return rows + cast_rows + trace_rows + skip_rows
+
+
+def _cast_rows(sc: _Scene, steps, repeats: int, reference_pixels: int, seed: int):
+    """Rows "raycast" (exact; march per step, with and without bisection) against the float64
+    reference caster on up to `reference_pixels` sampled pixels where something could be hit.
+    Returns (rows, flat indices of the covered pixels)."""
+    R, cam, pb, device = sc.support_radius, sc.cam, sc.pb, sc.device
+    rows = []
     rng = np.random.default_rng(seed + 1)
     ex_ms, ex_min, ex = time_call(lambda: raycast(None, cam, R, particles=pb), device, repeats)
-    covered = np.nonzero(_coverage(p, R, cam).reshape(-1))[0]
+    covered = np.nonzero(_coverage(sc.positions, R, cam).reshape(-1))[0]
     pix = np.sort(rng.choice(covered, min(reference_pixels, len(covered)), replace=False))
     t0 = time.perf_counter()
-    ref_d, ref_n = reference_raycast(p, cam, R, pixels=pix)
-    log(f"  [{device} {kind} N={len(p)}] float64 reference on {len(pix)} pixels: "
-        f"{time.perf_counter() - t0:.1f} s")
+    ref_d, ref_n = reference_raycast(sc.positions, cam, R, pixels=pix)  # (the float64 caster is slow)
+    sc.log(f"  [{device} {sc.base['scene']} N={len(sc.positions)}] float64 reference on {len(pix)} "
+           f"pixels: {time.perf_counter() - t0:.1f} s")
 
     def cast_row(method, step, ms, ms_min, s, setting=""):
         err = surface_errors(s.depth, s.normal, s.mask, ref_d, ref_n, pix, R)
-        rows.append(_row(**base, task="raycast", method=method, step=step, setting=setting,
+        rows.append(_row(**sc.base, task="raycast", method=method, step=step, setting=setting,
                          ms_per_image=ms, ms_min=ms_min, **err,
                          image_rmse=_encoded_rmse(s.depth, s.normal, s.mask, ref_d, ref_n, pix, cam),
                          rays_per_pixel=1.0))
-        log(f"  raycast {method:5s} step={step!s:6s} {setting:9s} {ms:9.2f} ms  depth err med "
-            f"{err.get('depth_err_median_R', float('nan')):.2e} R  missed {err['missed_pct']:.2f}%")
+        sc.log(f"  raycast {method:5s} step={step!s:6s} {setting:9s} {ms:9.2f} ms  depth err med "
+               f"{err.get('depth_err_median_R', float('nan')):.2e} R  missed {err['missed_pct']:.2f}%")
 
     cast_row("exact", "", ex_ms, ex_min, ex)
     for st in steps:
@@ -155,19 +190,25 @@ def measure_scene(device: str, kind: str, particles: int, width: int, height: in
         ms, mn, s = time_call(lambda st=st: raycast(None, cam, R, method="march", step=st,
                                               refine_iterations=0, particles=pb), device, repeats)
         cast_row("march", st, ms, mn, s, setting="no_refine")
-    # ray tracing: reference = tightest setting
-    sm_none = SceneMeshes([], device, origin=pb.origin)
+    return rows, covered
+
+
+def _trace_rows(sc: _Scene, sm_none: SceneMeshes, steps, depths, repeats: int,
+                reference_depth: int, reference_min_throughput: float) -> list[dict]:
+    """Rows "raytrace" (exact per depth; march per step at the deepest): display-sRGB RMSE against
+    the tightest setting (exact, `reference_depth`, pruning below `reference_min_throughput`)."""
+    R, cam, pb, device = sc.support_radius, sc.cam, sc.pb, sc.device
+    rows = []
     ref = raytrace(None, cam, R, max_depth=reference_depth, min_throughput=reference_min_throughput,
                    particles=pb, scene_meshes=sm_none)
 
     def trace_row(method, step, depth, ms, mn, r, setting=""):
         rmse = float(np.sqrt(np.mean((r.display - ref.display) ** 2)))
-        rows.append(_row(**base, task="raytrace", method=method, step=step, max_depth=depth,
+        rows.append(_row(**sc.base, task="raytrace", method=method, step=step, max_depth=depth,
                          setting=setting, ms_per_image=ms, ms_min=mn, image_rmse=rmse,
-                         rays_per_pixel=r.rays_traced / (width * height)))
-        log(f"  raytrace {method:5s} step={step!s:6s} depth={depth} {ms:9.2f} ms  display RMSE "
-            f"{rmse:.4f}  rays/px {r.rays_traced / (width * height):.2f}")
-        return ms
+                         rays_per_pixel=r.rays_traced / sc.pixels))
+        sc.log(f"  raytrace {method:5s} step={step!s:6s} depth={depth} {ms:9.2f} ms  display RMSE "
+               f"{rmse:.4f}  rays/px {r.rays_traced / sc.pixels:.2f}")
 
     for dep in depths:
         ms, mn, r = time_call(lambda dep=dep: raytrace(None, cam, R, max_depth=dep, particles=pb,
@@ -179,26 +220,33 @@ def measure_scene(device: str, kind: str, particles: int, width: int, height: in
                                                step=st, particles=pb, scene_meshes=sm_none),
                               device, repeats)
         trace_row("march", st, dmax, ms, mn, r)
-    # skips: each timed interleaved with its baseline (min of the repeats), so machine load hits both
-    reps = skip_repeats
+    return rows
+
+
+def _skip_rows(sc: _Scene, sm_none: SceneMeshes, dmax: int, covered_fraction: float,
+               reps: int) -> list[dict]:
+    """Rows "skip": each skip timed interleaved with its baseline (min of `reps`), so machine load
+    hits both; the ray traces at depth `dmax`."""
+    import trimesh
+
+    R, cam, pb, device = sc.support_radius, sc.cam, sc.pb, sc.device
+    rows = []
 
     def trace(camera=cam, meshes=sm_none, **kw):
         return lambda: raytrace(None, camera, R, max_depth=dmax, particles=pb, scene_meshes=meshes, **kw)
 
     def skip_row(setting, fn, base_fn, note):
         ms, baseline = time_pair(fn, base_fn, device, reps)
-        rows.append(_row(**base, task="skip", setting=setting, ms_per_image=ms, baseline_ms=baseline,
-                         saving_pct=100.0 * (1.0 - ms / baseline), note=note))
-        log(f"  skip {setting:30s} {ms:9.2f} ms vs {baseline:9.2f} ms "
-            f"({100 * (1 - ms / baseline):5.1f}% saved)")
+        rows.append(_row(**sc.base, task="skip", setting=setting, ms_per_image=ms,
+                         baseline_ms=baseline, saving_pct=100.0 * (1.0 - ms / baseline), note=note))
+        sc.log(f"  skip {setting:30s} {ms:9.2f} ms vs {baseline:9.2f} ms "
+               f"({100 * (1 - ms / baseline):5.1f}% saved)")
 
     skip_row("normals_target_vs_raytrace", lambda: raycast(None, cam, R, particles=pb), trace(),
              f"raycast exact (no secondary rays, no environment) vs raytrace depth {dmax}")
     skip_row("refraction_off_vs_on", trace(refraction=False), trace(),
              f"raytrace depth {dmax}, refraction=False vs True")
     # a small dense mesh far off to the side: (almost) no ray hits it, but every ray queries it
-    import trimesh
-
     ball = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
     ball.apply_translation((25.0, 20.0, -30.0))
     sm_far = SceneMeshes([ball], device, origin=pb.origin)
@@ -206,16 +254,17 @@ def measure_scene(device: str, kind: str, particles: int, width: int, height: in
              "raytrace without meshes vs with a 1280-face mesh far off the view (mesh queries run)")
     diff = trace(meshes=sm_far)().display - trace()().display
     rows[-1]["image_rmse"] = float(np.sqrt(np.mean(diff**2)))  # ~0: the images agree
-    floor = _box_mesh(np.array([-3.0, float(bounds[0][1]) - 0.02, -3.0]),
-                      np.array([4.0, float(bounds[0][1]) - 0.01, 4.0]))
+    floor = _box_mesh(np.array([-3.0, float(sc.bounds[0][1]) - 0.02, -3.0]),
+                      np.array([4.0, float(sc.bounds[0][1]) - 0.01, 4.0]))
     skip_row("no_meshes_vs_floor", trace(), trace(meshes=SceneMeshes([floor], device, origin=pb.origin)),
              "raytrace without meshes vs with a floor under the fluid (images differ)")
     away = Camera.look_at(eye=cam.eye, target=2 * np.asarray(cam.eye) - np.asarray(cam.target),
-                          fov_y=cam.fov_y, width=width, height=height, near=cam.near, far=cam.far)
-    frac = len(covered) / (width * height)
+                          fov_y=cam.fov_y, width=cam.width, height=cam.height, near=cam.near,
+                          far=cam.far)
     skip_row("empty_view_raycast", lambda: raycast(None, away, R, particles=pb),
              lambda: raycast(None, cam, R, particles=pb),
-             f"raycast exact, camera turned away (0 pixels covered) vs the view ({100 * frac:.0f}% covered)")
+             f"raycast exact, camera turned away (0 pixels covered) vs the view "
+             f"({100 * covered_fraction:.0f}% covered)")
     skip_row("empty_view_raytrace", trace(camera=away), trace(),
              "raytrace, camera turned away (environment only) vs the view")
     return rows

@@ -87,30 +87,34 @@ def _table(rows, cols) -> str:
     return "\n".join(lines)
 
 
-def write_readme(path: Path, rows: list[dict], devices, cfg) -> None:
-    """README.md with machine, devices, sizes, command, tables and the conclusion drawn from rows."""
-    cast = [r for r in rows if r["task"] == "raycast"]
-    trace = [r for r in rows if r["task"] == "raytrace"]
-    skip = [r for r in rows if r["task"] == "skip"]
-    speed = [r for r in rows if r["task"] == "speedup"]
-    concl = []
+def _speedup_lines(speed: list[dict]) -> list[str]:
+    """Conclusion lines of the "speedup" rows: a frame from scratch (build + trace) and each
+    implementation's time and image difference against the pre-grid one."""
+    lines = []
     builds = {(r["device"], r["scene"], r["particles"]): r for r in speed if r["method"] == "build"}
     for r in speed:
         b = builds.get((r["device"], r["scene"], r["particles"]))
         if r["method"] == "raytrace" and b is not None:
             old = _f(r["baseline_ms"]) + _f(b["baseline_ms"])
             new = _f(r["ms_per_image"]) + _f(b["ms_per_image"])
-            concl.append(f"- {r['device']}, {r['scene']} N={r['particles']}: one frame ray-traced from "
+            lines.append(f"- {r['device']}, {r['scene']} N={r['particles']}: one frame ray-traced from "
                          f"scratch (build + trace) {old:.3g} ms -> {new:.3g} ms, {old / new:.2f}x.")
         if r["method"] in ("raycast", "raytrace"):
             err = (f"depth max |diff| {_f(r['depth_err_p99_R']):.2g} R, mask mismatch "
                    f"{_f(r['missed_pct']):.2g} %" if r["method"] == "raycast" else
                    f"display RMSE {_f(r['image_rmse']):.2g}")
-            concl.append(f"- {r['device']}, {r['scene']} N={r['particles']} {r['width']}x{r['height']}: "
+            lines.append(f"- {r['device']}, {r['scene']} N={r['particles']} {r['width']}x{r['height']}: "
                          f"{r['method']}{' depth ' + str(r['max_depth']) if r['max_depth'] != '' else ''}"
                          f" {_f(r['baseline_ms']):.3g} ms (pre-grid) -> {_f(r['ms_per_image']):.3g} ms, "
                          f"{_f(r['baseline_ms']) / _f(r['ms_per_image']):.2f}x; {err} against the "
                          f"pre-grid image.")
+    return lines
+
+
+def _cast_lines(cast: list[dict], devices) -> list[str]:
+    """Per device and scene: the exact ray cast's time and errors, and the coarsest march step that
+    is as good (p99 depth <= 1e-3 R, no extra misses), if any."""
+    lines = []
     for dev in devices:
         for scene in sorted({r["scene"] for r in cast if r["device"] == dev}):
             c = [r for r in cast if r["device"] == dev and r["scene"] == scene]
@@ -129,7 +133,13 @@ def write_readme(path: Path, rows: list[dict], devices, cfg) -> None:
                          f"({_f(g['ms_per_image']) / _f(ex['ms_per_image']):.2g}x exact).")
             else:
                 line += " No march step tried matches it (misses or depth error above 1e-3 R)."
-            concl.append(line)
+            lines.append(line)
+    return lines
+
+
+def _trace_lines(trace: list[dict], devices) -> list[str]:
+    """Per device and scene: the exact ray trace's time and RMSE per depth, then the march steps."""
+    lines = []
     for dev in devices:
         for scene in sorted({r["scene"] for r in trace if r["device"] == dev}):
             t = [r for r in trace if r["device"] == dev and r["scene"] == scene]
@@ -142,12 +152,29 @@ def write_readme(path: Path, rows: list[dict], devices, cfg) -> None:
                 line += " March at the deepest setting: " + ", ".join(
                     f"step {r['step']} {_f(r['ms_per_image']):.3g} ms (RMSE {_f(r['image_rmse']):.3f})"
                     for r in mh) + "."
-            concl.append(line)
+            lines.append(line)
+    return lines
+
+
+def _skip_lines(skip: list[dict]) -> list[str]:
+    """One line per skip row: the share of its baseline saved."""
+    lines = []
     for r in skip:
         sv = _f(r["saving_pct"])
-        concl.append(f"- skip {r['setting']} ({r['device']}, {r['scene']}): {sv:.0f}% of "
+        lines.append(f"- skip {r['setting']} ({r['device']}, {r['scene']}): {sv:.0f}% of "
                      f"{_f(r['baseline_ms']):.3g} ms saved"
                      + (" (small: within the timing noise of this machine)" if abs(sv) < 10 else ""))
+    return lines
+
+
+def write_readme(path: Path, rows: list[dict], devices, cfg) -> None:
+    """README.md with machine, devices, sizes, command, tables and the conclusion drawn from rows."""
+    cast = [r for r in rows if r["task"] == "raycast"]
+    trace = [r for r in rows if r["task"] == "raytrace"]
+    skip = [r for r in rows if r["task"] == "skip"]
+    speed = [r for r in rows if r["task"] == "speedup"]
+    concl = _speedup_lines(speed) + _cast_lines(cast, devices) + _trace_lines(trace, devices) \
+        + _skip_lines(skip)
     text = f"""# Render benchmark: time per image against error
 
 Command: `{cfg.command}`

@@ -112,6 +112,173 @@ def lambert(albedo: wp.vec3, n: wp.vec3, env: wp.array2d(dtype=wp.vec3), s: Trac
     return wp.cw_mul(albedo, irr)
 
 
+# --- one ray of the tree ---------------------------------------------------------------------
+# The pieces of the trace kernel, forced inline (inline=True): the kernel compiles as the single
+# function it was before it was split into them.
+
+
+@wp.func(inline=True)
+def absorption_limit(grid: FieldGrid, o: wp.vec3, d: wp.vec3, throughput: wp.vec3, inside: int,
+                     t_min: float, t_max: float, s: TraceSettings):
+    """Early termination of a ray inside the fluid (inside == 1, s.absorption_cutoff > 0): the t
+    where Beer-Lambert exp(-absorption t) takes every channel of `throughput` below
+    s.absorption_cutoff. Returns (t_max, cut): the shortened t_max and cut = 1 where that t lies
+    before t_max and before the ray leaves the grid (a ray inside leaves the fluid there first, so
+    only a shorter cut counts), else (t_max, 0)."""
+    if inside == 0 or s.absorption_cutoff <= 0.0:
+        return t_max, 0
+    t_cut = float(0.0)
+    for c in range(3):
+        if throughput[c] > s.absorption_cutoff:
+            if s.absorption[c] > 0.0:
+                t_cut = wp.max(t_cut, wp.log(throughput[c] / s.absorption_cutoff) / s.absorption[c])
+            else:
+                t_cut = float(SECONDARY_T_MAX)
+    if t_cut < t_max and t_cut < grid_exit(grid, o, d):
+        return wp.max(t_cut, t_min), 1
+    return t_max, 0
+
+
+@wp.func(inline=True)
+def fluid_hit(grid: FieldGrid, bvh: wp.uint64, positions: wp.array(dtype=wp.vec3), o: wp.vec3,
+              d: wp.vec3, t_min: float, t_max: float, inside: int, tree_depth: int, primary: bool,
+              s: TraceSettings, c_tc: wp.array(dtype=float), c_rr: wp.array(dtype=float),
+              c_in: wp.array(dtype=float), c_out: wp.array(dtype=float),
+              c_id: wp.array(dtype=int), cap: int):
+    """First crossing of the fluid surface in [t_min, t_max) by s.method. Returns (t or NO_ROOT,
+    overflow flag of the exact walk, outward normal from the exact walk (zero for march: the caller
+    asks surface_normal)). tree_depth: fluid interactions before this ray; primary: the camera
+    ray."""
+    t_hit = float(NO_ROOT)
+    flag = int(0)
+    normal = wp.vec3(0.0)
+    if s.has_fluid == 0:
+        t_hit = float(NO_ROOT)
+    elif tree_depth >= s.max_depth and inside == 0 and s.has_mesh == 0 and not primary:
+        # past the depth limit a fluid hit from outside continues straight on, exactly as a miss
+        # does: no search needed
+        t_hit = float(NO_ROOT)
+    elif s.method == 0:
+        t_hit, flag, normal = first_hit_grid(grid, o, d, t_min, t_max, inside, s.radius, s.iso,
+                                         s.window, c_tc, c_rr, c_in, c_out, c_id, cap)
+    else:
+        t_hit = first_hit_march(bvh, positions, o, d, t_min, t_max, inside, s.radius, s.iso, s.step,
+                             s.refine_iterations)
+    if t_hit >= t_max:
+        t_hit = float(NO_ROOT)
+    return t_hit, flag, normal
+
+
+@wp.func(inline=True)
+def mesh_hit(o: wp.vec3, d: wp.vec3, t_min: float, t_max: float, s: TraceSettings):
+    """Nearest scene-mesh hit in [t_min, t_max]: (t or NO_ROOT, unit face normal turned against d,
+    face index)."""
+    t_hit = float(NO_ROOT)
+    normal = wp.vec3(0.0)
+    face = int(0)
+    if s.has_mesh == 1:
+        query = wp.mesh_query_ray(s.mesh, o, d, t_max)
+        if query.result and query.t >= t_min:
+            t_hit = query.t
+            normal = wp.normalize(query.normal)
+            face = query.face
+            if wp.dot(normal, d) > 0.0:
+                normal = -normal
+    return t_hit, normal, face
+
+
+@wp.func(inline=True)
+def beer_lambert(throughput: wp.vec3, distance: float, absorption: wp.vec3):
+    """throughput x exp(-absorption distance) per channel (Beer-Lambert); unchanged for NO_ROOT."""
+    if distance < NO_ROOT:
+        return wp.cw_mul(throughput, wp.vec3(wp.exp(-absorption[0] * distance),
+                                             wp.exp(-absorption[1] * distance),
+                                             wp.exp(-absorption[2] * distance)))
+    return throughput
+
+
+@wp.func(inline=True)
+def push_ray(st_o: wp.array(dtype=wp.vec3), st_d: wp.array(dtype=wp.vec3),
+             st_w: wp.array(dtype=wp.vec3), st_in: wp.array(dtype=wp.int32),
+             st_k: wp.array(dtype=wp.int32), st_t: wp.array(dtype=float), sp: int, origin: wp.vec3,
+             direction: wp.vec3, throughput: wp.vec3, inside: int, tree_depth: int, t_min: float):
+    """Push one ray on the ray stack (the caller checks sp < STACK); returns the new stack size."""
+    st_o[sp] = origin
+    st_t[sp] = t_min
+    st_d[sp] = direction
+    st_w[sp] = throughput
+    st_in[sp] = inside
+    st_k[sp] = tree_depth
+    return sp + 1
+
+
+@wp.func(inline=True)
+def pop_ray(st_o: wp.array(dtype=wp.vec3), st_d: wp.array(dtype=wp.vec3),
+            st_w: wp.array(dtype=wp.vec3), st_in: wp.array(dtype=wp.int32),
+            st_k: wp.array(dtype=wp.int32), st_t: wp.array(dtype=float), sp: int):
+    """Ray `sp` of the stack: (origin, direction, throughput, inside, tree depth, t_min)."""
+    return st_o[sp], st_d[sp], st_w[sp], st_in[sp], st_k[sp], st_t[sp]
+
+
+@wp.func(inline=True)
+def scatter(x: wp.vec3, d: wp.vec3, n_out: wp.vec3, throughput: wp.vec3, inside: int,
+            tree_depth: int, env: wp.array2d(dtype=wp.vec3), s: TraceSettings,
+            st_o: wp.array(dtype=wp.vec3),
+            st_d: wp.array(dtype=wp.vec3), st_w: wp.array(dtype=wp.vec3),
+            st_in: wp.array(dtype=wp.int32), st_k: wp.array(dtype=wp.int32),
+            st_t: wp.array(dtype=float), sp: int):
+    """Split a ray at its fluid hit x (outward normal n_out) into the Fresnel-weighted reflected and
+    refracted rays (pushed when their throughput reaches s.min_throughput and the stack has room);
+    with refraction off, the diffuse base under the reflection instead. Returns (radiance added
+    here, new stack size). Each child starts 1e-3 R off the surface on its side."""
+    normal = n_out
+    if inside == 1:
+        normal = -n_out
+    cos_i = -wp.dot(d, normal)
+    if cos_i < 0.0:  # normal of the wrong side (grazing, numerical)
+        normal = -normal
+        cos_i = -cos_i
+    cos_i = wp.min(cos_i, 1.0)
+    ior_from = float(1.0)
+    ior_to = s.ior
+    if inside == 1:
+        ior_from = s.ior
+        ior_to = 1.0
+    offset = 1.0e-3 * s.radius
+    reflectance = fresnel_dielectric_wp(cos_i, ior_from, ior_to)
+    reflected = throughput * reflectance
+    n_stack = sp
+    if wp.max(reflected) >= s.min_throughput and n_stack < STACK:  # leaves at angle acos(cos_i)
+        n_stack = push_ray(st_o, st_d, st_w, st_in, st_k, st_t, n_stack, x,
+                           wp.normalize(d + 2.0 * cos_i * normal), reflected, inside,
+                           tree_depth + 1, offset / wp.max(cos_i, 0.05))
+    if s.refraction == 1:
+        transmitted = throughput * (1.0 - reflectance)
+        if reflectance < 1.0 and wp.max(transmitted) >= s.min_throughput and n_stack < STACK:
+            refracted = refract_dir(d, normal, cos_i, ior_from / ior_to)
+            n_stack = push_ray(st_o, st_d, st_w, st_in, st_k, st_t, n_stack, x, refracted,
+                               transmitted, 1 - inside, tree_depth + 1,
+                               offset / wp.max(-wp.dot(refracted, normal), 0.05))
+        return wp.vec3(0.0), n_stack
+    # opaque fluid: diffuse base under the Fresnel-weighted coat
+    diffuse = wp.cw_mul(throughput * (1.0 - reflectance), lambert(s.fluid_color, normal, env, s))
+    return diffuse, n_stack
+
+
+@wp.func(inline=True)
+def write_pixel(out: wp.array2d(dtype=float), tid: int, radiance: wp.vec3, depth: float,
+                normal: wp.vec3, hit: float, flag: int, n_rays: int):
+    """Row `tid` of the PACKED output: radiance (3), depth, camera normal (3), hit, overflow flag,
+    rays traced."""
+    for c in range(3):
+        out[tid, c] = radiance[c]
+        out[tid, 4 + c] = normal[c]
+    out[tid, 3] = depth
+    out[tid, 7] = hit
+    out[tid, 8] = float(flag)
+    out[tid, 9] = float(n_rays)
+
+
 @functools.cache
 def trace_kernel(cap: int):
     """Ray-trace kernel with `cap` exact-method candidates and a STACK-deep ray stack per pixel."""
@@ -124,12 +291,14 @@ def trace_kernel(cap: int):
                         out: wp.array2d(dtype=float)):
         tid = wp.tid()
         d0 = dirs[tid]
-        dz = -wp.dot(wp.vec3(basis[2, 0], basis[2, 1], basis[2, 2]), d0)
+        dz = -wp.dot(wp.vec3(basis[2, 0], basis[2, 1], basis[2, 2]), d0)  # camera depth per unit t
+        # the exact walk's scratch: the particle intervals gathered for one ray window
         c_tc = wp.zeros(shape=cap, dtype=float)
         c_rr = wp.zeros(shape=cap, dtype=float)
         c_in = wp.zeros(shape=cap, dtype=float)
         c_out = wp.zeros(shape=cap, dtype=float)
         c_id = wp.zeros(shape=cap, dtype=int)
+        # the ray tree, depth first: origin, direction, throughput, inside, depth, t_min
         st_o = wp.zeros(shape=STACK, dtype=wp.vec3)
         st_d = wp.zeros(shape=STACK, dtype=wp.vec3)
         st_w = wp.zeros(shape=STACK, dtype=wp.vec3)
@@ -140,138 +309,53 @@ def trace_kernel(cap: int):
         st_d[0] = d0
         st_w[0] = wp.vec3(1.0)
         sp = int(1)
-        L = wp.vec3(0.0)
+        radiance = wp.vec3(0.0)
         n_rays = int(0)
         flag = int(0)
-        inv_r2 = 1.0 / (s.radius * s.radius)
-        eps = 1.0e-3 * s.radius
         if s.has_fluid == 1:  # a camera under the fluid surface: its rays start inside
-            st_in[0] = starts_inside(grid, bvh, positions, eye + (near / dz) * d0, inv_r2, s.iso)
+            st_in[0] = starts_inside(grid, bvh, positions, eye + (near / dz) * d0,
+                                     1.0 / (s.radius * s.radius), s.iso)
         depth = float(wp.inf)
         n_prim = wp.vec3(0.0)
         hit = float(0.0)
         while sp > 0:
             sp -= 1
-            o = st_o[sp]
-            d = st_d[sp]
-            w = st_w[sp]
-            inside = st_in[sp]
-            k = st_k[sp]
-            t_min = st_t[sp]
+            o, d, w, inside, tree_depth, t_min = pop_ray(st_o, st_d, st_w, st_in, st_k, st_t, sp)
             primary = n_rays == 0
             n_rays += 1
             t_max = SECONDARY_T_MAX
-            if primary:
+            if primary:  # the camera ray: between the near and far planes
                 t_min = near / dz
                 t_max = far / dz
-            cut = int(0)
-            if inside == 1 and s.absorption_cutoff > 0.0:  # early termination by absorption
-                t_cut = float(0.0)
-                for c in range(3):
-                    if w[c] > s.absorption_cutoff:
-                        if s.absorption[c] > 0.0:
-                            t_cut = wp.max(t_cut, wp.log(w[c] / s.absorption_cutoff) / s.absorption[c])
-                        else:
-                            t_cut = float(SECONDARY_T_MAX)
-                # (a ray inside leaves the fluid before the grid's edge: only a shorter cut counts)
-                if t_cut < t_max and t_cut < grid_exit(grid, o, d):
-                    t_max = wp.max(t_cut, t_min)
-                    cut = 1
-            tf = float(NO_ROOT)
-            n_out = wp.vec3(0.0)
-            if s.has_fluid == 0:
-                tf = float(NO_ROOT)
-            elif k >= s.max_depth and inside == 0 and s.has_mesh == 0 and not primary:
-                # past the depth limit a fluid hit from outside continues straight on, exactly as
-                # a miss does: no search needed
-                tf = float(NO_ROOT)
-            elif s.method == 0:
-                tf, of, n_out = first_hit_grid(grid, o, d, t_min, t_max, inside,
-                                               s.radius, s.iso, s.window, c_tc, c_rr, c_in, c_out,
-                                               c_id, cap)
-                flag = wp.max(flag, of)
-            else:
-                tf = first_hit_march(bvh, positions, o, d, t_min, t_max, inside, s.radius, s.iso,
-                                     s.step, s.refine_iterations)
-            if tf >= t_max:
-                tf = float(NO_ROOT)
-            tm = float(NO_ROOT)
-            nm = wp.vec3(0.0)
-            face = int(0)
-            if s.has_mesh == 1:
-                mq = wp.mesh_query_ray(s.mesh, o, d, wp.min(tf, t_max))
-                if mq.result and mq.t >= t_min:
-                    tm = mq.t
-                    nm = wp.normalize(mq.normal)
-                    face = mq.face
+            t_max, cut = absorption_limit(grid, o, d, w, inside, t_min, t_max, s)
+            t_fluid, overflow, n_out = fluid_hit(grid, bvh, positions, o, d, t_min, t_max, inside,
+                                                 tree_depth, primary, s, c_tc, c_rr, c_in, c_out,
+                                                 c_id, cap)
+            flag = wp.max(flag, overflow)
+            t_mesh, n_mesh, face = mesh_hit(o, d, t_min, wp.min(t_fluid, t_max), s)
             if inside == 1:  # Beer-Lambert over the path inside the fluid
-                dist = wp.min(tf, tm)
-                if dist < NO_ROOT:
-                    w = wp.cw_mul(w, wp.vec3(wp.exp(-s.absorption[0] * dist),
-                                             wp.exp(-s.absorption[1] * dist),
-                                             wp.exp(-s.absorption[2] * dist)))
-            if tm < tf:  # opaque mesh first
-                if wp.dot(nm, d) > 0.0:
-                    nm = -nm
-                L += wp.cw_mul(w, lambert(face_color[face], nm, env, s))
+                w = beer_lambert(w, wp.min(t_fluid, t_mesh), s.absorption)
+            if t_mesh < t_fluid:  # opaque mesh first
+                radiance += wp.cw_mul(w, lambert(face_color[face], n_mesh, env, s))
                 continue
-            if tf >= NO_ROOT:  # escapes: environment
+            if t_fluid >= NO_ROOT:  # escapes: environment
                 if cut == 0:  # (a cut ray was absorbed below the cutoff before it left: dropped)
-                    L += wp.cw_mul(w, env_lookup(env, d))
+                    radiance += wp.cw_mul(w, env_lookup(env, d))
                 continue
-            x = o + tf * d
+            x = o + t_fluid * d
             if s.method == 1:  # (the exact walk returns the normal from its gathered particles)
-                n_out = surface_normal(bvh, positions, x, inv_r2, d)
+                n_out = surface_normal(bvh, positions, x, 1.0 / (s.radius * s.radius), d)
             if primary:
-                depth = tf * dz
+                depth = t_fluid * dz
                 n_prim = basis * n_out
                 hit = 1.0
-            if k >= s.max_depth:  # depth limit: continue straight into the environment
-                L += wp.cw_mul(w, env_lookup(env, d))
+            if tree_depth >= s.max_depth:  # depth limit: continue straight into the environment
+                radiance += wp.cw_mul(w, env_lookup(env, d))
                 continue
-            nf = n_out
-            if inside == 1:
-                nf = -n_out
-            cos_i = -wp.dot(d, nf)
-            if cos_i < 0.0:  # normal of the wrong side (grazing, numerical)
-                nf = -nf
-                cos_i = -cos_i
-            cos_i = wp.min(cos_i, 1.0)
-            n1 = float(1.0)
-            n2 = s.ior
-            if inside == 1:
-                n1 = s.ior
-                n2 = 1.0
-            fr = fresnel_dielectric_wp(cos_i, n1, n2)
-            wr = w * fr
-            if wp.max(wr) >= s.min_throughput and sp < STACK:
-                st_o[sp] = x
-                st_t[sp] = eps / wp.max(cos_i, 0.05)  # reflected ray leaves at angle acos(cos_i)
-                st_d[sp] = wp.normalize(d + 2.0 * cos_i * nf)
-                st_w[sp] = wr
-                st_in[sp] = inside
-                st_k[sp] = k + 1
-                sp += 1
-            if s.refraction == 1:
-                wt = w * (1.0 - fr)
-                if fr < 1.0 and wp.max(wt) >= s.min_throughput and sp < STACK:
-                    td = refract_dir(d, nf, cos_i, n1 / n2)
-                    st_o[sp] = x
-                    st_t[sp] = eps / wp.max(-wp.dot(td, nf), 0.05)
-                    st_d[sp] = td
-                    st_w[sp] = wt
-                    st_in[sp] = 1 - inside
-                    st_k[sp] = k + 1
-                    sp += 1
-            else:  # opaque fluid: diffuse base under the Fresnel-weighted coat
-                L += wp.cw_mul(w * (1.0 - fr), lambert(s.fluid_color, nf, env, s))
-        for c in range(3):
-            out[tid, c] = L[c]
-            out[tid, 4 + c] = n_prim[c]
-        out[tid, 3] = depth
-        out[tid, 7] = hit
-        out[tid, 8] = float(flag)
-        out[tid, 9] = float(n_rays)
+            diffuse, sp = scatter(x, d, n_out, w, inside, tree_depth, env, s, st_o, st_d, st_w,
+                                  st_in, st_k, st_t, sp)
+            radiance += diffuse
+        write_pixel(out, tid, radiance, depth, n_prim, hit, flag, n_rays)
 
     return raytrace_kernel
 

@@ -201,6 +201,114 @@ def _axis_next(o: float, d: float, lower: float, cell: float, idx: int):
     return float(NO_ROOT)
 
 
+# The pieces of first_hit_grid below are forced inline (inline=True): first_hit_grid then compiles as
+# the one function it was before the split (left to the compiler, the CPU build inlined it into the
+# kernels and kept _walk_span out of line instead: best times up to ~5 % slower on the march ray
+# trace, CPU).
+
+
+@wp.func(inline=True)
+def _dda_start(grid: FieldGrid, o: wp.vec3, d: wp.vec3, t0: float):
+    """The cell holding o + t0 d (clamped into the grid) and the t at which the ray leaves it along
+    each axis: (ix, iy, iz, tx, ty, tz)."""
+    x = o + t0 * d - grid.lower
+    inv_c = 1.0 / grid.cell
+    ix = wp.clamp(int(wp.floor(x[0] * inv_c)), 0, grid.nx - 1)
+    iy = wp.clamp(int(wp.floor(x[1] * inv_c)), 0, grid.ny - 1)
+    iz = wp.clamp(int(wp.floor(x[2] * inv_c)), 0, grid.nz - 1)
+    tx = _axis_next(o[0], d[0], grid.lower[0], grid.cell, ix)
+    ty = _axis_next(o[1], d[1], grid.lower[1], grid.cell, iy)
+    tz = _axis_next(o[2], d[2], grid.lower[2], grid.cell, iz)
+    return ix, iy, iz, tx, ty, tz
+
+
+@wp.func(inline=True)
+def _cell_class(grid: FieldGrid, ix: int, iy: int, iz: int, inside: int, iso: float):
+    """(skip, beyond) for cell (ix, iy, iz) by its field bounds (with BOUND_MARGIN): skip when the
+    surface cannot lie in it; beyond (also a skip) when it lies wholly on the far side of the
+    surface (F_lo > T looking from outside, F_hi < T from inside)."""
+    lo = grid.f_lo[ix, iy, iz]
+    hi = grid.f_hi[ix, iy, iz]
+    clear = (inside == 0 and hi * (1.0 + BOUND_MARGIN) < iso) or \
+        (inside == 1 and lo * (1.0 - BOUND_MARGIN) > iso)
+    beyond = (inside == 0 and lo * (1.0 - BOUND_MARGIN) > iso) or \
+        (inside == 1 and hi * (1.0 + BOUND_MARGIN) < iso)
+    return clear or beyond, beyond
+
+
+@wp.func(inline=True)
+def _neighbour(ix: int, iy: int, iz: int, sx: int, sy: int, sz: int, tx: float, ty: float,
+               tz: float):
+    """The cell the ray enters next, along the axis it leaves first: (jx, jy, jz, axis)."""
+    if tx <= ty and tx <= tz:
+        return ix + sx, iy, iz, 0
+    if ty <= tz:
+        return ix, iy + sy, iz, 1
+    return ix, iy, iz + sz, 2
+
+
+@wp.func(inline=True)
+def _gather_window(grid: FieldGrid, o: wp.vec3, d: wp.vec3, t_lo: float, span_b: float,
+                   window_length: float, radius: float, c_tc: wp.array(dtype=float),
+                   c_rr: wp.array(dtype=float), c_in: wp.array(dtype=float),
+                   c_out: wp.array(dtype=float), c_id: wp.array(dtype=int), cap: int):
+    """Gather the intervals of the window [t_lo, g_hi], g_hi = min(t_lo + window_length, span_b),
+    halving the window up to 6 times while more than cap overlap it. Returns (n, g_hi, flag):
+    flag 0 = gathered, 1 = still more than cap, 2 = a window below the float32 resolution of t."""
+    wl = window_length
+    g_hi = wp.min(t_lo + wl, span_b)
+    if g_hi <= t_lo:  # R below the float32 resolution of t here: never spin
+        return 0, g_hi, 2
+    n = _gather(grid, o, d, t_lo, g_hi, radius, c_tc, c_rr, c_in, c_out, c_id, cap)
+    halvings = int(0)
+    while n > cap and halvings < 6:  # too dense: a shorter window
+        wl = 0.5 * wl
+        g_hi = wp.min(t_lo + wl, span_b)
+        n = _gather(grid, o, d, t_lo, g_hi, radius, c_tc, c_rr, c_in, c_out, c_id, cap)
+        halvings += 1
+    if g_hi <= t_lo:
+        return n, g_hi, 2
+    if n > cap:
+        return n, g_hi, 1
+    return n, g_hi, 0
+
+
+@wp.func(inline=True)
+def _walk_span(grid: FieldGrid, o: wp.vec3, d: wp.vec3, span_a: float, span_b: float,
+               t_min: float, t_max: float, inside: int, radius: float, iso: float,
+               window_length: float, c_tc: wp.array(dtype=float), c_rr: wp.array(dtype=float),
+               c_in: wp.array(dtype=float), c_out: wp.array(dtype=float),
+               c_id: wp.array(dtype=int), cap: int, g_lo: float, g_hi: float, n: int):
+    """Search the span [span_a, span_b) window by window; the gathered window [g_lo, g_hi) (n
+    intervals in c_*) carries over from the previous span and is reused where it covers the start.
+    Returns (done, t, flag, normal, g_lo, g_hi, n): done = 1 when the walk ends in this span, with
+    (t, flag, normal) first_hit_grid's result; done = 0 when the span holds no crossing."""
+    first = int(wp.where(span_a <= t_min, 1, 0))
+    t_lo = span_a
+    while t_lo < span_b:
+        if not (t_lo >= g_lo and t_lo < g_hi):  # outside the gathered window
+            n, g_hi, flag = _gather_window(grid, o, d, t_lo, span_b, window_length, radius, c_tc,
+                                           c_rr, c_in, c_out, c_id, cap)
+            if flag != 0:
+                return 1, float(NO_ROOT), flag, wp.vec3(0.0), g_lo, g_hi, n
+            g_lo = t_lo
+        e = wp.min(g_hi, span_b)
+        if n == 0:
+            if inside == 1:
+                return 1, t_lo, 0, -d, g_lo, g_hi, n  # F = 0 < T: already outside
+        else:
+            t = _search(t_lo, e, first, inside, radius, iso, n, c_tc, c_rr, c_in, c_out)
+            if t < NO_ROOT:
+                if t < t_max:
+                    nrm = _candidate_normal(grid.sorted_pos, o + t * d, d, n,
+                                            1.0 / (radius * radius), c_id)
+                    return 1, t, 0, nrm, g_lo, g_hi, n
+                return 1, float(NO_ROOT), 0, wp.vec3(0.0), g_lo, g_hi, n
+        first = 0
+        t_lo = e
+    return 0, float(NO_ROOT), 0, wp.vec3(0.0), g_lo, g_hi, n
+
+
 @wp.func
 def first_hit_grid(grid: FieldGrid, o: wp.vec3, d: wp.vec3, t_min: float, t_max: float,
                    inside: int, radius: float, iso: float, window: float,
@@ -222,90 +330,34 @@ def first_hit_grid(grid: FieldGrid, o: wp.vec3, d: wp.vec3, t_min: float, t_max:
             return t_min, 0, -d  # (no particle within R: grad F = 0)
         if t1 <= t0:
             return float(NO_ROOT), 0, wp.vec3(0.0)
-    x = o + t0 * d - grid.lower
-    inv_c = 1.0 / grid.cell
-    ix = wp.clamp(int(wp.floor(x[0] * inv_c)), 0, grid.nx - 1)
-    iy = wp.clamp(int(wp.floor(x[1] * inv_c)), 0, grid.ny - 1)
-    iz = wp.clamp(int(wp.floor(x[2] * inv_c)), 0, grid.nz - 1)
+    # 3D DDA over the cells from t0: the current cell, its exits along each axis, the axis steps
+    ix, iy, iz, tx, ty, tz = _dda_start(grid, o, d, t0)
     sx = int(wp.where(d[0] > 0.0, 1, -1))
     sy = int(wp.where(d[1] > 0.0, 1, -1))
     sz = int(wp.where(d[2] > 0.0, 1, -1))
-    tx = _axis_next(o[0], d[0], grid.lower[0], grid.cell, ix)
-    ty = _axis_next(o[1], d[1], grid.lower[1], grid.cell, iy)
-    tz = _axis_next(o[2], d[2], grid.lower[2], grid.cell, iz)
     w_len = window * radius
     g_lo = float(1.0)  # gathered window [g_lo, g_hi] (empty)
     g_hi = float(0.0)
     n = int(0)
-    span = int(0)
+    span = int(0)  # 1 while a run of cells that may hold the surface is open, from span_a
     span_a = t0
     t_cell = t0
     while True:
         t_out = wp.min(wp.min(tx, ty), wp.min(tz, t1))
-        lo = grid.f_lo[ix, iy, iz]
-        hi = grid.f_hi[ix, iy, iz]
-        skip = (inside == 0 and hi * (1.0 + BOUND_MARGIN) < iso) or \
-            (inside == 1 and lo * (1.0 - BOUND_MARGIN) > iso)
-        # a cell wholly on the far side: the crossing lies before it, the open span ends here
-        beyond = (inside == 0 and lo * (1.0 - BOUND_MARGIN) > iso) or \
-            (inside == 1 and hi * (1.0 + BOUND_MARGIN) < iso)
-        if beyond:
-            skip = True
+        # beyond: the crossing lies before this cell, the open span ends here
+        skip, beyond = _cell_class(grid, ix, iy, iz, inside, iso)
         if not skip and span == 0:
             span = 1
             span_a = t_cell
-        # the neighbouring cell, along the axis the ray leaves first
-        jx = ix
-        jy = iy
-        jz = iz
-        axis = int(2)
-        if tx <= ty and tx <= tz:
-            axis = 0
-            jx += sx
-        elif ty <= tz:
-            axis = 1
-            jy += sy
-        else:
-            jz += sz
+        jx, jy, jz, axis = _neighbour(ix, iy, iz, sx, sy, sz, tx, ty, tz)
         last = t_out >= t1 or jx < 0 or jx >= grid.nx or jy < 0 or jy >= grid.ny or jz < 0 \
             or jz >= grid.nz
         if span == 1 and (skip or last):
-            span_b = wp.where(skip, t_cell, t_out)
-            first = int(wp.where(span_a <= t_min, 1, 0))
-            t_lo = span_a
-            while t_lo < span_b:
-                if not (t_lo >= g_lo and t_lo < g_hi):  # outside the gathered window
-                    wl = w_len
-                    g_hi = wp.min(t_lo + wl, span_b)
-                    if g_hi <= t_lo:  # R below the float32 resolution of t here: never spin
-                        return float(NO_ROOT), 2, wp.vec3(0.0)
-                    n = _gather(grid, o, d, t_lo, g_hi, radius, c_tc, c_rr, c_in, c_out, c_id, cap)
-                    halvings = int(0)
-                    while n > cap and halvings < 6:  # too dense: a shorter window
-                        wl = 0.5 * wl
-                        g_hi = wp.min(t_lo + wl, span_b)
-                        n = _gather(grid, o, d, t_lo, g_hi, radius, c_tc, c_rr, c_in,
-                                    c_out, c_id, cap)
-                        halvings += 1
-                    if g_hi <= t_lo:
-                        return float(NO_ROOT), 2, wp.vec3(0.0)
-                    if n > cap:
-                        return float(NO_ROOT), 1, wp.vec3(0.0)
-                    g_lo = t_lo
-                e = wp.min(g_hi, span_b)
-                if n == 0:
-                    if inside == 1:
-                        return t_lo, 0, -d  # F = 0 < T: already outside
-                else:
-                    t = _search(t_lo, e, first, inside, radius, iso, n, c_tc, c_rr, c_in, c_out)
-                    if t < NO_ROOT:
-                        if t < t_max:
-                            nrm = _candidate_normal(grid.sorted_pos, o + t * d, d, n,
-                                                    1.0 / (radius * radius), c_id)
-                            return t, 0, nrm
-                        return float(NO_ROOT), 0, wp.vec3(0.0)
-                first = 0
-                t_lo = e
+            done, t, flag, nrm, g_lo, g_hi, n = _walk_span(
+                grid, o, d, span_a, wp.where(skip, t_cell, t_out), t_min, t_max, inside, radius,
+                iso, w_len, c_tc, c_rr, c_in, c_out, c_id, cap, g_lo, g_hi, n)
+            if done == 1:
+                return t, flag, nrm
             span = 0
         if beyond:  # (reached only at float32 rounding: the bounds put the crossing at t_cell)
             return t_cell, 0, _normal_at(grid, o, d, t_cell, radius, c_tc, c_rr, c_in, c_out, c_id,
