@@ -95,10 +95,15 @@ def main() -> None:
     ap.add_argument("--skip", default="", help="comma-separated stages to skip (generate,bench,...)")
     ap.add_argument("--budget", type=float, default=None, help="T1/T3 training seconds (size default)")
     ap.add_argument("--budget2", type=float, default=None, help="T2 training seconds (size default)")
+    ap.add_argument("--drop", default="", help="comma-separated trainings to leave out (e.g. t3_pix2pix_raytrace_nobg)")
     a = ap.parse_args()
     s, out, dev = dict(SIZES[a.size]), Path(a.out), a.device
     s.update({k: int(v) for k, v in (("budget", a.budget), ("budget2", a.budget2)) if v is not None})
     skip = set(filter(None, a.skip.split(",")))
+    drop = set(filter(None, a.drop.split(",")))
+    if drop - set(TRAININGS) or "t1_pix2pix_normals" in drop:
+        raise SystemExit(f"--drop: unknown training or T2's T1 in {sorted(drop)}; choose from {[n for n in TRAININGS if n != 't1_pix2pix_normals']}")
+    trainings = {k: v for k, v in TRAININGS.items() if k not in drop}
     (out / "logs").mkdir(parents=True, exist_ok=True)
     cache, runs = out / "cache", out / "runs"
     cpu = not dev.startswith("cuda")
@@ -126,7 +131,7 @@ def main() -> None:
     common = [*trainer, *data_args(s, cache), f"callbacks.time_budget.seconds={s['budget']}", "logger=csv",
               *s["batch_override"]]
     procs = {}
-    for name, (exp, extra) in TRAININGS.items():
+    for name, (exp, extra) in trainings.items():
         procs[name] = launch(out, f"train_{name}", ["-m", "fluidgan.train", f"+experiment={exp}", *common,
                                                      *extra, f"hydra.run.dir={runs / name}"])
     t1p = procs["t1_pix2pix_normals"]
@@ -141,7 +146,7 @@ def main() -> None:
                      "logger=csv", *s["batch_override"], f"hydra.run.dir={runs / 't2_pix2pix_chained'}"])
     rest = {k: v for k, v in procs.items() if k != "t1_pix2pix_normals"}
     rc.update(wait_all(out, rest, 240))
-    ckpts = {n: best_ckpt(runs / n) for n in TRAININGS}
+    ckpts = {n: best_ckpt(runs / n) for n in trainings}
     ckpts = {n: c for n, c in ckpts.items() if c}
     (out / "ckpts.json").write_text(json.dumps(ckpts, indent=1))
     cmp_common = [f"resolution={s['res']}", f"num_frames={s['test_frames']}", f"device={dev}",
