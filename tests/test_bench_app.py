@@ -17,7 +17,9 @@ def _cfg(*overrides):
 
 
 def test_results_root_rules():
-    for suite in ("sim", "stress", "render", "data", "train"):
+    suites = sorted(p.stem for p in (ROOT / "conf" / "suite").glob("*.yaml"))
+    assert {"sim", "stress", "render", "data", "train", "realtime", "networks", "scenes", "impostor"} <= set(suites)
+    for suite in suites:
         assert results_root(_cfg(f"suite={suite}")) == BENCH_DIR == "outputs/bench"
         assert results_root(_cfg(f"suite={suite}", "record=true")) == RECORD_DIR == "experiments"
         ov = [f"suite={suite}", "suite.experiments_dir=/tmp/x", "record=true"]

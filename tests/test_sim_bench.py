@@ -22,6 +22,7 @@ def test_sim_bench_tiny(tmp_path):
         suite.duration = 0.25
         suite.experiments_dir = str(tmp_path)
         suite.tag = "test"
+        suite.parity = None  # the CPU parity rerun: tests/test_bench_suites.py
     out = bench.run(suite)
     rows = list(csv.DictReader(open(out / "results.csv")))
     assert (out / "results.png").stat().st_size > 1000 and "Machine" in (out / "README.md").read_text()

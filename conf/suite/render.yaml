@@ -1,7 +1,8 @@
 # python -m fluidgan.bench suite=render : time per image against error (fluidgan/benchmarks/render.py)
 name: render
-tag: cpu
-devices: [cpu, "cuda:0"]    # cuda:0 is skipped when absent
+tag: cpu                    # out folder <experiments_dir>/render_<tag> (a GPU run names its card: suite.tag=h100)
+device: cpu                 # the device under test: cpu runs sizes.cpu, cuda:N sizes.cuda
+devices: ["${..device}"]    # the devices measured, by default `device`; [cpu,cuda:0]: both in one run
 sizes:
   cpu:                      # small: the whole CPU suite runs in a few minutes on one core
     width: 64

@@ -1,12 +1,18 @@
 # python -m fluidgan.bench suite=sim : SPH throughput and density error (fluidgan/benchmarks/sim.py)
 name: sim
-tag: cpu
-devices: [cpu, "cuda:0"]      # cuda:0 is skipped when absent
+device: cpu                   # the device under test: cpu runs sizes.cpu, cuda:N sizes.cuda
+devices: ["${..device}"]      # the devices measured, by default `device`; [cpu,cuda:0]: both in one run
+tag: null                     # out folder <experiments_dir>/sim_<tag>; null: cpu, or the card (h100) for a CUDA device
 sizes:                        # target fluid particle counts of the dam-break block, per device
   cpu: [2000, 8000]
   cuda: [100000, 1000000]
 stiffness: [5.0, 10.0]        # speed-of-sound factor c = stiffness * sqrt(2 g H)
 duration: 0.4                 # simulated seconds per run (the front hits the far wall at ~0.3 s)
 fps: 20
+parity:                       # each measured device against the CPU: one dam break, same scene and settings
+  particles: 2000             # (on the CPU itself: a rerun, which must agree exactly); null: no parity run
+  stiffness: 10.0
+  duration: 1.0
+  fps: 10
 experiments_dir: experiments  # library callers; the bench app writes outputs/bench unless record=true
 command: python -m fluidgan.bench suite=sim record=true

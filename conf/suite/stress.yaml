@@ -1,8 +1,9 @@
 # python -m fluidgan.bench suite=stress : long SPH stability runs (fluidgan/benchmarks/stress.py):
 # peak and mean density error, energy, escaped particles and wall time per scene and device.
 name: stress
-tag: null                 # out folder experiments/stress_<tag>; null: tiny for size=tiny, else cpu
-devices: [cpu, "cuda:0"]  # cuda:0 is skipped when absent
+device: cpu               # the device under test: cpu | cuda:N
+devices: ["${..device}"]  # the devices measured, by default `device`; [cpu,cuda:0]: both in one run
+tag: null                 # out folder <experiments_dir>/stress_<tag>; null: tiny for size=tiny, cpu on the CPU, the card (h100) on a GPU
 size: null                # tiny | cpu | cuda; null: cpu on the CPU, cuda on a GPU
 scenes: [dam_break, resting_column, stirred_tank, drops]
 fps: 10                   # output frames per simulated second (statistics are taken per frame)

@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
-# Runs every GPU check and benchmark of one group on the device host, each under its own time limit,
-# and packs all outputs into $OUT/gpu_<group>.tgz (the device returns at most 8 files).
-#   bash experiments/gpu/run_all.sh A    # warp: sim, scenes, impostors, ray tracing, data, pytest -m gpu
-#   bash experiments/gpu/run_all.sh B    # torch: networks, training, real-time pass
-#   STEPS="sim data" bash experiments/gpu/run_all.sh A1   # chosen steps, results in $OUT/gpu_A1.tgz
+# Runs the GPU benchmark suites (python -m fluidgan.bench suite=<name> suite.device=cuda:0) and the GPU
+# tests of one group on the device host, each under its own time limit, and packs every suite's output
+# folder and log into $OUT/gpu_<group>.tgz (the device returns at most 8 files).
+#   bash experiments/gpu/run_all.sh A    # warp: sim, scenes, impostor, render, data, pytest -m gpu
+#   bash experiments/gpu/run_all.sh B    # torch: networks, train, train_stability, realtime
+#   STEPS="sim data" bash experiments/gpu/run_all.sh A1   # chosen steps (also: stress), results in $OUT/gpu_A1.tgz
+# A group can outlast one 10-minute device call: split it with STEPS.
 set -uo pipefail
 group=${1:?group A or B}
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 PYOPENGL_PLATFORM=egl
@@ -14,6 +16,10 @@ fi
 res=/tmp/gpu_results/$group; mkdir -p "$res"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$res/gpu.txt" 2>&1
 python3 -c "import torch, warp; print('torch', torch.__version__, 'warp', warp.__version__, torch.cuda.get_device_name(0))" | tee -a "$res/gpu.txt"
+# the card's short name (h100) for the render suite's folder; the other suites name it themselves
+card=$(python3 -c "import torch; from fluidgan.benchmarks.common import card_tag; print(card_tag(torch.cuda.get_device_name(0)))")
+# every suite writes <suite>_<card>/ under $res (record=true would write the tracked experiments/ instead)
+out=(suite.experiments_dir="$res" "hydra.run.dir=$res/hydra/\${suite.name}")
 step() {  # name limit_s command...
   local name=$1 lim=$2; shift 2
   local t0=$SECONDS
@@ -23,18 +29,20 @@ step() {  # name limit_s command...
   echo "$name rc=$rc wall=$((SECONDS - t0))s" | tee -a "$res/summary.txt"
   tail -n 25 "$res/$name.log"
 }
-for name in ${STEPS:-$( [[ $group == A ]] && echo sim render_impostor render_trace data data_read scenes pytest_gpu || echo networks train realtime )}; do
+for name in ${STEPS:-$( [[ $group == A ]] && echo sim scenes impostor render data pytest_gpu || echo networks train train_stability realtime )}; do
   case $name in
-    sim) step sim 120 python3 experiments/gpu/sim.py --out "$res/sim" ;;
-    render_impostor) step render_impostor 80 python3 experiments/gpu/render_impostor.py --out "$res/render_impostor" ;;
-    render_trace) step render_trace 120 python3 experiments/gpu/render_trace.py --out "$res/render_trace" ;;
-    data) step data 90 python3 experiments/gpu/data.py --out "$res/data" --budget-s 70 ;;
-    data_read) step data_read 120 python3 experiments/gpu/data_read.py --out "$res/data_read" ;;
-    scenes) step scenes 45 python3 experiments/gpu/scenes.py --out "$res/scenes" --max-wall 15 ;;
+    sim) step sim 400 python3 -m fluidgan.bench suite=sim suite.device=cuda:0 "${out[@]}" ;;
+    scenes) step scenes 150 python3 -m fluidgan.bench suite=scenes suite.device=cuda:0 "${out[@]}" ;;
+    impostor) step impostor 150 python3 -m fluidgan.bench suite=impostor suite.device=cuda:0 "${out[@]}" ;;
+    render) step render 400 python3 -m fluidgan.bench suite=render suite.device=cuda:0 suite.tag="$card" \
+              "suite.steps=[0.2,0.05]" "suite.depths=[1,4]" suite.repeats=2 suite.reference_pixels=600 "${out[@]}" ;;
+    data) step data 300 python3 -m fluidgan.bench suite=data suite.device=cuda:0 "${out[@]}" ;;
+    stress) step stress 600 python3 -m fluidgan.bench suite=stress suite.device=cuda:0 "${out[@]}" ;;
     pytest_gpu) step pytest_gpu 60 python3 -m pytest -q -m gpu -p no:cacheprovider tests/test_impostor.py tests/test_realtime.py tests/test_sim_gpu.py ;;
-    networks) step networks 120 python3 experiments/gpu/networks.py --out "$res/networks" --budget-s 60 --compile-models resnet_9blocks ;;
-    train) step train 200 python3 experiments/gpu/train.py --out "$res/train" --budget-s 170 ;;
-    realtime) step realtime 180 python3 experiments/gpu/realtime.py --out "$res/realtime" ;;
+    networks) step networks 420 python3 -m fluidgan.bench suite=networks suite.device=cuda:0 "${out[@]}" ;;
+    train) step train 200 python3 -m fluidgan.bench suite=train suite.device=cuda:0 "${out[@]}" ;;
+    train_stability) step train_stability 240 python3 -m fluidgan.bench suite=train_stability suite.device=cuda:0 "${out[@]}" ;;
+    realtime) step realtime 600 python3 -m fluidgan.bench suite=realtime suite.device=cuda:0 "${out[@]}" ;;
     *) echo "unknown step $name" ;;
   esac
 done

@@ -1,28 +1,49 @@
 # Data-loading benchmark: samples per second rendered on the fly (simulation and rendering timed apart)
 # and read back from the checksummed cache through DataLoader workers, per device present.
-"""python -m fluidgan.bench suite=data [suite.resolution=64] [suite.devices=[cpu,cuda:0]]
+"""python -m fluidgan.bench suite=data                        # CPU, the cpu size
+   python -m fluidgan.bench suite=data suite.size=tiny        # CPU, seconds
+   python -m fluidgan.bench suite=data suite.device=cuda:0    # 512x512, normals and raytrace targets
 
-Writes experiments/data_<tag>/results.csv (one row per measurement), results.png and README.md.
+Writes <experiments_dir>/data_<tag>/results.csv (one row per measurement), results.png and README.md.
 Rows: mode "simulate" (s per sequence -> frames/s), "render" (pairs/s from frames in memory),
 "impostor" and "target" (pairs/s of each render stage alone), "total" (pairs/s of simulation, both
 renders and the cache write, the simulation shared by the cameras of a frame),
 "on_the_fly" (pairs/s through the DataLoader, simulation included), "cached" (pairs/s through the
-DataLoader from the cache, crc32 checks on or off), plus "train_step" rows copied from
-experiments/train_*/results.csv when the training benchmark has written them.
+DataLoader from the cache, crc32 checks on or off), "train_step_in_memory" / "train_step_cached"
+(Pix2Pix steps/s at batch 1 fed from memory and from the cache, sizes with `train`), plus "train_step"
+rows copied from experiments/train_*/results.csv when the training benchmark has written them.
+parity.csv: one pair rendered on the CPU and on each device from the same CPU-simulated frame.
+Sizes (conf/suite/data.yaml): tiny (tests, seconds), cpu, cuda (512x512, both targets).
 """
 from __future__ import annotations
 
 import csv
 import io
+import logging
 import os
 import platform
 import shutil
 import tempfile
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
-from fluidgan.data.pairs import PairSettings, plain
+import lightning as L
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+
+from fluidgan.benchmarks.common import is_cuda, out_dir, suite_size
+from fluidgan.benchmarks.train import lightning_module
+from fluidgan.data.cache import PairCache
+from fluidgan.data.datamodule import FluidPairDataModule
+from fluidgan.data.datasets import CachedPairs, EpochLoader, OnTheFlyPairs, collate_pairs
+from fluidgan.data.pairs import PairSettings, Renderers, make_pair, plain, sample_key
+from fluidgan.data.source import PairFactory, SceneSource, cache_config, sample_keys
+from fluidgan.report import markdown_table, save_figure, write_atomic, write_csv
+
+CONF = Path(__file__).resolve().parents[2] / "conf"
 
 FIELDS = ["device", "mode", "target", "resolution", "num_workers", "verify", "samples", "seconds",
           "per_second", "unit", "bytes_per_sample", "note"]
@@ -38,7 +59,7 @@ def _row(**kw) -> dict:
 
 def _sync(device: str) -> None:
     if str(device).startswith("cuda"):
-        import warp as wp
+        import warp as wp  # only on CUDA: the CPU path of this module never needs warp itself
 
         wp.synchronize_device(device)
 
@@ -48,8 +69,6 @@ class StageTimer:
     device synchronize after each call so asynchronous CUDA work is counted where it ran."""
 
     def __init__(self, renderers, device: str):
-        from fluidgan.data.pairs import Renderers
-
         self.base = renderers if renderers is not None else Renderers()
         self.device = device
         self.seconds = {"impostor": 0.0, "target": 0.0}
@@ -88,13 +107,6 @@ def bench_device(scene: Any, settings: PairSettings, device: str, num_sequences:
                  cache_root: Path, renderers=None, batch_size: int = 4,
                  min_seconds: float = 1.0) -> list[dict]:
     """All measurements of one device. The cache is built by the on-the-fly pass (same samples)."""
-    import torch
-
-    from fluidgan.data.cache import PairCache
-    from fluidgan.data.datasets import CachedPairs, EpochLoader, OnTheFlyPairs, collate_pairs
-    from fluidgan.data.pairs import sample_key
-    from fluidgan.generate import PairFactory, SceneSource, cache_config, sample_keys
-
     res = f"{settings.width}x{settings.height}"
     base = dict(device=device, target=settings.target, resolution=res)
     rows = []
@@ -155,10 +167,88 @@ def bench_device(scene: Any, settings: PairSettings, device: str, num_sequences:
     return rows
 
 
+class _BatchClock(L.Callback):
+    """perf_counter after each training batch (device-synchronised); stops the fit after `batches`."""
+
+    def __init__(self, device: str, batches: int):
+        self.device, self.batches, self.t = device, batches, []
+
+    def on_train_batch_end(self, trainer, *args):
+        if is_cuda(self.device):
+            torch.cuda.synchronize(torch.device(self.device))
+        self.t.append(time.perf_counter())
+        if len(self.t) >= self.batches:
+            trainer.should_stop = True
+
+
+def _fit_rate(loader, train, device: str, steps: int) -> tuple[int, float]:
+    """(steps, seconds) of `steps` Pix2Pix training steps (batches) fed by `loader`, the first quarter
+    untimed; epochs repeat the loader until then."""
+    module = lightning_module("pix2pix", train, channels_last=False, fused_adam=False, compiled=False,
+                              finite_check_every=50)
+    clock = _BatchClock(device, steps)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", ".*(num_workers|many workers|LeafSpec|litlogger|validation_step).*")
+        trainer = L.Trainer(accelerator="gpu" if is_cuda(device) else "cpu", devices=1, max_epochs=10 * steps,
+                            logger=False, enable_checkpointing=False, enable_progress_bar=False,
+                            enable_model_summary=False, limit_val_batches=0, num_sanity_val_steps=0, callbacks=[clock])
+        trainer.fit(module, train_dataloaders=loader)
+    t = clock.t[len(clock.t) // 4:]
+    return len(t) - 1, (t[-1] - t[0]) if len(t) > 1 else float("nan")
+
+
+def train_feed_rows(scene: Any, settings: PairSettings, device: str, train, cache_dir: Path) -> list[dict]:
+    """Pix2Pix (fluidgan.benchmarks.train's module, `train`'s ngf / num_downs) steps/s at batch 1 fed by
+    FluidPairDataModule from the cache (`train.num_workers` workers) and by the same samples already in
+    memory: equal rates mean loading is not the bottleneck. A warm-up fit runs first, untimed."""
+    dm = FluidPairDataModule(plain(scene), target=settings.target, resolution=[settings.width, settings.height],
+                             mode="cached", num_sequences=2, val_sequences=0,
+                             frames_per_sequence=min(4, int(plain(scene)["num_frames"])), cameras_per_frame=2,
+                             cache_dir=cache_dir, num_workers=int(train.num_workers), batch_size=1, device=device)
+    dm.prepare_data()
+    dm.setup("fit")
+    memory = torch.utils.data.DataLoader([dm.train_set[i] for i in range(len(dm.train_set))], batch_size=1,
+                                         shuffle=True, collate_fn=collate_pairs)
+    _fit_rate(memory, train, device, 3)  # kernels, cuDNN autotune and the allocator warm, not timed
+    rows = []
+    for mode, loader, nw in (("train_step_in_memory", memory, 0),
+                             ("train_step_cached", dm.train_dataloader(), int(train.num_workers))):
+        n, seconds = _fit_rate(loader, train, device, int(train.steps))
+        rows.append(_row(device=device, mode=mode, target=settings.target, resolution=f"{settings.width}x"
+                         f"{settings.height}", num_workers=nw, samples=n, seconds=seconds, unit="steps",
+                         note=f"pix2pix unet num_downs={train.num_downs} ngf={train.ngf}, batch 1"))
+    return rows
+
+
+PARITY_FIELDS = ["device", "target", "resolution", "particles", "seconds_on_device", "input_identical",
+                 "input_mask_identical", "target_max_abs_diff", "target_mask_mismatch_pixels",
+                 "radiance_max_rel_diff"]
+
+
+def pair_parity(scene: Any, settings: PairSettings, device: str) -> dict:
+    """Sample (0, 1, 0) rendered on the CPU and on `device` from the same CPU-simulated frame: the impostor
+    input bitwise (PCG hash), the target's largest difference and mask mismatch."""
+    frame = SceneSource(scene, 2, device="cpu").sequence(0)[1]
+    a = make_pair(frame, 0, 1, 0, settings, device="cpu")
+    t0 = time.perf_counter()
+    b = make_pair(frame, 0, 1, 0, settings, device=device)
+    out = dict(device=device, target=settings.target, resolution=f"{settings.width}x{settings.height}",
+               particles=frame.num_particles, seconds_on_device=time.perf_counter() - t0,
+               input_identical=bool(np.array_equal(a.input, b.input)),
+               input_mask_identical=bool(np.array_equal(a.input_mask, b.input_mask)),
+               target_max_abs_diff=float(np.abs(a.target - b.target).max()),
+               target_mask_mismatch_pixels=int((a.mask != b.mask).sum()), radiance_max_rel_diff="")
+    if a.radiance is not None:
+        out["radiance_max_rel_diff"] = float(np.abs(a.radiance - b.radiance).max() / max(a.radiance.max(), 1e-12))
+    return out
+
+
 def train_step_rows(experiments: Path) -> list[dict]:
     """Training step rates other benchmarks wrote (experiments/train_*/results.csv), if any."""
     rows = []
     for f in sorted(experiments.glob("train_*/results.csv")):
+        if f.parent.name.startswith("train_stability_"):  # no training rate of the loader's kind
+            continue
         with open(f) as fh:
             for r in csv.DictReader(fh):
                 rate = r.get("steps_per_s") or r.get("steps_per_second") or r.get("it_per_s")
@@ -169,9 +259,9 @@ def train_step_rows(experiments: Path) -> list[dict]:
     return rows
 
 
-def write_outputs(rows: list[dict], out: Path, command: str, sizes: str) -> None:
-    from fluidgan.report import save_figure, write_atomic
-
+def write_outputs(rows: list[dict], out: Path, command: str, sizes: str, parity: list[dict] = ()) -> None:
+    """results.csv, results.png and README.md (with the conclusions); parity.csv and its README table
+    when `parity` rows (pair_parity) are given."""
     out.mkdir(parents=True, exist_ok=True)
     buf = io.StringIO(newline="")
     w = csv.DictWriter(buf, FIELDS)
@@ -202,6 +292,10 @@ def write_outputs(rows: list[dict], out: Path, command: str, sizes: str) -> None
     for r in rows:
         lines.append(f"| {r['device']} | {r['mode']} | {r['num_workers']} | {r['verify']} | "
                      f"{r['per_second']} | {r['unit']} | {r['note']} |")
+    if parity:
+        write_csv(out / "parity.csv", parity, PARITY_FIELDS)
+        lines += ["", "## Parity with the CPU (parity.csv): sample (0, 1, 0) of the same CPU-simulated frame", "",
+                  markdown_table(parity, PARITY_FIELDS)]
     lines += ["", "## Conclusion", ""] + conclusions(rows)
     write_atomic(out / "README.md", "\n".join(lines) + "\n")
 
@@ -222,39 +316,63 @@ def conclusions(rows: list[dict]) -> list[str]:
         if cached and fly:
             out.append(f"- {dev}: the cache serves {cached:.1f} pairs/s, {cached / fly:.0f}x the "
                        f"{fly:.2f} pairs/s of on-the-fly generation (simulation {sim:.2f} frames/s).")
-        for mode in ("train_step", "train_step_cached"):
+        for mode in ("train_step", "train_step_in_memory"):
             step = best(mode, dev)
             if step and cached:
                 verdict = "not the bottleneck" if cached > 2 * step else "a possible bottleneck"
                 out.append(f"- {dev}: training runs {step:.2f} steps/s ({mode}); cached loading at "
                            f"{cached:.1f} pairs/s is {verdict} (batch 1).")
+        fed, memory = best("train_step_cached", dev), best("train_step_in_memory", dev)
+        if fed and memory:
+            out.append(f"- {dev}: Pix2Pix fed from the cache runs {fed:.2f} steps/s against {memory:.2f} from "
+                       f"memory ({100 * (1 - fed / memory):.0f} % slower; about 0 %: loading is not the bottleneck).")
     return out or ["- no comparable rows"]
 
 
 def run(cfg) -> Path:
-    """Entry point of `python -m fluidgan.bench suite=data`."""
-    cfg = plain(cfg)
-    settings = PairSettings.from_config(cfg["target"], cfg["resolution"], cfg.get("input"))
+    """Entry point of `python -m fluidgan.bench suite=data`: for each device, every target of the size
+    (bench_device), the training feed (train_feed_rows) and the pair parity with the CPU (pair_parity)."""
+    devices = [str(d) for d in cfg.devices]
+    if any(is_cuda(d) for d in devices) and not _cuda_ok():
+        raise RuntimeError(f"devices {devices} requested but CUDA is not available")
+    size_name = suite_size(cfg, cfg.device)
+    size = cfg.sizes[size_name]
+    if size.get("threads"):
+        torch.set_num_threads(int(size.threads))
+    logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)  # no per-fit banners
+    scene = {**plain(cfg.scene), **plain(size.scene)}
     root = Path(cfg.get("experiments_dir", "experiments"))
     cache_root = Path(tempfile.mkdtemp(prefix="fluidgan_bench_data_"))
-    devices = [d for d in cfg["devices"] if not d.startswith("cuda") or _cuda_ok()]
-    rows = []
+    rows, parity = [], []
     try:
         for d in devices:
-            rows += bench_device(cfg["scene"], settings, d, cfg["num_sequences"], cfg["frames_per_sequence"],
-                                 cfg["cameras_per_frame"], list(cfg["num_workers"]), cache_root / d.replace(":", "_"),
-                                 batch_size=cfg.get("batch_size", 4))
+            for target in size.targets:
+                settings = PairSettings.from_config(_target(target), size.resolution, plain(cfg.get("input")))
+                rows += bench_device(scene, settings, d, size.num_sequences, size.frames_per_sequence,
+                                     size.cameras_per_frame, list(size.num_workers),
+                                     cache_root / f"{d.replace(':', '_')}_{target}", batch_size=cfg.batch_size)
+                psettings = PairSettings.from_config(_target(target), size.parity_resolution, plain(cfg.get("input")))
+                parity.append(pair_parity({**scene, "spacing": max(scene["spacing"], 0.04)}, psettings, d))
+            if size.get("train"):
+                tsettings = PairSettings.from_config(_target("normals"), size.train.resolution)
+                rows += train_feed_rows(scene, tsettings, d, size.train, cache_root / f"{d.replace(':', '_')}_train")
     finally:
         shutil.rmtree(cache_root, ignore_errors=True)
     rows += train_step_rows(root)
-    out = root / f"data_{cfg.get('tag', 'cpu')}"
-    sizes = (f"{settings.width}x{settings.height}, {cfg['num_sequences']} sequences x "
-             f"{cfg['frames_per_sequence']} frames x {cfg['cameras_per_frame']} cameras, target {settings.target}")
-    write_outputs(rows, out, cfg.get("command", "python -m fluidgan.bench suite=data"), sizes)
+    out = out_dir(cfg, "data", cfg.device, size_name)
+    sizes = (f"size {size_name}: dam break spacing {scene['spacing']}, {size.resolution} px, targets "
+             f"{list(size.targets)}, {size.num_sequences} sequences x {size.frames_per_sequence} frames x "
+             f"{size.cameras_per_frame} cameras")
+    write_outputs(rows, out, cfg.get("command", "python -m fluidgan.bench suite=data"), sizes, parity)
     for r in rows:
         print(f"{r['device']:>7} {r['mode']:>10} w={r['num_workers']!s:>2} sha={r['verify']!s:>5} "
               f"{r['per_second']!s:>10} {r['unit']}/s  {r['note']}")
     return out
+
+
+def _target(name: str) -> dict:
+    """The conf/target/<name>.yaml mapping (normals | raytrace)."""
+    return OmegaConf.to_container(OmegaConf.load(CONF / "target" / f"{name}.yaml"))
 
 
 def _cuda_ok() -> bool:

@@ -1,12 +1,15 @@
 # Real-time frame benchmark (issue 11 s.2): per-stage milliseconds (impostor, network, shading) and
 # the whole frame (a CUDA graph replay on CUDA, eager on CPU), median of N frames, per device present.
-"""python -m fluidgan.bench suite=realtime [suite.frames=200] [suite.devices=[cpu,cuda:0]]
+"""python -m fluidgan.bench suite=realtime                        # CPU, tiny (sizes.cpu)
+   python -m fluidgan.bench suite=realtime suite.device=cuda:0    # the full sizes (sizes.cuda)
 
-Writes experiments/realtime_<tag>/results.csv, results.png and README.md. One row per (device,
-network, resolution, particle count): median ms of each stage over `frames` frames timed with
+Writes <experiments_dir>/realtime_<tag>/results.csv, results.png and README.md. One row per (device,
+network, resolution, particle count, precision): median ms of each stage over `frames` frames timed with
 a clock between the stages (CUDA events on CUDA, perf_counter on CPU; `RealtimeRenderer.render(...,
 timings=)`), their sum `staged_total_ms`, and `frame_ms`, the median of whole frames as an
 application runs them (the captured CUDA graph on CUDA, device-synchronised; eager on CPU).
+`max_abs_diff_cpu_fp32` (sizes with cpu_reference): the row's frame of seed 0, as an application runs
+it, against the CPU fp32 eager frame (display values in [0, 1]): parity and precision error in one.
 CPU runs the tiny sizes (sizes.cpu), CUDA the full ones (sizes.cuda).
 """
 from __future__ import annotations
@@ -18,12 +21,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from fluidgan.benchmarks.common import out_dir
 from fluidgan.realtime import STAGES, RealtimeRenderer
 from fluidgan.render.camera import Camera
 from fluidgan.report import markdown_table, save_figure, write_atomic, write_csv
 
 FIELDS = ["device", "network", "precision", "width", "height", "particles", "frames",
-          *[f"{s}_ms" for s in STAGES], "staged_total_ms", "frame_ms", "fps"]
+          *[f"{s}_ms" for s in STAGES], "staged_total_ms", "frame_ms", "fps", "max_abs_diff_cpu_fp32"]
 
 
 def block_scene(particles: int, width: int, height: int):
@@ -89,42 +93,61 @@ def measure(rr: RealtimeRenderer, pos, cam: Camera, support_radius: float, frame
     return row
 
 
+def cpu_reference_frame(net: torch.nn.Module, target: str, pos, cam: Camera, support_radius: float) -> torch.Tensor:
+    """The frame of seed 0 through the CPU fp32 eager pipeline (the parity reference), (H,W,3) on the CPU."""
+    ref = RealtimeRenderer(net, target, device="cpu", precision="fp32", channels_last=False, cuda_graphs=False,
+                           support_radius=support_radius)
+    return ref.render(pos, cam, support_radius, seed=0).cpu()
+
+
+def device_rows(dev: torch.device, sizes) -> list[dict]:
+    """Every (network, resolution, particles, precision) row of one device; each row's final frame of
+    seed 0 (as an application runs it) against the CPU fp32 eager frame: max_abs_diff_cpu_fp32."""
+    rows = []
+    for spec in sizes.networks:
+        net, target = build_network(str(spec))
+        for res in sizes.resolutions:
+            w, h = (int(res), int(res)) if isinstance(res, int) else (int(res[0]), int(res[1]))
+            for n in sizes.particles:
+                pos, cam, r = block_scene(int(n), w, h)
+                ref = cpu_reference_frame(net, target, pos, cam, r) if sizes.cpu_reference else None
+                for precision in sizes.precisions:
+                    rr = RealtimeRenderer(net, target, device=str(dev), precision=str(precision),
+                                          channels_last=True, cuda_graphs=True, support_radius=r)
+                    row = {"device": str(dev), "network": str(spec), "precision": str(precision),
+                           "width": w, "height": h, "particles": int(pos.shape[0]), "frames": int(sizes.frames)}
+                    row.update(measure(rr, pos, cam, r, int(sizes.frames), int(sizes.warmup)))
+                    if ref is not None:
+                        frame = rr.render(torch.from_numpy(pos).to(dev), cam, r, seed=0).cpu()
+                        row["max_abs_diff_cpu_fp32"] = float((frame - ref).abs().max())
+                    print("  ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
+                    rows.append(row)
+    return rows
+
+
 def run(cfg) -> Path:
-    tag = cfg.tag or "cpu"
-    out = Path(cfg.experiments_dir) / f"realtime_{tag}"
-    out.mkdir(parents=True, exist_ok=True)
+    """Run the suite of conf/suite/realtime.yaml; returns the output directory."""
+    out = out_dir(cfg, "realtime", cfg.device, "cpu")
     rows = []
     for dev_name in cfg.devices:
         dev = torch.device(str(dev_name))
         if dev.type == "cuda" and not torch.cuda.is_available():
-            print(f"skipping {dev_name}: no CUDA device")
-            continue
+            raise RuntimeError(f"device {dev_name} requested but CUDA is not available")
         sizes = cfg.sizes["cuda" if dev.type == "cuda" else "cpu"]
         if sizes.get("threads") and dev.type == "cpu":
             torch.set_num_threads(int(sizes.threads))
-        for spec in sizes.networks:
-            net, target = build_network(str(spec))
-            for res in sizes.resolutions:
-                w, h = (int(res), int(res)) if isinstance(res, int) else (int(res[0]), int(res[1]))
-                for n in sizes.particles:
-                    pos, cam, r = block_scene(int(n), w, h)
-                    rr = RealtimeRenderer(net, target, device=str(dev), precision=str(sizes.precision),
-                                          channels_last=True, cuda_graphs=True, support_radius=r)
-                    row = {"device": str(dev), "network": str(spec), "precision": str(sizes.precision),
-                           "width": w, "height": h, "particles": int(pos.shape[0]),
-                           "frames": int(sizes.frames)}
-                    row.update(measure(rr, pos, cam, r, int(sizes.frames), int(sizes.warmup)))
-                    print("  ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
-                                    for k, v in row.items()))
-                    rows.append(row)
+        rows += device_rows(dev, sizes)
     write_csv(out / "results.csv", rows, FIELDS)
     _plot(rows, out / "results.png")
     card = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "none"
     readme = (f"# Real-time frame: stage table\n\nCommand: `{cfg.command}`\n\n"
               f"Machine: {platform.node()} {platform.processor() or platform.machine()}, GPU: {card}, "
-              f"torch {torch.__version__}.\n\nStage ms are medians of frames timed with a clock between "
+              f"torch {torch.__version__}, cuDNN TF32 {torch.backends.cudnn.allow_tf32} (PyTorch's default: fp32 "
+              "convolutions on CUDA may use TF32).\n\nStage ms are medians of frames timed with a clock between "
               "the stages (CUDA events / perf_counter; eager), `frame_ms` the median whole frame "
-              "(CUDA graph replay on CUDA, eager on CPU), particles already on the device.\n\n"
+              "(CUDA graph replay on CUDA, eager on CPU), particles already on the device. "
+              "`max_abs_diff_cpu_fp32`: the frame of seed 0 as an application runs it against the CPU fp32 eager "
+              "frame of the same network, particles and camera (display sRGB in [0, 1]).\n\n"
               + markdown_table(rows, FIELDS, digits=4) + "\n")
     write_atomic(out / "README.md", readme)
     return out

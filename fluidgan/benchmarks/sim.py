@@ -1,25 +1,33 @@
 # SPH benchmark: particle-steps per second and density error of a dam break for several particle
-# counts and stiffness settings, per device present (cpu, cuda:0).
+# counts and stiffness settings on a device, and the same dam break's agreement with the CPU.
 """python -m fluidgan.bench suite=sim [suite.sizes.cpu=[2000,8000]] [suite.stiffness=[5,10]]
+   python -m fluidgan.bench suite=sim suite.device=cuda:0      # 100k and 1M particles
 
-Writes experiments/sim_<tag>/results.csv (one row per device x size x stiffness), results.png and
-README.md naming machine, devices, sizes and the command.
+Writes <experiments_dir>/sim_<tag>/results.csv (one row per device x size x stiffness), parity.csv (per
+device: the `parity` dam break's mean density and centre of mass against a CPU run of the same scene;
+on the CPU itself a rerun, which agrees exactly), results.png and README.md naming machine, devices,
+sizes and the command.
 """
 from __future__ import annotations
 
-import csv
 import os
 import platform
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from fluidgan.report import save_figure
+from fluidgan.benchmarks.common import cpu_name, out_dir
+from fluidgan.report import save_figure, write_atomic, write_csv
 
-FIELDS = ["device", "particles", "stiffness", "speed_of_sound", "spacing", "duration", "substeps", "dt_mean",
-          "wall_s", "particle_steps_per_s", "density_error_mean", "density_error_max", "max_speed", "front_x"]
+FIELDS = ["device", "particles", "boundary_particles", "stiffness", "speed_of_sound", "spacing", "duration",
+          "substeps", "dt_mean", "wall_s", "ms_per_substep", "particle_steps_per_s", "density_error_mean",
+          "density_error_max", "max_speed", "front_x"]
+PARITY_FIELDS = ["device", "reference", "particles", "time", "mean_density", "reference_mean_density",
+                 "mean_density_rel_diff", "com_rel_diff_x", "com_rel_diff_y", "com_rel_diff_z",
+                 "com_rel_diff_domain", "substeps", "reference_substeps", "wall_s", "reference_wall_s",
+                 "within_1pct"]
+DOMAIN = ((0, 0, 0), (0.6, 0.4, 0.15))
 
 
 def dam_break_scene(particles: int, stiffness: float):
@@ -28,12 +36,12 @@ def dam_break_scene(particles: int, stiffness: float):
 
     volume = 0.2 * 0.3 * 0.15
     spacing = (volume / particles) ** (1.0 / 3.0)
-    return Scene(domain=((0, 0, 0), (0.6, 0.4, 0.15)), fluids=[FluidBox((0, 0, 0), (0.2, 0.3, 0.15))], spacing=spacing,
+    return Scene(domain=DOMAIN, fluids=[FluidBox((0, 0, 0), (0.2, 0.3, 0.15))], spacing=spacing,
                  settings=SolverSettings(stiffness=stiffness), name="bench_dam_break")
 
 
-def run_case(particles: int, stiffness: float, device: str, duration: float, fps: float) -> dict:
-    """Simulate one dam break; time from the first step to the last frame (setup excluded)."""
+def simulate_dam_break(particles: int, stiffness: float, device: str, duration: float, fps: float):
+    """(scene, solver, frames, wall s) of one dam break; time from the first step to the last frame."""
     import warp as wp
 
     from fluidgan.sim.simulate import _frames
@@ -45,12 +53,19 @@ def run_case(particles: int, stiffness: float, device: str, duration: float, fps
     num = int(np.floor(duration * fps + 1e-9))
     t0 = time.perf_counter()
     frames = list(_frames(solver, num, fps, 0))
-    wall = time.perf_counter() - t0
+    return scene, solver, frames, time.perf_counter() - t0
+
+
+def run_case(particles: int, stiffness: float, device: str, duration: float, fps: float) -> dict:
+    """Simulate one dam break; one results row (setup excluded from the time)."""
+    scene, solver, frames, wall = simulate_dam_break(particles, stiffness, device, duration, fps)
     last = frames[-1]
     steps = solver.substep
-    return dict(device=device, particles=solver.n, stiffness=stiffness, speed_of_sound=round(solver.sound, 4),
+    return dict(device=device, particles=solver.n, boundary_particles=solver.nb, stiffness=stiffness,
+                speed_of_sound=round(solver.sound, 4),
                 spacing=round(scene.spacing, 6), duration=duration, substeps=steps,
                 dt_mean=duration / max(steps, 1), wall_s=round(wall, 3),
+                ms_per_substep=round(1e3 * wall / max(steps, 1), 4),
                 particle_steps_per_s=round(solver.n * steps / wall, 1),
                 density_error_mean=float(np.mean([f.stats["density_error_mean"] for f in frames[1:]])),
                 density_error_max=float(np.max([f.stats["density_error_max"] for f in frames[1:]])),
@@ -58,13 +73,32 @@ def run_case(particles: int, stiffness: float, device: str, duration: float, fps
                 front_x=float(last.positions[:, 0].max()))
 
 
-def _write_csv(rows, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=FIELDS)
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, path)
+def _last_state(particles: int, stiffness: float, device: str, duration: float, fps: float) -> dict:
+    _, solver, frames, wall = simulate_dam_break(particles, stiffness, device, duration, fps)
+    last = frames[-1]
+    return dict(rho=float(np.mean(last.densities, dtype=np.float64)), time=float(last.time), n=solver.n,
+                com=np.mean(last.positions.astype(np.float64), axis=0), substeps=solver.substep, wall=wall)
+
+
+def parity_row(device: str, particles: int, stiffness: float, duration: float, fps: float) -> dict:
+    """The same dam break on `device` and on the CPU: the last frame's mean density and centre of mass
+    (relative to the CPU's per axis, and to the domain diagonal). GPU float atomics sum neighbours in
+    another order, so CUDA runs agree statistically, not bitwise; a CPU rerun agrees exactly."""
+    ref = _last_state(particles, stiffness, "cpu", duration, fps)
+    got = _last_state(particles, stiffness, device, duration, fps)
+    per_axis = np.abs(got["com"] - ref["com"]) / np.abs(ref["com"])
+    diag = float(np.linalg.norm(np.subtract(DOMAIN[1], DOMAIN[0])))
+    rho_diff = abs(got["rho"] - ref["rho"]) / ref["rho"]
+    return dict(device=device, reference="cpu", particles=ref["n"], time=ref["time"], mean_density=got["rho"],
+                reference_mean_density=ref["rho"], mean_density_rel_diff=rho_diff,
+                com_rel_diff_x=float(per_axis[0]), com_rel_diff_y=float(per_axis[1]), com_rel_diff_z=float(per_axis[2]),
+                com_rel_diff_domain=float(np.linalg.norm(got["com"] - ref["com"])) / diag,
+                substeps=got["substeps"], reference_substeps=ref["substeps"], wall_s=round(got["wall"], 3),
+                reference_wall_s=round(ref["wall"], 3), within_1pct=bool(rho_diff <= 0.01 and per_axis.max() <= 0.01))
+
+
+def _write_csv(rows, path: Path, fields=FIELDS) -> None:
+    write_csv(path, rows, fields)
 
 
 def _plot(rows, path: Path) -> None:
@@ -91,20 +125,10 @@ def _plot(rows, path: Path) -> None:
     save_figure(fig, path, dpi=120)
 
 
-def _cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
-def _readme(rows, cfg, path: Path) -> None:
+def _readme(rows, cfg, path: Path, parity=()) -> None:
     lines = ["# SPH benchmark: throughput and density error (dam break)", "",
              f"Command: `{cfg.get('command', 'python -m fluidgan.bench suite=sim')}`", "",
-             f"Machine: {platform.platform()}, {_cpu_name()}, {os.cpu_count()} logical CPUs "
+             f"Machine: {platform.platform()}, {cpu_name()}, {os.cpu_count()} logical CPUs "
              f"(warp CPU kernels run on one core). Devices: {sorted({r['device'] for r in rows})}.", "",
              f"Scene: 0.2 x 0.3 x 0.15 m water block in a 0.6 x 0.4 x 0.15 m tank, {cfg.duration} s simulated, "
              "default SolverSettings except stiffness (c = stiffness * sqrt(2 g H)).", "",
@@ -129,7 +153,19 @@ def _readme(rows, cfg, path: Path) -> None:
                              f"({100 * lo_k['density_error_max']:.2f} % -> {100 * hi_k['density_error_max']:.2f} %).")
     lines += ["", "Conclusion: the step scales like 1/c (dt = cfl h / (c + v)), the compression like (v/c)^2;",
               "pick the lowest stiffness whose density error the scene tolerates (about 1 % for water).", ""]
-    path.write_text("\n".join(lines))
+    if parity:
+        p = cfg.parity
+        lines += [f"## Parity with the CPU (parity.csv): {p.particles} particles, {p.duration} s, stiffness "
+                  f"{p.stiffness}, the same scene and settings", "",
+                  "| device | mean density | CPU | rel. diff | centre of mass rel. diff x, y, z | substeps (CPU) "
+                  "| wall s (CPU) | within 1 % |", "|---|---|---|---|---|---|---|---|"]
+        for r in parity:
+            lines.append(f"| {r['device']} | {r['mean_density']:.2f} | {r['reference_mean_density']:.2f} "
+                         f"| {r['mean_density_rel_diff']:.2g} | {r['com_rel_diff_x']:.2g}, {r['com_rel_diff_y']:.2g}, "
+                         f"{r['com_rel_diff_z']:.2g} | {r['substeps']} ({r['reference_substeps']}) "
+                         f"| {r['wall_s']:.1f} ({r['reference_wall_s']:.1f}) | {r['within_1pct']} |")
+        lines.append("")
+    write_atomic(path, "\n".join(lines))
 
 
 def run(cfg) -> Path:
@@ -138,12 +174,11 @@ def run(cfg) -> Path:
 
     wp.config.quiet = True
     wp.init()
-    out = Path(cfg.get("experiments_dir", "experiments")) / f"sim_{cfg.get('tag', 'cpu')}"
-    out.mkdir(parents=True, exist_ok=True)
-    rows = []
+    out = out_dir(cfg, "sim", cfg.device, "cpu")
+    rows, parity = [], []
     for device in cfg.devices:
         if str(device).startswith("cuda") and not wp.is_cuda_available():
-            continue
+            raise RuntimeError(f"device {device} requested but CUDA is not available")
         sizes = cfg.sizes["cuda" if str(device).startswith("cuda") else "cpu"]
         run_case(200, 10.0, device, 0.01, 100.0)  # compile the kernels for this device outside the timing
         for n in sizes:
@@ -153,6 +188,13 @@ def run(cfg) -> Path:
                                                  "particle_steps_per_s", "density_error_max")}, flush=True)
                 rows.append(row)
                 _write_csv(rows, out / "results.csv")
+        if cfg.get("parity"):
+            p = cfg.parity
+            run_case(200, 10.0, "cpu", 0.01, 100.0)  # the CPU reference's kernels, compiled outside its time
+            parity.append(parity_row(str(device), int(p.particles), float(p.stiffness), float(p.duration),
+                                     float(p.fps)))
+            print(parity[-1], flush=True)
+            _write_csv(parity, out / "parity.csv", PARITY_FIELDS)
     _plot(rows, out / "results.png")
-    _readme(rows, cfg, out / "README.md")
+    _readme(rows, cfg, out / "README.md", parity)
     return out

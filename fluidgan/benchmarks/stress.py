@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fluidgan.benchmarks.common import cpu_name, out_dir
 from fluidgan.report import save_figure, write_atomic, write_csv
 
 FIELDS = ["device", "scene", "status", "particles", "spacing", "duration", "substeps", "wall_s",
@@ -165,11 +166,9 @@ def _plot(rows, path: Path) -> None:
 
 
 def _readme(rows, cfg, path: Path) -> None:
-    from fluidgan.benchmarks.sim import _cpu_name
-
     lines = ["# SPH stress benchmark: long stability runs", "",
              f"Command: `{cfg.get('command', 'python -m fluidgan.bench suite=stress')}`", "",
-             f"Machine: {platform.platform()}, {_cpu_name()}, {os.cpu_count()} logical CPUs. "
+             f"Machine: {platform.platform()}, {cpu_name()}, {os.cpu_count()} logical CPUs. "
              f"Devices: {sorted({r['device'] for r in rows})}. Default SolverSettings (stiffness 10, "
              f"max_compression 3 %, max_speed 5 v_ref).", "",
              "| device | scene | status | particles | spacing (m) | sim s | substeps | wall s | density err mean | "
@@ -193,15 +192,13 @@ def run(cfg) -> Path:
 
     wp.config.quiet = True
     wp.init()
-    tag = cfg.get("tag") or ("tiny" if cfg.get("size") == "tiny" else "cpu")
-    out = Path(cfg.get("experiments_dir", "experiments")) / f"stress_{tag}"
-    out.mkdir(parents=True, exist_ok=True)
+    out = out_dir(cfg, "stress", cfg.device, cfg.get("size") or "cpu")
     rows = []
     for device in cfg.devices:
         device = str(device)
         cuda = device.startswith("cuda")
         if cuda and not wp.is_cuda_available():
-            continue
+            raise RuntimeError(f"device {device} requested but CUDA is not available")
         size = cfg.get("size") or ("cuda" if cuda else "cpu")
         if size not in cfg.sizes:
             raise ValueError(f"suite.size must be one of {sorted(cfg.sizes)} or null, got {size!r}")

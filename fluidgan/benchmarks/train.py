@@ -74,8 +74,9 @@ def network_factories(model: str, size) -> tuple[Callable, Callable]:
 
 
 def lightning_module(model: str, size, *, channels_last: bool, fused_adam: bool, compiled: bool,
-                     finite_check_every: int, seed: int = 0):
-    """The fluidgan LightningModule with the bench's networks and the paper's loss settings."""
+                     finite_check_every: int, seed: int = 0, gradient_clip_val: float | None = None):
+    """The fluidgan LightningModule with the bench's networks and the paper's loss settings
+    (`gradient_clip_val`: the modules' global-norm clipping, off by default)."""
     from fluidgan.models.cyclegan import CycleGANModule
     from fluidgan.models.pix2pix import Pix2PixModule
 
@@ -83,7 +84,7 @@ def lightning_module(model: str, size, *, channels_last: bool, fused_adam: bool,
     kw = dict(generator=gen, discriminator=disc, lr=2e-4, betas=(0.5, 0.999), n_epochs=1,
               n_epochs_decay=0, channels_last=channels_last, fused_adam=fused_adam,
               compile_generator=compiled, compile_discriminator=False, val_flip=False,
-              finite_check_every=finite_check_every)
+              finite_check_every=finite_check_every, gradient_clip_val=gradient_clip_val)
     if model == "cyclegan":
         return CycleGANModule(gan_mode="lsgan", lambda_A=10.0, lambda_B=10.0, lambda_identity=0.5,
                               pool_size=50, seed=seed, **kw)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import torch
 
+from fluidgan.benchmarks.common import cpu_name
 from fluidgan.report import markdown_table, write_atomic, write_csv, write_json
 
 FIELDS = ["model", "resolution", "batch_size", "step", "loop", "role", "precision", "channels_last",
@@ -27,9 +28,7 @@ def setting(cfg, kind: str, key: str) -> float:
 def device_name(device: torch.device) -> str:
     if device.type == "cuda":
         return torch.cuda.get_device_name(device)
-    from fluidgan.benchmarks.sim import _cpu_name  # one /proc/cpuinfo reader for the suites
-
-    return _cpu_name()
+    return cpu_name()
 
 
 def machine_info(device: torch.device) -> dict:
