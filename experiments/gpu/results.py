@@ -92,7 +92,7 @@ def main() -> None:
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--shards", type=int, default=6)
     ap.add_argument("--total-s", type=float, default=1260.0, help="wall budget of the whole run")
-    ap.add_argument("--skip", default="", help="comma-separated stages to skip (generate,bench,...)")
+    ap.add_argument("--skip", default="", help="comma-separated stages to skip (generate,latency,bench,stress)")
     ap.add_argument("--budget", type=float, default=None, help="T1/T3 training seconds (size default)")
     ap.add_argument("--budget2", type=float, default=None, help="T2 training seconds (size default)")
     ap.add_argument("--drop", default="", help="comma-separated trainings to leave out (e.g. t3_pix2pix_raytrace_nobg)")
@@ -166,10 +166,11 @@ def main() -> None:
             wait_all(out, {"compare_chained": cmp_b}, 300)
 
     # 4. latency at 512 and weights ------------------------------------------------------------------
-    lat = launch(out, "latency", [str(ROOT / "experiments/gpu/results_latency.py"), "--ckpts",
-                                  str(out / "ckpts.json"), "--out", str(out / "latency"), "--device", dev,
-                                  "--resolution", "512" if not cpu else "128"])
-    wait_all(out, {"latency": lat}, 240)
+    if "latency" not in skip:
+        lat = launch(out, "latency", [str(ROOT / "experiments/gpu/results_latency.py"), "--ckpts",
+                                      str(out / "ckpts.json"), "--out", str(out / "latency"), "--device", dev,
+                                      "--resolution", "512" if not cpu else "128"])
+        wait_all(out, {"latency": lat}, 240)
     exp = launch(out, "export", ["-c", EXPORT, str(out / "ckpts.json"), str(out / "weights"), str(s["res"])])
     wait_all(out, {"export": exp}, 120)
     fit = launch(out, "fit", [str(ROOT / "experiments/gpu/results_fit.py"), "--ckpts", str(out / "ckpts.json"),
