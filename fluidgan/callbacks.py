@@ -17,6 +17,7 @@ from typing import Any
 
 import lightning as L
 import torch
+from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
 from fluidgan.progress import clock as progress_clock
@@ -72,6 +73,29 @@ def _shade(encoded01: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor |
     except ImportError:
         return None
     return shade(encoded01, mask).clamp(0, 1)
+
+
+class RunCheckpoint(ModelCheckpoint):
+    """ModelCheckpoint whose last.ckpt is the latest state at every point where Lightning checkpoints
+    (each epoch's end or validation). Lightning 2.x writes last.ckpt only where it also saved a top-k
+    checkpoint, so without this last.ckpt is
+    the best-on-`monitor` state, a resume loses every epoch since, and "final" scores are selected
+    on validation data."""
+
+    def _save_last_anyway(self, trainer: L.Trainer, at_train_epoch_end: bool) -> None:
+        # skipped when the top-k step has just saved (it wrote last.ckpt too), in sanity checks,
+        # fast_dev_run and outside fit; the hook is the one Lightning saves in for this loop
+        if (self.save_last and not self._should_skip_saving_checkpoint(trainer)
+                and self._should_save_on_train_epoch_end(trainer) == at_train_epoch_end):
+            self._save_last_checkpoint(trainer, self._monitor_candidates(trainer))
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        super().on_train_epoch_end(trainer, pl_module)
+        self._save_last_anyway(trainer, True)
+
+    def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        super().on_validation_end(trainer, pl_module)
+        self._save_last_anyway(trainer, False)
 
 
 class ImageGrid(L.Callback):

@@ -1,6 +1,7 @@
-# Checkpoints (last.ckpt + best on ${monitor}), validation image grids, per-epoch metrics files.
+# Checkpoints (last.ckpt after every validation + best on ${monitor}), validation image grids,
+# per-epoch metrics files.
 model_checkpoint:
-  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  _target_: fluidgan.callbacks.RunCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: "best_epoch{epoch:04d}"
   monitor: ${monitor}
