@@ -95,10 +95,14 @@ def main() -> None:
     ap.add_argument("--skip", default="", help="comma-separated stages to skip (generate,latency,bench,stress)")
     ap.add_argument("--budget", type=float, default=None, help="T1/T3 training seconds (size default)")
     ap.add_argument("--budget2", type=float, default=None, help="T2 training seconds (size default)")
+    ap.add_argument("--sequences", type=int, default=None, help="training + validation sequences (size default)")
     ap.add_argument("--drop", default="", help="comma-separated trainings to leave out (e.g. t3_pix2pix_raytrace_nobg)")
     a = ap.parse_args()
     s, out, dev = dict(SIZES[a.size]), Path(a.out), a.device
-    s.update({k: int(v) for k, v in (("budget", a.budget), ("budget2", a.budget2)) if v is not None})
+    s.update({k: int(v) for k, v in (("budget", a.budget), ("budget2", a.budget2), ("seqs", a.sequences))
+              if v is not None})
+    if s["seqs"] <= s["val"]:
+        raise SystemExit(f"--sequences must exceed the {s['val']} validation sequences, got {s['seqs']}")
     skip = set(filter(None, a.skip.split(",")))
     drop = set(filter(None, a.drop.split(",")))
     if drop - set(TRAININGS) or "t1_pix2pix_normals" in drop:
