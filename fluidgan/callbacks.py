@@ -82,6 +82,11 @@ class RunCheckpoint(ModelCheckpoint):
     the best-on-`monitor` state, a resume loses every epoch since, and "final" scores are selected
     on validation data."""
 
+    @property
+    def state_key(self) -> str:
+        # ModelCheckpoint's key, so checkpoints of earlier runs resume with their best-model state
+        return super().state_key.replace(type(self).__qualname__, ModelCheckpoint.__qualname__, 1)
+
     def _save_last_anyway(self, trainer: L.Trainer, at_train_epoch_end: bool) -> None:
         # skipped when the top-k step has just saved (it wrote last.ckpt too), in sanity checks,
         # fast_dev_run and outside fit; the hook is the one Lightning saves in for this loop

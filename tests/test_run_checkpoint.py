@@ -33,3 +33,13 @@ def test_last_checkpoint_is_the_final_state_when_the_score_worsens(tmp_path, val
     # last.ckpt holds the final weights, not the best epoch's
     assert torch.equal(last["state_dict"]["layer.weight"], trainer.lightning_module.layer.weight.detach())
     assert not torch.equal(last["state_dict"]["layer.weight"], best["state_dict"]["layer.weight"])
+
+
+def test_state_key_is_model_checkpoints(tmp_path):
+    """Checkpoints written before RunCheckpoint (callback state under ModelCheckpoint's key) resume
+    with their best-model tracking."""
+    from lightning.pytorch.callbacks import ModelCheckpoint
+
+    kw = dict(dirpath=tmp_path, monitor="val/psnr", mode="max", save_last=True, save_top_k=1)
+    assert RunCheckpoint(**kw).state_key == ModelCheckpoint(**kw).state_key
+    assert RunCheckpoint(**kw).state_key.startswith("ModelCheckpoint{")
