@@ -92,7 +92,7 @@ def main() -> None:
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--shards", type=int, default=6)
     ap.add_argument("--total-s", type=float, default=1260.0, help="wall budget of the whole run")
-    ap.add_argument("--skip", default="", help="comma-separated stages to skip (generate,latency,bench,stress)")
+    ap.add_argument("--skip", default="", help="comma-separated stages to skip (generate,t2,latency,bench,stress)")
     ap.add_argument("--budget", type=float, default=None, help="T1/T3 training seconds (size default)")
     ap.add_argument("--budget2", type=float, default=None, help="T2 training seconds (size default)")
     ap.add_argument("--sequences", type=int, default=None, help="training + validation sequences (size default)")
@@ -143,7 +143,7 @@ def main() -> None:
     # 3. T2 on T1 pix2pix's best checkpoint, then compare T1 and T3 while T2 trains -------------------
     t1_ckpt = best_ckpt(runs / "t1_pix2pix_normals")
     t2 = None
-    if t1_ckpt:
+    if t1_ckpt and "t2" not in skip:
         t2 = launch(out, "train_t2_pix2pix_chained",
                     ["-m", "fluidgan.train", "+experiment=t2_pix2pix_chained", *trainer, *data_args(s, cache),
                      f"data.input_transform.ckpt={t1_ckpt}", f"callbacks.time_budget.seconds={s['budget2']}",
