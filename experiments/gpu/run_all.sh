@@ -4,7 +4,7 @@
 # folder and log into $OUT/gpu_<group>.tgz (the device returns at most 8 files).
 #   bash experiments/gpu/run_all.sh A    # warp: sim, scenes, impostor, render, data, pytest -m gpu
 #   bash experiments/gpu/run_all.sh B    # torch: networks, train, train_stability, realtime
-#   STEPS="sim data" bash experiments/gpu/run_all.sh A1   # chosen steps (also: stress), results in $OUT/gpu_A1.tgz
+#   STEPS="sim data" bash experiments/gpu/run_all.sh A1   # chosen steps (also: stress, stress_small), results in $OUT/gpu_A1.tgz
 # A group can outlast one 10-minute device call: split it with STEPS.
 set -uo pipefail
 group=${1:?group A or B}
@@ -28,6 +28,8 @@ step() {  # name limit_s command...
   local rc=$?
   echo "$name rc=$rc wall=$((SECONDS - t0))s" | tee -a "$res/summary.txt"
   tail -n 25 "$res/$name.log"
+  # packed after every step: a call cut short (device time spent) still returns the steps done
+  tar czf "$OUT/gpu_$group.tgz" -C /tmp/gpu_results "$group"
 }
 for name in ${STEPS:-$( [[ $group == A ]] && echo sim scenes impostor render data pytest_gpu || echo networks train train_stability realtime )}; do
   case $name in
@@ -38,6 +40,8 @@ for name in ${STEPS:-$( [[ $group == A ]] && echo sim scenes impostor render dat
               "suite.steps=[0.2,0.05]" "suite.depths=[1,4]" suite.repeats=2 suite.reference_pixels=600 "${out[@]}" ;;
     data) step data 300 python3 -m fluidgan.bench suite=data suite.device=cuda:0 "${out[@]}" ;;
     stress) step stress 600 python3 -m fluidgan.bench suite=stress suite.device=cuda:0 "${out[@]}" ;;
+    stress_small) step stress_small 150 python3 -m fluidgan.bench suite=stress suite.device=cuda:0 suite.size=cpu \
+                    suite.tag="${card}_cpu_sizes" "${out[@]}" ;;   # the CPU table's sizes, on the card
     pytest_gpu) step pytest_gpu 60 python3 -m pytest -q -m gpu -p no:cacheprovider tests/test_impostor.py tests/test_realtime.py tests/test_sim_gpu.py ;;
     networks) step networks 420 python3 -m fluidgan.bench suite=networks suite.device=cuda:0 "${out[@]}" ;;
     train) step train 200 python3 -m fluidgan.bench suite=train suite.device=cuda:0 "${out[@]}" ;;
