@@ -10,3 +10,5 @@ hydra:
     dir: outputs/bench/${suite.name}/${now:%Y-%m-%d_%H-%M-%S}
   job:
     chdir: false
+
+verbose: false            # true: warp's initialisation banner and module-load lines (fluidgan.logs)

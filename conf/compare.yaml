@@ -35,3 +35,5 @@ hydra:
   job:
     chdir: false
 progress: true            # test sets done/total (a log line every few seconds when not a terminal)
+
+verbose: false            # true: warp's initialisation banner and module-load lines (fluidgan.logs)

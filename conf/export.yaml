@@ -11,3 +11,5 @@ hydra:
     dir: ${out}
   job:
     chdir: false
+
+verbose: false            # true: warp's initialisation banner and module-load lines (fluidgan.logs)

@@ -35,3 +35,5 @@ hydra:
     subdir: shard${shard}
   job:
     chdir: false
+
+verbose: false            # true: warp's initialisation banner and module-load lines (fluidgan.logs)

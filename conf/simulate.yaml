@@ -15,3 +15,5 @@ hydra:
     dir: outputs/simulate/${now:%Y-%m-%d_%H-%M-%S}
   job:
     chdir: false
+
+verbose: false            # true: warp's initialisation banner and module-load lines (fluidgan.logs)

@@ -18,3 +18,5 @@ monitor: val/psnr         # metric for the best checkpoint, the sweep summary an
 monitor_mode: max
 ckpt_path: null           # resume: a checkpoint path, e.g. <run>/checkpoints/last.ckpt
 float32_matmul_precision: highest   # "high" lets fp32 matmuls use TF32 on GPUs
+
+verbose: false            # true: warp's initialisation banner and module-load lines (fluidgan.logs)
