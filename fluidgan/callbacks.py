@@ -20,17 +20,20 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
+from fluidgan.checkpoints import require_plain
+from fluidgan.models.common import TrainingDiverged
 from fluidgan.progress import clock as progress_clock
+from fluidgan.render.image_io import write_image
+from fluidgan.render.shading import shade
+from fluidgan.report import write_atomic
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """Write `text` to `path` atomically (temporary file in the same folder, fsync, os.replace; the
     umask's permissions), creating the folder."""
-    from fluidgan.data.cache import atomic_write_bytes
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, text.encode())
+    write_atomic(path, text.encode())
 
 
 class AtomicCheckpointIO(TorchCheckpointIO):
@@ -39,16 +42,13 @@ class AtomicCheckpointIO(TorchCheckpointIO):
     os.replace, so a killed run leaves the previous complete file, never a cut-short one."""
 
     def save_checkpoint(self, checkpoint: dict[str, Any], path, storage_options: Any | None = None) -> None:
-        from fluidgan.checkpoints import require_plain
-        from fluidgan.data.cache import atomic_write_bytes
-
         if storage_options is not None:
             raise TypeError(f"AtomicCheckpointIO takes no storage_options, got {storage_options!r}")
         require_plain(checkpoint, f"checkpoint {path}")
         buf = io.BytesIO()
         torch.save(checkpoint, buf)
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(Path(path), buf.getvalue())
+        write_atomic(Path(path), buf.getvalue())
 
 
 def image_grid(columns: list[torch.Tensor], pad: int = 2) -> torch.Tensor:
@@ -66,12 +66,8 @@ def image_grid(columns: list[torch.Tensor], pad: int = 2) -> torch.Tensor:
     return grid
 
 
-def _shade(encoded01: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor | None:
-    """Shaded version of a normals/depth image batch, or None where the shading pass is missing."""
-    try:
-        from fluidgan.render.shading import shade
-    except ImportError:
-        return None
+def _shade(encoded01: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """Shaded version of a normals/depth image batch, clamped to [0, 1]."""
     return shade(encoded01, mask).clamp(0, 1)
 
 
@@ -121,10 +117,8 @@ class ImageGrid(L.Callback):
         cols = [to01(ex["input"]), to01(ex["output"]), to01(ex["target"])]
         if self.shade_normals and pl_module.hparams.get("target") == "normals":
             mask = ex.get("mask")
-            shaded = [_shade(cols[1], None), _shade(cols[2], mask)]
-            cols += [s for s in shaded if s is not None]
+            cols += [_shade(cols[1], None), _shade(cols[2], mask)]
         grid = image_grid(cols)
-        from fluidgan.render.image_io import write_image
         self.dirpath.mkdir(parents=True, exist_ok=True)
         hwc = grid.permute(1, 2, 0).numpy()
         write_image(self.dirpath / f"epoch_{trainer.current_epoch:04d}.png", hwc)
@@ -216,8 +210,6 @@ class MetricsFile(L.Callback):
     def on_exception(self, trainer: L.Trainer, pl_module: L.LightningModule, exception: BaseException) -> None:
         """A diverged run (`TrainingDiverged`) is marked in metrics.json: ``"diverged": message``;
         the rows and "best" stay those of the epochs finished before the divergence."""
-        from fluidgan.models.common import TrainingDiverged
-
         if isinstance(exception, TrainingDiverged) and trainer.is_global_zero:
             self.diverged = str(exception)
             self.write()
@@ -251,14 +243,10 @@ class RunConfig(L.Callback):
     not at the first checkpoint."""
 
     def __init__(self, config: dict[str, Any]):
-        from fluidgan.checkpoints import require_plain
-
         require_plain(config, "run config")
         self.config = config
 
     def setup(self, trainer, pl_module, stage: str) -> None:
-        from fluidgan.checkpoints import require_plain
-
         require_plain(dict(pl_module.hparams), f"{type(pl_module).__name__} hyper-parameters")
         dm = trainer.datamodule
         if dm is not None:

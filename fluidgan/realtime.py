@@ -27,15 +27,32 @@ abs sRGB difference 0.019 in the 4 edge rows, 0.003 at 32-64 rows, 0.0002 beyond
 """
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass
 
 import numpy as np
 import torch
+import warp as wp
 from torch import nn
 
+from fluidgan import validate as v
+from fluidgan.chain import conditioning, load_any_generator
+from fluidgan.checkpoints import load_generator
+from fluidgan.models.networks import ResnetGenerator, UnetGenerator
+from fluidgan.pretrained import load_pretrained
 from fluidgan.render.camera import Camera
 from fluidgan.render.encoding import TARGETS
+from fluidgan.render.environment import Environment
+from fluidgan.render.impostor import ImpostorRenderer
+from fluidgan.render.shading import (
+    ShadingTensors,
+    background_rays,
+    camera_rays,
+    environment_background,
+    shade,
+    shade_rays,
+)
 
 STAGES = ("impostor", "network", "shading")
 
@@ -48,8 +65,6 @@ def network_multiple(net: nn.Module, channels: int = 3, limit: int = 1024) -> in
     architecture for fluidgan's generators (UnetGenerator 2**num_downs, ResnetGenerator 4), else the
     smallest power of two p <= `limit` for which a (1, channels, p, p) zero input goes through (a
     probe in eval mode, no grad, on the network's device and dtype)."""
-    from fluidgan.models.networks import ResnetGenerator, UnetGenerator
-
     if isinstance(net, UnetGenerator):
         return 2 ** net.num_downs
     if isinstance(net, ResnetGenerator):
@@ -84,15 +99,15 @@ def pad_to_multiple(x: torch.Tensor, multiple: int, mode: str = "reflect") -> tu
     if mode not in PAD_MODES:
         raise ValueError(f"pad_mode must be one of {PAD_MODES}, got {mode!r}")
     h, w = x.shape[-2:]
-    hp, wp = padded_size(h, w, multiple)
-    top, left = (hp - h) // 2, (wp - w) // 2
+    h_pad, w_pad = padded_size(h, w, multiple)
+    top, left = (h_pad - h) // 2, (w_pad - w) // 2
     box = (top, left, h, w)
-    if (hp, wp) == (h, w):
+    if (h_pad, w_pad) == (h, w):
         return x, box
-    if mode == "reflect" and (hp - h - top >= h or wp - w - left >= w):
-        raise ValueError(f"reflect padding of {w}x{h} to {wp}x{hp} needs a pad smaller than the image; "
+    if mode == "reflect" and (h_pad - h - top >= h or w_pad - w - left >= w):
+        raise ValueError(f"reflect padding of {w}x{h} to {w_pad}x{h_pad} needs a pad smaller than the image; "
                          "use pad_mode='replicate'")
-    return torch.nn.functional.pad(x, (left, wp - w - left, top, hp - h - top), mode=mode), box
+    return torch.nn.functional.pad(x, (left, w_pad - w - left, top, h_pad - h - top), mode=mode), box
 
 
 def crop(x: torch.Tensor, box: tuple) -> torch.Tensor:
@@ -151,10 +166,6 @@ class _FrameBuffers:
     (1,3,3) and primary rays (1,H,W,3), and, once captured, the CUDA graph and its output."""
 
     def __init__(self, num_particles: int, height: int, width: int, device: torch.device):
-        import warp as wp
-
-        from fluidgan.render.impostor import ImpostorRenderer
-
         wp.init()  # idempotent; from_torch below needs the runtime
         self.wp_device = "cpu" if device.type == "cpu" else f"cuda:{device.index or 0}"
         self.positions = torch.zeros(num_particles, 3, dtype=torch.float32, device=device)
@@ -174,10 +185,6 @@ class _FrameBuffers:
 def _warp_stream(device: torch.device):
     """Context that makes warp launch on torch's current CUDA stream (a no-op on CPU), so warp and
     torch work is ordered, and captured together."""
-    import contextlib
-
-    import warp as wp
-
     if device.type != "cuda":
         return contextlib.nullcontext()
     return wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream(device)))
@@ -270,8 +277,6 @@ class RealtimeRenderer:
         if chain_from is not None and chain_from.target != "normals":
             raise ValueError("chain_from must render a normals (T1) network")
         if environment is None and (target == "normals" or background_input):
-            from fluidgan.render.environment import Environment
-
             environment = Environment.default()  # built once, not per frame
         self.environment, self.shading = environment, shading
         net = generator.eval().requires_grad_(False).to(self.device, self.dtype)
@@ -287,8 +292,6 @@ class RealtimeRenderer:
         self._frames: dict[tuple[int, int, int], _FrameBuffers] = {}
         self._consts = None
         if environment is not None:
-            from fluidgan.render.shading import ShadingTensors
-
             self._consts = ShadingTensors.build(environment, shading, self.device, torch.float32)
 
     @classmethod
@@ -297,8 +300,6 @@ class RealtimeRenderer:
         """Load only the A-to-B generator of a Pix2Pix or CycleGAN checkpoint (see
         `fluidgan.checkpoints.load_generator`); the target kind comes from the checkpoint's config.
         kwargs go to the constructor (support_radius, discard_probability, environment, ...)."""
-        from fluidgan.checkpoints import load_generator
-
         return cls._from_loaded(load_generator(path, map_location="cpu"), str(path), device, precision,
                                 channels_last, cuda_graphs, kwargs)
 
@@ -310,8 +311,6 @@ class RealtimeRenderer:
         checked, fp16 weights widened to fp32, then cast to `precision`); target kind and impostor
         settings come from its manifest. root: weights folder (default $FLUIDGAN_WEIGHTS_DIR or the
         package's). kwargs go to the constructor (support_radius, environment, ...)."""
-        from fluidgan.pretrained import load_pretrained
-
         loaded = load_pretrained(name, map_location="cpu", root=root)
         return cls._from_loaded(loaded, loaded.path, device, precision, channels_last, cuda_graphs, kwargs)
 
@@ -358,8 +357,6 @@ class RealtimeRenderer:
         (coverage from the output itself, as `shade` derives it), identity for raytrace networks."""
         if self.target == "raytrace":
             return out01
-        from fluidgan.render.shading import shade
-
         return shade(out01, None, camera, environment=self.environment, settings=self.shading)
 
     def network_input(self, image01: torch.Tensor, cameras) -> torch.Tensor:
@@ -369,8 +366,6 @@ class RealtimeRenderer:
         x = to_network(image01)
         if not self.background_input:
             return x
-        from fluidgan.render.shading import environment_background
-
         b, _, h, w = x.shape
         bg = environment_background(cameras, b, h, w, self.environment, self.exposure, x.device, x.dtype)
         return torch.cat([x, bg * 2.0 - 1.0], 1)  # (B,6,H,W)
@@ -404,8 +399,6 @@ class RealtimeRenderer:
         if isinstance(positions, torch.Tensor):
             pos = positions.detach()
         elif type(positions).__module__.startswith("warp"):
-            import warp as wp
-
             pos = wp.to_torch(positions).detach()
         else:
             arr = np.asarray(positions)
@@ -424,9 +417,6 @@ class RealtimeRenderer:
     def _prepare(self, pos: torch.Tensor, camera: Camera, support_radius, seed) -> _FrameBuffers:
         """The frame's buffers for its shape, filled with this frame's inputs (device copies only:
         positions; the camera's rotation (9 floats) and impostor settings (one struct))."""
-        from fluidgan import validate as v
-        from fluidgan.render.shading import ShadingTensors, camera_rays
-
         r = support_radius if support_radius is not None else self.support_radius
         if r is None:
             raise ValueError("support_radius is needed (pass it to render() or the constructor)")
@@ -471,8 +461,6 @@ class RealtimeRenderer:
 
     def _translate(self, img01: torch.Tensor, buf: _FrameBuffers, clock: StageClock | None = None):
         """[0,1] input image (1,3,H,W) -> network -> [0,1] -> shading (normals) -> (1,3,H,W)."""
-        from fluidgan.render.shading import background_rays, shade_rays
-
         x = to_network(img01)
         if self.background_input:
             bg = background_rays(buf.rot, buf.rays, self.environment, self._consts.image, self.exposure)
@@ -492,8 +480,6 @@ class RealtimeRenderer:
 
     def _capture(self, buf: _FrameBuffers, warmup: int = 3) -> None:
         """Capture the frame (warp launches and torch ops on one stream) as a CUDA graph."""
-        import warp as wp
-
         stream = torch.cuda.Stream(device=self.device)
         stream.wait_stream(torch.cuda.current_stream(self.device))
         with torch.cuda.stream(stream):
@@ -524,13 +510,9 @@ class RealtimeRenderer:
 
 def conditioning_kwargs(loaded, kwargs: dict, device: str, precision: str) -> None:
     """Set background_input / chain_from in `kwargs` from a loaded generator's training config."""
-    from fluidgan.chain import conditioning
-
     background, chain = conditioning(loaded)
     kwargs.setdefault("background_input", background)
     if chain is not None and "chain_from" not in kwargs:
-        from fluidgan.chain import load_any_generator
-
         t1 = load_any_generator(chain)
         kwargs["chain_from"] = RealtimeRenderer(
             t1.generator, t1.target, device, precision, channels_last=kwargs.get("channels_last", True),

@@ -157,10 +157,10 @@ def markdown_table(rows: Sequence[Mapping], columns: Sequence[str], digits: int 
 
 
 def _mpl():
-    import matplotlib
+    import matplotlib  # lazy: matplotlib (~0.4 s); fluidgan.pretrained's listing imports report and draws nothing
 
     matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after use("Agg"), so pyplot starts on the headless backend
 
     return plt
 

@@ -156,7 +156,7 @@ def device(value, name: str = "device", error=ConfigError, present: bool = True)
 
 def cuda_device_count() -> int:
     try:
-        import torch
+        import torch  # lazy: torch (~1 s); validate is imported by torch-free modules (fluidgan.sim, fluidgan.train)
 
         return int(torch.cuda.device_count())
     except Exception:  # noqa: BLE001 - no torch / no driver: no device
@@ -232,7 +232,7 @@ def network_resolution(net, width: int, height: int, name: str, error=ConfigErro
     """Refuse a (width, height) the image network `net` (a torch.nn.Module) cannot take, by one
     forward pass of zeros (1, C, height, width) in eval mode, C the in_channels of its first Conv2d:
     the error names `name`, the resolution and what the network requires."""
-    import torch
+    import torch  # lazy: torch (~1 s); only this check needs it, and its caller has loaded torch already
 
     first = next((m for m in net.modules() if isinstance(m, torch.nn.Conv2d)), None)
     p = next(net.parameters(), None)

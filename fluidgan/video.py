@@ -14,9 +14,15 @@ frame_00000.png ... (lossless). Floats are quantised as round(clip(x, 0, 1) * 25
 """
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
+import imageio.v2 as imageio
 import numpy as np
+from PIL import Image
+
+from fluidgan import validate as v
+from fluidgan.report import write_atomic, write_gif
 
 FFMPEG_SUFFIXES = (".mp4", ".mkv", ".mov", ".avi")
 
@@ -26,7 +32,7 @@ def to_uint8(image) -> np.ndarray:
     if type(image).__module__.startswith("torch"):
         image = image.detach()
         if image.is_floating_point():
-            image = (image.clamp(0.0, 1.0) * 255.0 + 0.5).to(dtype=__import__("torch").uint8)
+            image = (image.clamp(0.0, 1.0) * 255.0 + 0.5).byte()  # torch uint8, without importing torch here
         image = image.cpu().numpy()
     a = np.asarray(image)
     if a.ndim != 3 or a.shape[2] not in (3, 4):
@@ -46,8 +52,6 @@ class VideoWriter:
     Frames are written at their size (macro_block_size 1); yuv420p needs even sizes."""
 
     def __init__(self, path, fps: float = 30.0, lossless: bool = False):
-        from fluidgan import validate as v
-
         self.path = Path(path)
         self.fps = v.number(fps, "fps", gt=0.0)
         self.lossless = bool(lossless)
@@ -77,12 +81,6 @@ class VideoWriter:
             raise ValueError(f"frame {self.count} is {frame.shape[1]}x{frame.shape[0]}, the video is "
                              f"{self.size[1]}x{self.size[0]}")
         if self.kind == "png":
-            import io
-
-            from PIL import Image
-
-            from fluidgan.report import write_atomic
-
             buf = io.BytesIO()
             Image.fromarray(frame).save(buf, format="PNG")
             write_atomic(self.path / f"frame_{self.count:05d}.png", buf.getvalue())
@@ -90,8 +88,6 @@ class VideoWriter:
             self._gif.append(frame)
         else:
             if self._writer is None:
-                import imageio.v2 as imageio
-
                 h, w = self.size
                 if not self.lossless and (h % 2 or w % 2):
                     raise ValueError(f"H.264 yuv420p needs an even width and height, got {w}x{h}: "
@@ -106,8 +102,6 @@ class VideoWriter:
 
     def close(self) -> Path:
         if self.kind == "gif" and self._gif:
-            from fluidgan.report import write_gif
-
             write_gif(self._gif, self.path, fps=self.fps)
             self._gif = []
         if self._writer is not None:
@@ -136,12 +130,8 @@ def read_video(path) -> np.ndarray:
     """Decode a video written by VideoWriter (or a folder of PNG frames) -> (T,H,W,3) uint8."""
     path = Path(path)
     if path.is_dir():
-        from PIL import Image
-
         files = sorted(path.glob("frame_*.png"))
         return np.stack([np.asarray(Image.open(f).convert("RGB")) for f in files])
-    import imageio.v2 as imageio
-
     if path.suffix.lower() == ".gif":
         return np.stack([np.asarray(f)[..., :3] for f in imageio.mimread(str(path))])
     with imageio.get_reader(str(path), format="FFMPEG") as reader:

@@ -54,6 +54,7 @@ import numpy as np
 
 from fluidgan.data.locks import FileLock, hold_owner_lock, owner_alive
 from fluidgan.data.pairs import Pair, canonical_json, config_hash
+from fluidgan.render.image_io import write_image
 from fluidgan.report import process_token, temporary_owner, write_atomic
 
 # On-disk sample format; part of every cache's hashed config, so a cache of another format is
@@ -502,8 +503,6 @@ class PairCache:
 
     def export_exr(self, key: str, out_dir) -> list[Path]:
         """Write one sample's images as EXR files (for viewing) through fluidgan.render.image_io."""
-        from fluidgan.render.image_io import write_image
-
         pair, out = self.read(key), []
         for name, arr in pair.arrays().items():
             p = Path(out_dir) / f"{key}_{name}.exr"

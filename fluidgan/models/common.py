@@ -35,7 +35,9 @@ import lightning as L
 import torch
 from torch import nn
 
+from fluidgan import metrics
 from fluidgan.models.losses import MODES as GAN_MODES
+from fluidgan.models.losses import GANLoss, check_critic_norm
 
 DEFAULT_LOSS_BOUND = 1.0e6  # |loss term| above this stops training (model.loss_bound)
 INPUT_PREFIX = "input:"  # guard names of the batch images (max |pixel|), checked before the losses
@@ -235,7 +237,6 @@ class GANModule(L.LightningModule):
         """Refuse batch norm in a gradient-penalised critic, and compiling such a critic."""
         if not self.use_gp:
             return
-        from fluidgan.models.losses import check_critic_norm
         for critic in critics:
             check_critic_norm(critic)
         if compile_discriminator:
@@ -256,7 +257,6 @@ class GANModule(L.LightningModule):
             raise ValueError(f"n_epochs and n_epochs_decay must be >= 0, got {n_epochs}, {n_epochs_decay}")
         if gradient_clip_val is not None and not gradient_clip_val > 0:
             raise ValueError(f"gradient_clip_val must be > 0 or null, got {gradient_clip_val}")
-        from fluidgan.models.losses import GANLoss
         self.automatic_optimization = False
         self.gan = GANLoss(gan_mode, n_critic=n_critic, gp_lambda=gp_lambda)
         self.use_gp = self.gan.uses_gradient_penalty  # wgan-gp (or an explicit gp_lambda > 0)
@@ -392,7 +392,6 @@ class GANModule(L.LightningModule):
 
     # ------------------------------------------------------------------ validation
     def validation_step(self, batch, batch_idx: int) -> None:
-        from fluidgan import metrics
         A, B = self.images(batch)
         fake = self.translate(A).float()
         pred01, target01 = (fake.clamp(-1, 1) + 1) / 2, (B.float() + 1) / 2  # display range [0, 1]

@@ -11,6 +11,7 @@ from torch import nn
 
 from fluidgan.models.common import DEFAULT_LOSS_BOUND, GANModule, check_init_args, maybe_compile
 from fluidgan.models.image_pool import ImagePool
+from fluidgan.models.losses import gradient_penalty
 
 
 class CycleGANModule(GANModule):
@@ -122,7 +123,6 @@ class CycleGANModule(GANModule):
             terms = {"loss_D_A": self.gan.discriminator_loss(self._D_A(B).float(), self._D_A(pooled_B).float()),
                      "loss_D_B": self.gan.discriminator_loss(self._D_B(A).float(), self._D_B(pooled_A).float())}
             if self.use_gp:
-                from fluidgan.models.losses import gradient_penalty
                 terms["loss_D_A_gp"] = gradient_penalty(self.D_A, B, pooled_B, lambda_gp=self.gan.gp_lambda)
                 terms["loss_D_B_gp"] = gradient_penalty(self.D_B, A, pooled_A, lambda_gp=self.gan.gp_lambda)
             self.guard(terms, batch_idx)

@@ -11,7 +11,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from fluidgan.models.common import DEFAULT_LOSS_BOUND, GANModule, check_init_args, maybe_compile
-from fluidgan.models.losses import temporal_change_loss
+from fluidgan.models.losses import gradient_penalty, temporal_change_loss
 
 
 class Pix2PixModule(GANModule):
@@ -132,7 +132,6 @@ class Pix2PixModule(GANModule):
             fake_pred = self._D(torch.cat([A, fake_d], 1)).float()
             terms = {"loss_D": self.gan.discriminator_loss(real_pred, fake_pred)}
             if self.use_gp:
-                from fluidgan.models.losses import gradient_penalty
                 terms["loss_D_gp"] = gradient_penalty(self.discriminator, B, fake_d, condition=A,
                                                       lambda_gp=self.gan.gp_lambda)
             self.guard(terms, batch_idx)

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from fluidgan.render.image_io import ImageReadError, read_image
 from fluidgan.validate import integer, number, vector
 
 # Direction -> equirect texture coordinates (row 0 = +y, up):
@@ -107,8 +108,6 @@ class Environment:
         """Read an equirect map through OpenImageIO (fluidgan.render.image_io): EXR/HDR are linear;
         8/16-bit files (PNG, JPG, TIFF) are sRGB-encoded and converted to linear. Raises
         FileNotFoundError or ValueError with the reason."""
-        from fluidgan.render.image_io import ImageReadError, read_image
-
         path = os.fspath(path)
         if not os.path.isfile(path):
             raise FileNotFoundError(f"environment map not found: {path!r}")
@@ -156,7 +155,7 @@ class Environment:
 
     def lookup_torch(self, dirs, image=None):
         """Differentiable bilinear radiance for torch unit directions (...,3) on their device."""
-        import torch
+        import torch  # lazy: torch (~1 s); fluidgan.render is warp + numpy, only torch callers get here
 
         im = image if image is not None else torch.as_tensor(self.image, device=dirs.device,
                                                              dtype=dirs.dtype)

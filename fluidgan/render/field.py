@@ -266,6 +266,7 @@ class ParticleBvh:
 
     def __init__(self, positions, support_radius: float, device: str = "cpu",
                  cell_size: float | None = None, origin=None):
+        # cycle: render.field_grid imports field_at and wyvill_q_wp from this module at its top
         from fluidgan.render.field_grid import DEFAULT_CELL, build_field_grid, empty_field_grid
 
         if not (support_radius > 0.0 and np.isfinite(support_radius)):

@@ -10,6 +10,8 @@ import warp as wp
 from fluidgan.render.camera import Camera
 from fluidgan.render.encoding import SurfaceImage
 from fluidgan.render.hashing import HASH_IDS, discard_threshold, fragment_unit24, gold_noise, gold_seed, particle_key
+from fluidgan.validate import choice, integer, number
+from fluidgan.validate import device as check_device
 
 # No FMA contraction: the float geometry then rounds identically on CPU and CUDA (bit-identical images).
 wp.set_module_options({"fuse_fp": False, "enable_backward": False})
@@ -296,7 +298,7 @@ def as_warp_positions(positions, device: str) -> wp.array:
         raise ValueError(f"positions must be (N,3) float32 or (N,) vec3, got warp {positions.dtype} "
                          f"shape {positions.shape}")
     if type(positions).__module__.startswith("torch"):
-        import torch
+        import torch  # lazy: torch (~1 s); the input is a torch tensor, so only torch callers pay for it
 
         if positions.ndim != 2 or positions.shape[1] != 3:
             raise ValueError(f"positions must be (N,3), got torch shape {tuple(positions.shape)}")
@@ -332,9 +334,6 @@ def render_impostors(positions, camera: Camera, support_radius: float, iso_level
     result is copied to the host.
     Returns an ImpostorImage (numpy fields on the host; depth +inf where empty).
     """
-    from fluidgan.validate import choice, integer, number
-    from fluidgan.validate import device as check_device
-
     choice(hash, "hash", sorted(HASH_IDS))
     seed = integer(seed, "seed", ge=0, le=2 ** 32 - 1)
     discard_probability = number(discard_probability, "discard_probability", ge=0.0, le=1.0)

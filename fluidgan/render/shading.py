@@ -9,6 +9,7 @@ import torch
 
 from fluidgan.render.camera import Camera
 from fluidgan.render.environment import Environment
+from fluidgan.validate import number, vector
 
 
 @dataclass
@@ -34,8 +35,6 @@ class ShadingSettings:
     mask_threshold: float = 0.07
 
     def __post_init__(self):
-        from fluidgan.validate import number, vector
-
         put = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (works frozen or not)
         for k in ("light_direction", "light_radiance", "base_color", "transmission_tint"):
             put(k, vector(getattr(self, k), f"ShadingSettings.{k}", ge=None if k == "light_direction" else 0.0))

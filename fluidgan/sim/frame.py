@@ -2,10 +2,16 @@
 # Plain numpy arrays on the host; the simulator converts from warp explicitly when it emits a frame.
 from __future__ import annotations
 
+import io
+import json
+import os
+import zipfile
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from fluidgan.report import write_atomic
 
 
 @dataclass
@@ -22,7 +28,7 @@ class MeshInstance:
     color: tuple[float, float, float] = (0.6, 0.6, 0.6)
 
     def to_trimesh(self):
-        import trimesh
+        import trimesh  # lazy: trimesh (~0.5 s); fluidgan.sim loads frames without touching meshes
 
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
 
@@ -69,11 +75,6 @@ class Frame:
     def save_npz(self, path) -> None:
         """Write the frame to `path` (.npz) atomically with the umask's permissions
         (`fluidgan.report.write_atomic`: temporary file, fsync, rename)."""
-        import io
-        import json
-
-        from fluidgan.report import write_atomic
-
         arrays = {"positions": self.positions}
         if self.velocities is not None:
             arrays["velocities"] = np.asarray(self.velocities, np.float32)
@@ -97,10 +98,6 @@ class Frame:
     def load_npz(cls, path) -> Frame:
         """Read a frame written by `save_npz`. FileNotFoundError or ValueError naming `path` when the
         file is missing or not a readable frame."""
-        import json
-        import os
-        import zipfile
-
         if not os.path.isfile(path):
             raise FileNotFoundError(f"frame file {os.fspath(path)!r} does not exist")
         try:

@@ -2,6 +2,7 @@
 # solver settings; input checks that raise SceneError before the first step.
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -79,11 +80,9 @@ class MeshBody:
 
     def __init__(self, mesh, animation: RigidAnimation | VertexAnimation | None = None, closed: bool = True,
                  name: str = "mesh", color: tuple[float, float, float] = (0.6, 0.6, 0.6)):
-        import trimesh
+        import trimesh  # lazy: trimesh (~0.5 s); fluidgan.sim's box and sphere scenes do not need it
 
         if isinstance(mesh, (str, bytes)) or hasattr(mesh, "__fspath__"):
-            import os
-
             path = os.fsdecode(mesh)
             if not os.path.isfile(path):
                 raise SceneError(f"MeshBody {name!r}: mesh file {path!r} does not exist")

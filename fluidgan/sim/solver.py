@@ -62,7 +62,7 @@ class Solver:
 
     def __new__(cls, scene: Scene, *args, **kwargs):
         if cls is Solver and getattr(getattr(scene, "settings", None), "solver", "wcsph") == "dfsph":
-            from .dfsph import DFSPHSolver
+            from .dfsph import DFSPHSolver  # cycle: sim.dfsph subclasses Solver, importing this module at its top
 
             cls = DFSPHSolver
         return super().__new__(cls)
