@@ -52,7 +52,7 @@ def card_tag(card_name: str) -> str:
 def device_name(device) -> str:
     """The card's name on CUDA (torch), the CPU model otherwise."""
     if is_cuda(device):
-        import torch
+        import torch  # lazy: torch (~1 s); the warp-only suites (sim, stress, impostor, scenes) import common too
 
         return torch.cuda.get_device_name(torch.device(str(device)))
     return cpu_name()

@@ -32,6 +32,7 @@ from typing import Any
 import lightning as L
 import numpy as np
 import torch
+import warp as wp
 from omegaconf import OmegaConf
 
 from fluidgan.benchmarks.common import is_cuda, out_dir, suite_size
@@ -41,7 +42,7 @@ from fluidgan.data.datamodule import FluidPairDataModule
 from fluidgan.data.datasets import CachedPairs, EpochLoader, OnTheFlyPairs, collate_pairs
 from fluidgan.data.pairs import PairSettings, Renderers, make_pair, plain, sample_key
 from fluidgan.data.source import PairFactory, SceneSource, cache_config, sample_keys
-from fluidgan.report import markdown_table, save_figure, write_atomic, write_csv
+from fluidgan.report import _mpl, markdown_table, save_figure, write_atomic, write_csv
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 
@@ -59,8 +60,6 @@ def _row(**kw) -> dict:
 
 def _sync(device: str) -> None:
     if str(device).startswith("cuda"):
-        import warp as wp  # only on CUDA: the CPU path of this module never needs warp itself
-
         wp.synchronize_device(device)
 
 
@@ -269,11 +268,7 @@ def write_outputs(rows: list[dict], out: Path, command: str, sizes: str, parity:
     w.writerows(rows)
     write_atomic(out / "results.csv", buf.getvalue())
     try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
+        plt = _mpl()
         lab = [f"{r['device']} {r['mode']} w{r['num_workers']}{' sha' if r['verify'] is True else ''}"
                for r in rows]
         fig, ax = plt.subplots(figsize=(8, 0.35 * len(rows) + 1))
@@ -377,8 +372,6 @@ def _target(name: str) -> dict:
 
 def _cuda_ok() -> bool:
     try:
-        import warp as wp
-
         return wp.get_cuda_device_count() > 0
     except Exception:
         return False

@@ -30,7 +30,7 @@ import warp as wp
 from fluidgan.benchmarks.common import is_cuda, machine_line, out_dir, suite_size
 from fluidgan.render.camera import random_camera
 from fluidgan.render.impostor import render_impostors
-from fluidgan.report import markdown_table, save_figure, write_atomic, write_csv
+from fluidgan.report import _mpl, markdown_table, save_figure, write_atomic, write_csv
 
 DOMAIN = ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
 DISCARD_PROBABILITY = 0.5
@@ -175,8 +175,6 @@ def readme(rows: list[dict], parity: list[dict], cfg, device: str, size_name: st
 def _plot(rows: list[dict], path: Path) -> None:
     if not rows:
         return
-    from fluidgan.report import _mpl
-
     plt = _mpl()
     fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
     for layout in dict.fromkeys(r["layout"] for r in rows):

@@ -35,7 +35,7 @@ from fluidgan.benchmarks.common import is_cuda, machine_line, out_dir, suite_siz
 from fluidgan.checkpoints import build_generator
 from fluidgan.models.networks import count_parameters
 from fluidgan.realtime import PRECISIONS, network_multiple, padded_size
-from fluidgan.report import markdown_table, save_figure, write_atomic, write_csv
+from fluidgan.report import _mpl, markdown_table, save_figure, write_atomic, write_csv
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 PAPER_MS = 40.0  # CycleGAN's generator, 512x512, RTX 2080 Super (the paper, Sec. 4)
@@ -273,8 +273,6 @@ def _plot(rows: list[dict], path: Path) -> None:
     done = [r for r in rows if not r["error"]]
     if not done:
         return
-    from fluidgan.report import _mpl
-
     plt = _mpl()
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=100)
     for variant in dict.fromkeys(r["variant"] for r in done):

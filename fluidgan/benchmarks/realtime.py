@@ -22,9 +22,11 @@ import numpy as np
 import torch
 
 from fluidgan.benchmarks.common import out_dir
+from fluidgan.models.networks import ResnetGenerator, UnetGenerator
+from fluidgan.pretrained import load_pretrained
 from fluidgan.realtime import STAGES, RealtimeRenderer
 from fluidgan.render.camera import Camera
-from fluidgan.report import markdown_table, save_figure, write_atomic, write_csv
+from fluidgan.report import _mpl, markdown_table, save_figure, write_atomic, write_csv
 
 FIELDS = ["device", "network", "precision", "width", "height", "particles", "frames",
           *[f"{s}_ms" for s in STAGES], "staged_total_ms", "frame_ms", "fps", "max_abs_diff_cpu_fp32"]
@@ -45,11 +47,7 @@ def block_scene(particles: int, width: int, height: int):
 def build_network(spec: str) -> tuple[torch.nn.Module, str]:
     """(generator, target) of `spec`: "pretrained:<name>" or an architecture with random weights
     ("resnet9": ResNet-9 ngf 64 for a raytrace target; "unet8": U-Net 8 downs ngf 64, normals)."""
-    from fluidgan.models.networks import ResnetGenerator, UnetGenerator
-
     if spec.startswith("pretrained:"):
-        from fluidgan.pretrained import load_pretrained
-
         lg = load_pretrained(spec.split(":", 1)[1])
         return lg.generator, lg.target
     torch.manual_seed(0)
@@ -156,8 +154,6 @@ def run(cfg) -> Path:
 def _plot(rows, path) -> None:
     if not rows:
         return
-    from fluidgan.report import _mpl
-
     plt = _mpl()
     fig, ax = plt.subplots(figsize=(max(4.0, 1.2 * len(rows)), 3.2), dpi=100)
     bottom = np.zeros(len(rows))

@@ -21,14 +21,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import trimesh
 import warp as wp
 
+from fluidgan.benchmarks.render_legacy import legacy_build, legacy_raycast, legacy_raytrace
 from fluidgan.benchmarks.render_reference import reference_raycast, surface_errors
+from fluidgan.benchmarks.render_report import plot, write_readme
 from fluidgan.render.camera import Camera
 from fluidgan.render.encoding import encode_normals_depth
 from fluidgan.render.field import ParticleBvh
 from fluidgan.render.raycast import raycast
-from fluidgan.render.raytrace import SceneMeshes, raytrace
+from fluidgan.render.raytrace import SceneMeshes, default_environment, raytrace
+from fluidgan.render.tonemap import tonemap
+from fluidgan.report import write_atomic
 
 FIELDS = ["device", "scene", "particles", "width", "height", "task", "method", "step", "max_depth",
           "setting", "ms_per_image", "ms_min", "depth_err_median_R", "depth_err_p99_R",
@@ -227,8 +232,6 @@ def _skip_rows(sc: _Scene, sm_none: SceneMeshes, dmax: int, covered_fraction: fl
                reps: int) -> list[dict]:
     """Rows "skip": each skip timed interleaved with its baseline (min of `reps`), so machine load
     hits both; the ray traces at depth `dmax`."""
-    import trimesh
-
     R, cam, pb, device = sc.support_radius, sc.cam, sc.pb, sc.device
     rows = []
 
@@ -277,9 +280,6 @@ def measure_speedup(device: str, kind: str, particles: int, width: int, height: 
     interleaved), the build of the particle structures (BVH + field-bounds grid), and the
     difference of their images (depth max |diff| in R, mask mismatches, radiance max |diff|,
     display RMSE)."""
-    from fluidgan.benchmarks.render_legacy import legacy_build, legacy_raycast, legacy_raytrace
-    from fluidgan.render.raytrace import default_environment
-
     wp.init()  # (synchronize_device below needs the runtime)
     p, R, cam, _ = make_scene(kind, particles, width, height, seed)
     base = dict(device=device, scene=kind, particles=len(p), width=width, height=height)
@@ -310,8 +310,6 @@ def measure_speedup(device: str, kind: str, particles: int, width: int, height: 
                                                 environment=env, **kw), device, repeats)
     o_rad, o_rays = legacy_raytrace(cam, pb, env, scene_meshes=sm, **kw)
     n_img = raytrace(None, cam, R, particles=pb, scene_meshes=sm, environment=env, **kw)
-    from fluidgan.render.tonemap import tonemap
-
     rmse = float(np.sqrt(np.mean((tonemap(o_rad) - n_img.display) ** 2)))
     rad = float(np.abs(o_rad - n_img.radiance).max())
     rows.append(_row(**base, task="speedup", method="raytrace", max_depth=depth, ms_per_image=new_ms,
@@ -341,8 +339,6 @@ def _coverage(p, R, cam: Camera) -> np.ndarray:
 
 
 def _box_mesh(lo, hi):
-    import trimesh
-
     box = trimesh.creation.box(bounds=np.stack([lo, hi]))
     return box
 
@@ -351,8 +347,6 @@ def _box_mesh(lo, hi):
 
 def write_csv_atomic(path: Path, rows: list[dict]) -> None:
     """results.csv through the project's one atomic writer (umask permissions)."""
-    from fluidgan.report import write_atomic
-
     buf = io.StringIO(newline="")
     w = csv.DictWriter(buf, fieldnames=FIELDS)
     w.writeheader()
@@ -371,8 +365,6 @@ def available_devices(requested) -> list[str]:
 
 def run(cfg) -> Path:
     """Run the suite described by conf/suite/render.yaml; returns the output directory."""
-    from fluidgan.benchmarks.render_report import plot, write_readme
-
     out = Path(cfg.experiments_dir) / f"render_{cfg.tag}"
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []

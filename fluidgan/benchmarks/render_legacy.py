@@ -371,6 +371,7 @@ def legacy_trace_kernel(cap: int):
 def legacy_build(positions, support_radius: float, device: str) -> wp.Bvh:
     """What the pre-grid ParticleBvh built: the float32 upload and a wp.Bvh over the support boxes
     (for timing the build the legacy renderers needed; they run on a current ParticleBvh)."""
+    # frozen pre-grid reference (fd4f280): this import stays as it was written
     from fluidgan.render.field import _support_boxes, to_warp_positions
 
     pos = to_warp_positions(positions, device)

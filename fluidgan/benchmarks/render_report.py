@@ -6,7 +6,7 @@ import os
 import platform
 from pathlib import Path
 
-from fluidgan.report import save_figure, write_atomic
+from fluidgan.report import _mpl, save_figure, write_atomic
 
 
 def _f(v):
@@ -30,11 +30,7 @@ def _miss(r) -> float:
 def plot(rows: list[dict], path: Path) -> None:
     """Three panels against ms/image: ray cast missed+spurious %, ray cast p99 depth error (R) and
     ray trace display RMSE."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _mpl()
     fig, ax = plt.subplots(1, 3, figsize=(16, 4.8))
     keys = sorted({(r["device"], r["scene"], r["particles"]) for r in rows})
     for dev, scene, n in keys:

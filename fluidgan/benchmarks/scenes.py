@@ -25,7 +25,7 @@ from omegaconf import OmegaConf
 
 from fluidgan.benchmarks.common import machine_line, out_dir, suite_size
 from fluidgan.data.generator import build_scene
-from fluidgan.report import markdown_table, save_figure, write_atomic, write_csv
+from fluidgan.report import _mpl, markdown_table, save_figure, write_atomic, write_csv
 from fluidgan.simulate import STATS_COLUMNS, frame_stats
 
 FIELDS = ["device", "scene", "seed", "spacing", "frames", "expected_frames", "seconds", "particles_first",
@@ -119,8 +119,6 @@ def readme(rows: list[dict], cfg, device: str, size_name: str) -> str:
 def _plot(series: dict[str, list[dict]], path: Path) -> None:
     if not any(series.values()):
         return
-    from fluidgan.report import _mpl
-
     plt = _mpl()
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.8), dpi=100)
     for name, stats in series.items():

@@ -16,9 +16,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+import warp as wp
 
 from fluidgan.benchmarks.common import cpu_name, out_dir
-from fluidgan.report import save_figure, write_atomic, write_csv
+from fluidgan.report import _mpl, save_figure, write_atomic, write_csv
+from fluidgan.sim import FluidBox, Scene, SolverSettings
+from fluidgan.sim.simulate import _frames
+from fluidgan.sim.solver import Solver
 
 FIELDS = ["device", "particles", "boundary_particles", "stiffness", "speed_of_sound", "spacing", "duration",
           "substeps", "dt_mean", "wall_s", "ms_per_substep", "particle_steps_per_s", "density_error_mean",
@@ -32,8 +36,6 @@ DOMAIN = ((0, 0, 0), (0.6, 0.4, 0.15))
 
 def dam_break_scene(particles: int, stiffness: float):
     """Dam break in a 0.6 x 0.4 x 0.15 m tank: a 0.2 x 0.3 x 0.15 m block at x = 0, sized to ~particles."""
-    from fluidgan.sim import FluidBox, Scene, SolverSettings
-
     volume = 0.2 * 0.3 * 0.15
     spacing = (volume / particles) ** (1.0 / 3.0)
     return Scene(domain=DOMAIN, fluids=[FluidBox((0, 0, 0), (0.2, 0.3, 0.15))], spacing=spacing,
@@ -42,11 +44,6 @@ def dam_break_scene(particles: int, stiffness: float):
 
 def simulate_dam_break(particles: int, stiffness: float, device: str, duration: float, fps: float):
     """(scene, solver, frames, wall s) of one dam break; time from the first step to the last frame."""
-    import warp as wp
-
-    from fluidgan.sim.simulate import _frames
-    from fluidgan.sim.solver import Solver
-
     scene = dam_break_scene(particles, stiffness)
     solver = Solver(scene, device=device, duration=duration)
     wp.synchronize_device(device)
@@ -102,11 +99,7 @@ def _write_csv(rows, path: Path, fields=FIELDS) -> None:
 
 
 def _plot(rows, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _mpl()
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
     for dev in sorted({r["device"] for r in rows}):
         for k in sorted({r["stiffness"] for r in rows}):
@@ -170,8 +163,6 @@ def _readme(rows, cfg, path: Path, parity=()) -> None:
 
 def run(cfg) -> Path:
     """Run the suite described by conf/suite/sim.yaml; returns the output directory."""
-    import warp as wp
-
     wp.config.quiet = True
     wp.init()
     out = out_dir(cfg, "sim", cfg.device, "cpu")

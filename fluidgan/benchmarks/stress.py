@@ -23,9 +23,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+import trimesh
+import warp as wp
 
 from fluidgan.benchmarks.common import cpu_name, out_dir
-from fluidgan.report import save_figure, write_atomic, write_csv
+from fluidgan.report import _mpl, save_figure, write_atomic, write_csv
+from fluidgan.sim import FluidBox, FluidSphere, MeshBody, RigidAnimation, Scene, SimulationDiverged, SolverSettings
+from fluidgan.sim.simulate import _frames
+from fluidgan.sim.solver import Solver
 
 FIELDS = ["device", "scene", "status", "particles", "spacing", "duration", "substeps", "wall_s",
           "particle_steps_per_s", "speed_of_sound", "v_ref", "max_speed", "density_error_mean",
@@ -36,10 +41,6 @@ SCENES = ("dam_break", "resting_column", "stirred_tank", "drops")
 
 def build_scene(name: str, spacing: float, duration: float, stiffness: float = 10.0):
     """The stress scene `name` at particle `spacing` (m); the stirred tank's paddle path spans `duration`."""
-    import trimesh
-
-    from fluidgan.sim import FluidBox, FluidSphere, MeshBody, RigidAnimation, Scene, SolverSettings
-
     settings = SolverSettings(stiffness=stiffness)
     if name == "dam_break":  # 0.2 x 0.3 x 0.15 m water block released into a 0.6 m long tank
         return Scene(domain=((0, 0, 0), (0.6, 0.4, 0.15)), fluids=[FluidBox((0, 0, 0), (0.2, 0.3, 0.15))],
@@ -104,12 +105,6 @@ def escaped(frame) -> int:
 def run_scene(name: str, spacing: float, duration: float, fps: float, device: str, keep_frames: bool = False):
     """Simulate one stress scene; returns (row, frames or None). Wall time from the first step to the last
     frame (setup and the statistics here excluded). A divergence is reported in `status`, not raised."""
-    import warp as wp
-
-    from fluidgan.sim import SimulationDiverged
-    from fluidgan.sim.simulate import _frames
-    from fluidgan.sim.solver import Solver
-
     scene = build_scene(name, spacing, duration)
     solver = Solver(scene, device=device, duration=duration)
     wp.synchronize_device(device)
@@ -142,11 +137,7 @@ def run_scene(name: str, spacing: float, duration: float, fps: float, device: st
 
 
 def _plot(rows, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _mpl()
     fig, ax = plt.subplots(1, 3, figsize=(13, 4))
     labels = [f"{r['scene']}\n{r['device']}" for r in rows]
     xs = np.arange(len(rows))
@@ -188,8 +179,6 @@ def _readme(rows, cfg, path: Path) -> None:
 
 def run(cfg) -> Path:
     """Run the suite described by conf/suite/stress.yaml; returns the output directory."""
-    import warp as wp
-
     wp.config.quiet = True
     wp.init()
     out = out_dir(cfg, "stress", cfg.device, cfg.get("size") or "cpu")

@@ -49,12 +49,15 @@ import warnings
 from collections.abc import Callable
 from pathlib import Path
 
+import lightning as L
 import torch
 import torch._dynamo  # reset between compiled configurations
 
 from fluidgan.benchmarks.train_reference import ReferenceCycleGAN, ReferencePix2Pix
 from fluidgan.benchmarks.train_report import check_out, device_name, machine_info, readme, setting, write_outputs
+from fluidgan.models.cyclegan import CycleGANModule
 from fluidgan.models.networks import NLayerDiscriminator, ResnetGenerator, UnetGenerator
+from fluidgan.models.pix2pix import Pix2PixModule
 
 
 # ---------------------------------------------------------------------------------- networks
@@ -77,9 +80,6 @@ def lightning_module(model: str, size, *, channels_last: bool, fused_adam: bool,
                      finite_check_every: int, seed: int = 0, gradient_clip_val: float | None = None):
     """The fluidgan LightningModule with the bench's networks and the paper's loss settings
     (`gradient_clip_val`: the modules' global-norm clipping, off by default)."""
-    from fluidgan.models.cyclegan import CycleGANModule
-    from fluidgan.models.pix2pix import Pix2PixModule
-
     gen, disc = network_factories(model, size)
     kw = dict(generator=gen, discriminator=disc, lr=2e-4, betas=(0.5, 0.999), n_epochs=1,
               n_epochs_decay=0, channels_last=channels_last, fused_adam=fused_adam,
@@ -163,8 +163,6 @@ class _Clock:
 
 
 def _lightning_callback(clock: _Clock):
-    import lightning as L
-
     class Timer(L.Callback):
         def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
             clock.before(batch_idx)
@@ -194,8 +192,6 @@ def time_lightning(model: str, size, resolution: int, batch_size: int, device: t
                    finite_check_every: int, warmup: int, budget_s: float, max_steps: int,
                    seed: int = 0) -> dict:
     """Time `Trainer.fit` of the LightningModule on one device-resident batch."""
-    import lightning as L
-
     torch.manual_seed(seed)
     with torch.device(device):  # initialise the weights where they train
         module = lightning_module(model, size, channels_last=channels_last, fused_adam=fused_adam,

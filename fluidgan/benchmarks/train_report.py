@@ -7,6 +7,7 @@ import os
 import platform
 from pathlib import Path
 
+import lightning as L
 import torch
 
 from fluidgan.benchmarks.common import cpu_name
@@ -32,8 +33,6 @@ def device_name(device: torch.device) -> str:
 
 
 def machine_info(device: torch.device) -> dict:
-    import lightning as L
-
     info = {"device": str(device), "device_name": device_name(device), "torch": torch.__version__,
             "lightning": L.__version__, "python": platform.python_version(),
             "platform": platform.platform(), "cpus": os.cpu_count(),
