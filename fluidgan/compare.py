@@ -62,6 +62,7 @@ from fluidgan.report import (
     write_json,
 )
 from fluidgan.sim.errors import SceneError
+from fluidgan.video import write_video
 
 ANIMATION_FORMATS = ("gif", "mp4")
 COLUMNS = ["testset", "space", "method", "kind", "psnr", "psnr_median", "ssim", "flip", "flicker",
@@ -393,8 +394,6 @@ def _write_images(run: _Run, name: str, display: dict, num_frames: int) -> None:
         if run.animation_format == "gif":
             write_gif(list(strip), run.out / f"anim_{name}.gif")
         else:  # yuv420p needs even sizes: repeat the last row/column
-            from fluidgan.video import write_video
-
             h, w = strip.shape[1:3]
             strip = np.pad(strip, ((0, 0), (0, h % 2), (0, w % 2), (0, 0)), mode="edge")
             write_video(strip, run.out / f"anim_{name}.mp4", fps=10.0)

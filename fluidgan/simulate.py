@@ -27,7 +27,7 @@ from rich.table import Table
 
 from fluidgan.data.generator import generator_from_config
 from fluidgan.progress import Progress as LogProgress
-from fluidgan.report import save_figure
+from fluidgan.report import _mpl, save_figure
 from fluidgan.sim.frame import Frame
 
 # Columns of stats.csv: frame bookkeeping, then the solver's Frame.stats keys (blank when absent).
@@ -75,12 +75,8 @@ def read_stats_csv(path) -> dict[str, np.ndarray]:
 def plot_stats(csv_path, png_path, title: str = "") -> None:
     """Plot density error, max speed, time step and substeps against time (matplotlib, Agg) and
     write the PNG atomically. Panels whose column is entirely blank say "not reported".
-    matplotlib is imported here only (ImportError where it is missing)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    matplotlib is imported only when this runs (`fluidgan.report._mpl`; ImportError where it is missing)."""
+    plt = _mpl()
     s = read_stats_csv(csv_path)
     t = s["time"]
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)

@@ -32,6 +32,9 @@ from pathlib import Path
 from typing import Any
 
 import hydra
+import hydra.utils  # called as hydra.utils.instantiate, so tests can patch that attribute
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from fluidgan.validate import network_resolution
@@ -133,9 +136,6 @@ def resume_run_dir(ckpt_path: str | Path, ckpt: dict) -> Path | None:
 
 
 def _multirun() -> bool:
-    from hydra.core.hydra_config import HydraConfig
-    from hydra.types import RunMode
-
     return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
 
 
@@ -150,10 +150,11 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     multirun): metrics.json/csv, checkpoints and logs go on where the killed run stopped. Every
     object is built with ``_convert_="all"``, so modules, callbacks and the Trainer get plain
     dicts and lists (checkpoints hold plain containers; ``+trainer.max_time={seconds: 300}`` works)."""
+    # lazy: lightning + torch (~4 s); `python -m fluidgan.train --help` loads hydra only
     import lightning as L
     import torch
-    from hydra.utils import instantiate
 
+    # lazy: both import lightning or torch at their top
     from fluidgan.callbacks import AtomicCheckpointIO, BatchLimit, RunConfig
     from fluidgan.checkpoints import check_resume
 
@@ -161,7 +162,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     torch.set_float32_matmul_precision(cfg.float32_matmul_precision)
     L.seed_everything(cfg.seed, workers=True)
     # the model fails first: bad model/loss settings are the cheapest to check
-    model = instantiate(cfg.model, _convert_="all")
+    model = hydra.utils.instantiate(cfg.model, _convert_="all")
     check_network_resolution(model, cfg.data.get("resolution"))
     if cfg.ckpt_path is not None:
         run_dir = resume_run_dir(cfg.ckpt_path, check_resume(cfg.ckpt_path, model))
@@ -170,19 +171,19 @@ def train(cfg: DictConfig) -> dict[str, Any]:
                   f"{cfg.paths.output_dir} keeps only its Hydra config and log)")
             cfg.paths.output_dir = str(run_dir)
     output_dir = Path(cfg.paths.output_dir)
-    datamodule = instantiate(cfg.data, _convert_="all")
-    callbacks = [instantiate(c, _convert_="all") for c in (cfg.get("callbacks") or {}).values()
+    datamodule = hydra.utils.instantiate(cfg.data, _convert_="all")
+    callbacks = [hydra.utils.instantiate(c, _convert_="all") for c in (cfg.get("callbacks") or {}).values()
                  if c is not None]
     run_config = {k: OmegaConf.to_container(v, resolve=True) if OmegaConf.is_config(v) else v
                   for k, v in cfg.items() if k != "hydra"}
     callbacks.append(RunConfig(run_config))
-    loggers = [instantiate(c, _convert_="all") for c in (cfg.get("logger") or {}).values() if c is not None]
+    loggers = [hydra.utils.instantiate(c, _convert_="all") for c in (cfg.get("logger") or {}).values() if c is not None]
     extra = {} if cfg.trainer.get("plugins") is not None else {"plugins": [AtomicCheckpointIO()]}
     trainer_cfg = OmegaConf.to_container(cfg.trainer, resolve=True)
     max_batches = trainer_cfg.pop("max_steps", None)
     if max_batches is not None and max_batches != -1:  # batches, not Lightning's optimizer steps
         callbacks.append(BatchLimit(max_batches))
-    trainer = instantiate(trainer_cfg, callbacks=callbacks, logger=loggers or False, _convert_="all",
+    trainer = hydra.utils.instantiate(trainer_cfg, callbacks=callbacks, logger=loggers or False, _convert_="all",
                           **extra)
     trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.ckpt_path)
     ckpt = trainer.checkpoint_callback

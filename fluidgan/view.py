@@ -24,8 +24,13 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from fluidgan.chain import load_any_generator
+from fluidgan.data.generator import generator_from_config
 from fluidgan.realtime import RealtimeRenderer
+from fluidgan.render import raycast
 from fluidgan.render.camera import Camera
+from fluidgan.render.shading import shade
+from fluidgan.video import VideoWriter, to_uint8
 
 MODES = ("impostor", "network", "raycast", "split")
 
@@ -98,9 +103,6 @@ class ModeRenderer:
     def exact(self, positions, camera: Camera) -> torch.Tensor:
         """The exact ray cast (fluidgan.render.raycast, method "exact"), shaded with the renderer's
         shading pass: the reference the network imitates."""
-        from fluidgan.render import raycast
-        from fluidgan.render.shading import shade
-
         dev = self.rr.device
         wp_device = "cpu" if dev.type == "cpu" else f"cuda:{dev.index or 0}"
         hit = raycast(positions, camera, support_radius=self.support_radius,
@@ -113,8 +115,6 @@ class ModeRenderer:
 
 def build_renderer(cfg) -> RealtimeRenderer:
     """RealtimeRenderer of cfg.ckpt (a Lightning checkpoint or pretrained:<name>) on cfg.device."""
-    from fluidgan.chain import load_any_generator
-
     dev = str(cfg.device)
     loaded = load_any_generator(str(cfg.ckpt))
     kwargs = {} if cfg.get("discard_probability") is None else \
@@ -125,8 +125,6 @@ def build_renderer(cfg) -> RealtimeRenderer:
 
 def simulation(cfg):
     """(generator, frames iterator) of cfg.scene with cfg.frames frames on cfg.device."""
-    from fluidgan.data.generator import generator_from_config
-
     overrides = {} if cfg.frames is None else {"num_frames": int(cfg.frames)}
     gen = generator_from_config(cfg.scene, **overrides)
     return gen, gen.frames(seed=int(cfg.seed), device=str(cfg.device))
@@ -134,8 +132,6 @@ def simulation(cfg):
 
 def headless(cfg, console=print):
     """Render every simulated frame in cfg.view.mode through the network into cfg.out."""
-    from fluidgan.video import VideoWriter
-
     rr = build_renderer(cfg)
     gen, frames = simulation(cfg)
     orbit = OrbitCamera.framing(gen.domain, int(cfg.width), int(cfg.height), **cfg.view.camera)
@@ -159,7 +155,7 @@ class Viewer:
     frame is rendered in the current mode and uploaded as an OpenGL texture."""
 
     def __init__(self, cfg, scale: int | None = None, visible: bool = True):
-        import pyglet
+        import pyglet  # lazy: pyglet binds its display at first import; headless runs have none
 
         self.pyglet = pyglet
         self.cfg, self.rr = cfg, build_renderer(cfg)
@@ -191,8 +187,6 @@ class Viewer:
 
     def render_frame(self) -> np.ndarray:
         """The current frame in the current mode as (H,W,3) uint8 (what the texture shows)."""
-        from fluidgan.video import to_uint8
-
         t0 = time.perf_counter()
         img = self.modes.render(self.mode, self.frame.positions, self.orbit.camera(),
                                 frame_seed(self.cfg.seed, self.frame.index))

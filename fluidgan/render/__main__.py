@@ -36,9 +36,14 @@ from fluidgan import validate as v
 from fluidgan.data.generator import build_scene  # the one scene resolver (entry points + built-ins)
 from fluidgan.render.camera import Camera, random_camera
 from fluidgan.render.encoding import TARGETS
-from fluidgan.render.image_io import write_image
+from fluidgan.render.image_io import read_image, write_image
+from fluidgan.render.impostor import render_impostors
+from fluidgan.render.raycast import raycast
+from fluidgan.render.raytrace import raytrace
 from fluidgan.report import write_atomic
+from fluidgan.sim.errors import SceneError
 from fluidgan.sim.frame import Frame
+from fluidgan.video import write_video
 
 
 def load_frame(cfg: DictConfig, console=print) -> Frame:
@@ -85,8 +90,6 @@ def render_frame(frame: Frame, camera: Camera, out, impostor_seed: int = 0,
                  device: str = "cpu") -> dict:
     """Render `frame` seen by `camera` and write the files listed in the module docstring into `out`
     (created if needed). Returns the frame.json record (dict) including wall times in seconds."""
-    from fluidgan.render.impostor import render_impostors
-
     unknown = set(targets) - set(TARGETS)
     if unknown:
         raise ValueError(f"targets must be among {TARGETS}, got {sorted(unknown)}")
@@ -109,8 +112,6 @@ def render_frame(frame: Frame, camera: Camera, out, impostor_seed: int = 0,
     panels = [imp.encoded]
     fluid_layer = (imp.encoded, imp.depth)
     if "normals" in targets:
-        from fluidgan.render.raycast import raycast
-
         t0 = time.perf_counter()
         hit = raycast(frame.positions, camera, support_radius=R, iso_level=iso_level,
                       method="exact", device=device)
@@ -121,8 +122,6 @@ def render_frame(frame: Frame, camera: Camera, out, impostor_seed: int = 0,
         panels.append(hit.encoded)
         fluid_layer = (hit.encoded, hit.depth)
     if "raytrace" in targets:
-        from fluidgan.render.raytrace import raytrace
-
         t0 = time.perf_counter()
         img = raytrace(frame.positions, camera, support_radius=R, iso_level=iso_level,
                        max_depth=int(max_depth), meshes=frame.meshes, device=device)
@@ -134,6 +133,7 @@ def render_frame(frame: Frame, camera: Camera, out, impostor_seed: int = 0,
         t0 = time.perf_counter()
         layer = fluid_layer
         if frame.meshes:  # no GL context at all for a scene without meshes
+            # lazy: pyrender + trimesh + PyOpenGL (~0.8 s); only frames with meshes are rasterized
             from fluidgan.render.rasterize import composite, rasterize_meshes
 
             mesh_color, mesh_depth = rasterize_meshes(frame.meshes, camera)
@@ -184,9 +184,6 @@ def frame_range(text) -> range:
 def run_sequence(cfg: DictConfig, console=print) -> dict:
     """frames=a:b: render_frame for every frame of the range into <out>/frame_<k>/, then one video
     per image and format (module docstring). Returns the sequence.json record."""
-    from fluidgan.render.image_io import read_image
-    from fluidgan.video import write_video
-
     if cfg.get("frame_file"):
         raise v.ConfigError("frames=a:b renders a simulated sequence; it cannot be used with frame_file")
     ks = frame_range(cfg.frames)
@@ -264,8 +261,6 @@ def run(cfg: DictConfig, console=print) -> dict:
 
 @hydra.main(config_path="../../conf", config_name="render_frame", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    from fluidgan.sim.errors import SceneError
-
     with v.app_errors("fluidgan.render", SceneError, FileNotFoundError):
         run(cfg)
 
