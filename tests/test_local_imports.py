@@ -1,6 +1,6 @@
 """Imports sit at module level (issue 13 s.1); a function-local import is an optional or heavy lazy import and
 says why in a comment: on its own line(s), or on the line just above the run of import statements it opens.
-Scanned with ast over the modules that have been cleaned up (others join the list as they are)."""
+Scanned with ast over every module of the package."""
 from __future__ import annotations
 
 import ast
@@ -13,8 +13,7 @@ import pytest
 import fluidgan
 
 ROOT = Path(fluidgan.__file__).parent
-CLEANED = ["pretrained.py", "checkpoints.py", "data/pairs.py", "export.py", "chain.py", "schedule.py", "sweep.py",
-           "plugins.py", "metrics.py"]
+MODULES = sorted(p.relative_to(ROOT).as_posix() for p in ROOT.rglob("*.py"))
 
 
 def comment_lines(source: str) -> set[int]:
@@ -48,12 +47,18 @@ def unexplained_local_imports(source: str) -> list[str]:
     return out
 
 
+def test_the_scan_covers_the_package():
+    """Every subpackage is globbed, __init__ and __main__ files included."""
+    assert {"__init__.py", "pretrained.py", "data/cache.py", "models/common.py", "render/__main__.py",
+            "sim/solver.py", "benchmarks/render_legacy.py"} <= set(MODULES)
+
+
 def test_the_scan_finds_what_it_should():
     src = ("def f():\n    import a\n    # lazy: heavy\n    import b\n\n    import c\n    x = 1\n"
            "    import d  # optional\n    if x:\n        import e\n")
     assert unexplained_local_imports(src) == ["2: import a", "10: import e"]
 
 
-@pytest.mark.parametrize("name", CLEANED)
+@pytest.mark.parametrize("name", MODULES)
 def test_no_unexplained_function_local_import(name):
     assert unexplained_local_imports((ROOT / name).read_text()) == []
