@@ -30,6 +30,8 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, open_dict
 
+from fluidgan.logs import configure as configure_logs
+
 BENCH_DIR = "outputs/bench"      # untracked: where a plain run writes
 RECORD_DIR = "experiments"       # tracked: where record=true writes
 
@@ -52,6 +54,7 @@ def prepare(cfg: DictConfig, overrides: list[str] = ()) -> DictConfig:
 
 @hydra.main(config_path="../conf", config_name="bench", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    configure_logs(cfg.get("verbose", False))
     name = cfg.suite.name
     try:
         mod = importlib.import_module(f"fluidgan.benchmarks.{name}")

@@ -46,6 +46,7 @@ from fluidgan.data.pairs import PairSettings, Renderers, render_input, render_ta
 from fluidgan.data.source import SceneSource
 from fluidgan.data.testsets import TESTSETS, heldout_sequence_seed, make_testset
 from fluidgan.inference import Shader, network_images, network_renderer
+from fluidgan.logs import configure as configure_logs
 from fluidgan.pretrained import PREFIX, resolve_generator  # "pretrained:<name>" or a .ckpt path
 from fluidgan.progress import Progress
 from fluidgan.realtime import RealtimeRenderer, median_time
@@ -464,6 +465,7 @@ def main_from_config(cfg) -> dict:
 
 @hydra.main(config_path="../conf", config_name="compare", version_base="1.3")
 def main(cfg) -> None:
+    configure_logs(cfg.get("verbose", False))
     with v.app_errors("fluidgan.compare", CheckpointError, SceneError, FileNotFoundError):
         doc = main_from_config(cfg)
     print(markdown_table(doc["rows"], COLUMNS))

@@ -26,6 +26,7 @@ from omegaconf import OmegaConf
 
 from fluidgan import validate as v
 from fluidgan.checkpoints import CheckpointError
+from fluidgan.logs import configure as configure_logs
 from fluidgan.pretrained import PREFIX, resolve_generator
 from fluidgan.report import atomic_path, write_atomic
 
@@ -228,6 +229,7 @@ def main_from_config(cfg) -> list[ExportCheck]:
 def _main() -> None:
     @hydra.main(config_path="../conf", config_name="export", version_base="1.3")
     def run(cfg) -> None:
+        configure_logs(cfg.get("verbose", False))
         with v.app_errors("fluidgan.export", CheckpointError, FileNotFoundError):
             main_from_config(cfg)
 

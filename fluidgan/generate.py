@@ -28,6 +28,7 @@ from fluidgan.data.generator import build_scene
 from fluidgan.data.pairs import Pair, PairSettings, plain
 from fluidgan.data.source import Key, PairFactory, SceneSource, cache_config, sample_keys, scene_config, shard_range
 from fluidgan.data.testsets import TESTSET_SEED_BASE, TESTSETS, make_testset
+from fluidgan.logs import configure as configure_logs
 from fluidgan.sim.errors import SceneError
 from fluidgan.validate import ConfigError, format_bytes
 
@@ -157,6 +158,7 @@ def _testsets(cfg: dict, renderers, num_frames: int) -> dict[str, int]:
 def _hydra_main():
     @hydra.main(config_path="../conf", config_name="generate", version_base="1.3")
     def main(cfg) -> None:
+        configure_logs(cfg.get("verbose", False))
         with v.app_errors("fluidgan.generate", CacheError, SceneError, FileNotFoundError):
             run(cfg)
 

@@ -26,6 +26,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from fluidgan.data.generator import generator_from_config
+from fluidgan.logs import configure as configure_logs
 from fluidgan.progress import Progress as LogProgress
 from fluidgan.report import _mpl, save_figure
 from fluidgan.sim.frame import Frame
@@ -185,6 +186,7 @@ def summary_table(rows: list[dict[str, object]]) -> Table:
 
 @hydra.main(config_path="../conf", config_name="simulate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    configure_logs(cfg.get("verbose", False))
     run(cfg)
 
 

@@ -37,6 +37,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
+from fluidgan.logs import configure as configure_logs
 from fluidgan.validate import network_resolution
 
 OmegaConf.register_new_resolver("add", lambda *xs: sum(xs), replace=True)
@@ -198,6 +199,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 
 @hydra.main(config_path="../conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> float:
+    configure_logs(cfg.get("verbose", False))
     value = train(cfg)["value"]
     return float("nan") if value is None else value  # Optuna records NaN as a failed trial
 

@@ -26,6 +26,7 @@ import torch
 
 from fluidgan.chain import load_any_generator
 from fluidgan.data.generator import generator_from_config
+from fluidgan.logs import configure as configure_logs
 from fluidgan.realtime import RealtimeRenderer
 from fluidgan.render import raycast
 from fluidgan.render.camera import Camera
@@ -257,6 +258,7 @@ class Viewer:
 
 
 def main_cfg(cfg):
+    configure_logs(cfg.get("verbose", False))
     if cfg.view.headless:
         return headless(cfg)
     Viewer(cfg).run()

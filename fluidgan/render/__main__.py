@@ -34,6 +34,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from fluidgan import validate as v
 from fluidgan.data.generator import build_scene  # the one scene resolver (entry points + built-ins)
+from fluidgan.logs import configure as configure_logs
 from fluidgan.render.camera import Camera, random_camera
 from fluidgan.render.encoding import TARGETS
 from fluidgan.render.image_io import read_image, write_image
@@ -261,6 +262,7 @@ def run(cfg: DictConfig, console=print) -> dict:
 
 @hydra.main(config_path="../../conf", config_name="render_frame", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    configure_logs(cfg.get("verbose", False))
     with v.app_errors("fluidgan.render", SceneError, FileNotFoundError):
         run(cfg)
 
