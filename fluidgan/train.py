@@ -44,7 +44,7 @@ OmegaConf.register_new_resolver("add", lambda *xs: sum(xs), replace=True)
 
 TOP_LEVEL_KEYS = {"data", "model", "loss", "trainer", "logger", "callbacks", "paths", "hydra",
                   "seed", "monitor", "monitor_mode", "ckpt_path", "task_name", "experiment",
-                  "hparams_search", "optimized_metric", "float32_matmul_precision"}
+                  "hparams_search", "optimized_metric", "float32_matmul_precision", "verbose"}
 LOSS_KEYS = {"mode", "n_critic", "gp_lambda", "betas", "lr"}
 
 
