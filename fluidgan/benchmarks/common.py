@@ -39,6 +39,21 @@ def suite_size(cfg, device) -> str:
     return str(size)
 
 
+def torch_suite(cfg):
+    """(torch.device, size name, size config) of a torch suite: refuses a CUDA device that is absent
+    and applies the size's `threads` on the CPU."""
+    import torch  # lazy: torch (~1 s); the warp-only suites (sim, stress, impostor, scenes) import common too
+
+    device = torch.device(str(cfg.device))
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError(f"suite.device={device} but CUDA is not available")
+    size_name = suite_size(cfg, device)
+    size = cfg.sizes[size_name]
+    if size.get("threads") and device.type == "cpu":
+        torch.set_num_threads(int(size.threads))
+    return device, size_name, size
+
+
 def card_tag(card_name: str) -> str:
     """Short lower-case tag of a GPU's name: "NVIDIA H100 80GB HBM3" -> "h100"; a name without a
     letters+digits word gives its words joined by "_" ("NVIDIA GeForce RTX 2080" -> "geforce_rtx_2080")."""

@@ -31,7 +31,7 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
-from fluidgan.benchmarks.common import is_cuda, machine_line, out_dir, suite_size
+from fluidgan.benchmarks.common import is_cuda, machine_line, out_dir, torch_suite
 from fluidgan.checkpoints import build_generator
 from fluidgan.models.networks import count_parameters
 from fluidgan.realtime import PRECISIONS, network_multiple, padded_size
@@ -199,13 +199,7 @@ def network_rows(label: str, spec, shrink, resolutions, variants: dict[str, Vari
 
 def run(cfg) -> Path:
     """Run the suite of conf/suite/networks.yaml; returns the output directory."""
-    device = torch.device(str(cfg.device))
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError(f"suite.device={device} but CUDA is not available")
-    size_name = suite_size(cfg, device)
-    size = cfg.sizes[size_name]
-    if size.get("threads") and device.type == "cpu":
-        torch.set_num_threads(int(size.threads))
+    device, size_name, size = torch_suite(cfg)
     if device.type == "cuda":
         torch.backends.cudnn.benchmark = True  # fixed shapes: let cuDNN pick the fastest kernels
     variants = {str(k): Variant(**v) for k, v in OmegaConf.to_container(cfg.variants).items()}

@@ -24,7 +24,7 @@ from pathlib import Path
 import lightning as L
 import torch
 
-from fluidgan.benchmarks.common import machine_line, out_dir, suite_size
+from fluidgan.benchmarks.common import machine_line, out_dir, torch_suite
 from fluidgan.benchmarks.train import lightning_module, synthetic_batch
 from fluidgan.report import markdown_table, write_atomic, write_csv
 
@@ -96,15 +96,9 @@ def stability_row(model: str, precision: str, size, device: torch.device, seed: 
 
 def run(cfg) -> Path:
     """Run the suite of conf/suite/train_stability.yaml; returns the output directory."""
-    device = torch.device(str(cfg.device))
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError(f"suite.device={device} but CUDA is not available")
-    size_name = suite_size(cfg, device)
-    size = cfg.sizes[size_name]
+    device, size_name, size = torch_suite(cfg)
     if "16-mixed" in size.precisions and device.type != "cuda":
         raise ValueError(f"precision 16-mixed needs a CUDA device, got suite.device={device}")
-    if size.get("threads") and device.type == "cpu":
-        torch.set_num_threads(int(size.threads))
     logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
     out = out_dir(cfg, "train_stability", device, size_name)
     rows = []
