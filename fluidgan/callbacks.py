@@ -25,7 +25,7 @@ from fluidgan.models.common import TrainingDiverged
 from fluidgan.progress import clock as progress_clock
 from fluidgan.render.image_io import write_image
 from fluidgan.render.shading import shade
-from fluidgan.report import write_atomic
+from fluidgan.report import label_strip, write_atomic
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
@@ -64,6 +64,15 @@ def image_grid(columns: list[torch.Tensor], pad: int = 2) -> torch.Tensor:
             y, x = pad + i * (h + pad), pad + j * (w + pad)
             grid[:, y:y + h, x:x + w] = col[i].float()
     return grid
+
+
+def labelled_grid(columns: list[torch.Tensor], names: list[str], pad: int = 2) -> torch.Tensor:
+    """`image_grid` under a white strip (fluidgan.report.LABEL_HEIGHT px) naming each column: float32
+    (3, LABEL_HEIGHT + N*(H+pad)+pad, K*(W+pad)+pad); the image cells are image_grid's."""
+    grid = image_grid(columns, pad)
+    w = columns[0].shape[-1]
+    strip = label_strip(grid.shape[-1], [(pad + j * (w + pad), w, n) for j, n in enumerate(names)])
+    return torch.cat([torch.from_numpy(strip).permute(2, 0, 1), grid], dim=1)
 
 
 def _shade(encoded01: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
@@ -115,10 +124,12 @@ class ImageGrid(L.Callback):
             return
         to01 = lambda x: ((x.float().clamp(-1, 1) + 1) / 2)[:, :3]  # noqa: E731
         cols = [to01(ex["input"]), to01(ex["output"]), to01(ex["target"])]
+        names = ["input", "output", "target"]
         if self.shade_normals and pl_module.hparams.get("target") == "normals":
             mask = ex.get("mask")
             cols += [_shade(cols[1], None), _shade(cols[2], mask)]
-        grid = image_grid(cols)
+            names += ["output shaded", "target shaded"]
+        grid = labelled_grid(cols, names)
         self.dirpath.mkdir(parents=True, exist_ok=True)
         hwc = grid.permute(1, 2, 0).numpy()
         write_image(self.dirpath / f"epoch_{trainer.current_epoch:04d}.png", hwc)

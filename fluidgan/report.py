@@ -207,6 +207,24 @@ def image_grid(images: Sequence[Sequence[np.ndarray]], path, col_labels: Sequenc
     return save_figure(fig, path)
 
 
+LABEL_HEIGHT = 12  # px: one line of PIL's built-in font
+
+
+def label_strip(width: int, labels: Sequence[tuple[int, int, str]], height: int = LABEL_HEIGHT) -> np.ndarray:
+    """(height, width, 3) float32 white strip with each label (x, cell_width, text) drawn in black in
+    pixel columns [x, x + cell_width), cut at the cell's edge so it never runs into the next one.
+    For the pixel grids (training images, render preview): their image cells keep their pixels."""
+    from PIL import Image, ImageDraw, ImageFont  # lazy: Pillow, only grids with labels draw text
+
+    strip = Image.new("RGB", (int(width), int(height)), "white")
+    font = ImageFont.load_default()
+    for x, cell_width, text in labels:
+        cell = Image.new("RGB", (max(int(cell_width), 1), int(height)), "white")
+        ImageDraw.Draw(cell).text((1, 0), str(text), fill="black", font=font)
+        strip.paste(cell, (int(x), 0))
+    return np.asarray(strip, np.float32) / 255.0
+
+
 def write_gif(frames: Sequence[np.ndarray], path, fps: float = 10.0) -> Path:
     """Animated GIF of (H,W,3) float images in [0,1] (or uint8), looping, written atomically
     (Pillow, which matplotlib already brings)."""

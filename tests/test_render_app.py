@@ -13,6 +13,7 @@ from hydra import compose, initialize_config_dir
 from fluidgan.render.__main__ import derived_seeds, run
 from fluidgan.render.camera import Camera, random_camera
 from fluidgan.render.image_io import read_image
+from fluidgan.report import LABEL_HEIGHT
 from fluidgan.sim.frame import Frame, MeshInstance
 
 CONF = str(pathlib.Path(__file__).resolve().parents[1] / "conf")
@@ -66,9 +67,15 @@ def test_app_writes_every_image_and_they_match_the_library(rendered):
     np.testing.assert_array_equal(read_image(out / "raytrace.exr"), rt.radiance)
     np.testing.assert_array_equal(read_image(out / "raytrace.png", raw=True),
                                   np.rint(rt.display * 255).astype(np.uint8))
-    prev = read_image(out / "preview.png")
-    assert prev.shape == (2 * 24 + 3 * 2, 2 * 32 + 3 * 2, 3)
-    np.testing.assert_allclose(prev[2:26, 2:34], np.rint(imp.encoded * 255) / 255, atol=1e-7)
+    prev = read_image(out / "preview.png")  # labelled rows: input | normals / raytrace (no meshes: no 4th panel)
+    L = LABEL_HEIGHT
+    assert prev.shape == (2 * (L + 24) + 3 * 2, 2 * 32 + 3 * 2, 3)
+    np.testing.assert_allclose(prev[2 + L:26 + L, 2:34], np.rint(imp.encoded * 255) / 255, atol=1e-7)
+    np.testing.assert_allclose(prev[28 + 2 * L:52 + 2 * L, 2:34], np.rint(rt.display * 255) / 255, atol=1e-7)
+    assert (prev[28 + 2 * L:52 + 2 * L, 36:68] == 1).all()  # the empty cell stays white
+    for y, x in ((2, 2), (2, 36), (28 + L, 2)):  # each panel's label: dark text in its strip
+        assert (prev[y:y + L, x:x + 32] < 0.5).any()
+    assert not (prev[28 + L:28 + 2 * L, 36:68] < 0.5).any()  # no label over the empty cell
 
 
 def test_app_composites_meshes_from_a_frame_file(tmp_path):
@@ -97,8 +104,9 @@ def test_app_composites_meshes_from_a_frame_file(tmp_path):
     color, _ = composite((hit.encoded, hit.depth), (mc, md))
     assert np.isfinite(md).sum() > 10
     prev = read_image(out / "preview.png")
-    assert prev.shape == (2 * 24 + 6, 2 * 32 + 6, 3)  # input | normals / composite
-    np.testing.assert_allclose(prev[28:52, 2:34], np.rint(color * 255) / 255, atol=1e-7)
+    L = LABEL_HEIGHT
+    assert prev.shape == (2 * (L + 24) + 6, 2 * 32 + 6, 3)  # input | normals / with meshes
+    np.testing.assert_allclose(prev[28 + 2 * L:52 + 2 * L, 2:34], np.rint(color * 255) / 255, atol=1e-7)
 
 
 def test_frame_out_of_range_raises(tmp_path):

@@ -20,6 +20,7 @@ from hydra.utils import instantiate
 from lightning_helpers import compose_cfg
 
 from fluidgan.models.common import linear_decay
+from fluidgan.report import LABEL_HEIGHT
 from fluidgan.train import ConfigError, train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -74,7 +75,9 @@ def test_experiment_fast_dev_run(experiment, tmp_path, fluid_cache):
     from fluidgan.render.image_io import read_image
     grid = read_image(tmp_path / "images" / "latest.png")  # (H, W, 3): rows = samples, 2 px padding
     columns = 5 if cfg.model.target == "normals" else 3  # input, output, target (+ both shaded)
-    assert grid.shape == (2 + 2 * (32 + 2), 2 + columns * (32 + 2), 3)
+    assert grid.shape == (LABEL_HEIGHT + 2 + 2 * (32 + 2), 2 + columns * (32 + 2), 3)  # under a label strip
+    for j in range(columns):  # every column is named: dark text in its part of the strip
+        assert (grid[:LABEL_HEIGHT, 2 + j * 34:34 + j * 34] < 0.5).any()
 
 
 def test_experiments_set_paper_scale():

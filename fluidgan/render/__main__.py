@@ -11,7 +11,7 @@ Writes into <out>:
   input_depth.exr             impostor linear depth (m, inf where empty)
   normals.png, normals.exr    exact ray-cast target in the same encoding; depth.exr its linear depth
   raytrace.exr, raytrace.png  ray-traced target: linear HDR radiance / tone-mapped display sRGB
-  preview.png                 2x2 grid: input | normals / raytrace | fluid composited with the meshes
+  preview.png                 labelled grid: input | normals / raytrace | fluid with the meshes (scenes with meshes)
   frame.json                  camera, seeds, particle count, settings and per-renderer wall times
 
 With `frames=a:b` (or a:b:step; Python range, b exclusive) it renders a sequence instead: the files
@@ -41,7 +41,7 @@ from fluidgan.render.image_io import read_image, write_image
 from fluidgan.render.impostor import render_impostors
 from fluidgan.render.raycast import raycast
 from fluidgan.render.raytrace import raytrace
-from fluidgan.report import write_atomic
+from fluidgan.report import LABEL_HEIGHT, label_strip, write_atomic
 from fluidgan.sim.errors import SceneError
 from fluidgan.sim.frame import Frame
 from fluidgan.video import write_video
@@ -69,15 +69,20 @@ def derived_seeds(seed: int, frame: int) -> tuple[int, int]:
     return int(cam), int(imp)
 
 
-def _grid(panels: list[np.ndarray], cols: int = 2, gap: int = 2) -> np.ndarray:
-    """Tile (H,W,3) float images in [0,1] row by row with a `gap`-pixel white border."""
+def _grid(panels: list[np.ndarray], names: list[str], cols: int = 2, gap: int = 2) -> np.ndarray:
+    """Tile (H,W,3) float images in [0,1] row by row with a `gap`-pixel white border, each row under
+    a strip (LABEL_HEIGHT px) naming its panels."""
     h, w = panels[0].shape[:2]
     rows = math.ceil(len(panels) / cols)
-    out = np.ones((rows * h + (rows + 1) * gap, cols * w + (cols + 1) * gap, 3), np.float32)
-    for k, p in enumerate(panels):
-        r, c = divmod(k, cols)
-        y, x = gap + r * (h + gap), gap + c * (w + gap)
-        out[y:y + h, x:x + w] = p
+    out = np.ones((rows * (LABEL_HEIGHT + h) + (rows + 1) * gap, cols * w + (cols + 1) * gap, 3), np.float32)
+    for r in range(rows):
+        y = gap + r * (LABEL_HEIGHT + h + gap)
+        row = range(r * cols, min((r + 1) * cols, len(panels)))
+        out[y:y + LABEL_HEIGHT] = label_strip(out.shape[1], [(gap + (k - r * cols) * (w + gap), w, names[k])
+                                                            for k in row])
+        for k in row:
+            x = gap + (k - r * cols) * (w + gap)
+            out[y + LABEL_HEIGHT:y + LABEL_HEIGHT + h, x:x + w] = panels[k]
     return out
 
 
@@ -110,7 +115,7 @@ def render_frame(frame: Frame, camera: Camera, out, impostor_seed: int = 0,
     put("input.png", imp.encoded)
     put("input.exr", imp.encoded)
     put("input_depth.exr", imp.depth)
-    panels = [imp.encoded]
+    panels, names = [imp.encoded], ["input"]
     fluid_layer = (imp.encoded, imp.depth)
     if "normals" in targets:
         t0 = time.perf_counter()
@@ -121,6 +126,7 @@ def render_frame(frame: Frame, camera: Camera, out, impostor_seed: int = 0,
         put("normals.exr", hit.encoded)
         put("depth.exr", hit.depth)
         panels.append(hit.encoded)
+        names.append("normals")
         fluid_layer = (hit.encoded, hit.depth)
     if "raytrace" in targets:
         t0 = time.perf_counter()
@@ -130,17 +136,17 @@ def render_frame(frame: Frame, camera: Camera, out, impostor_seed: int = 0,
         put("raytrace.exr", img.radiance)
         put("raytrace.png", img.display)
         panels.append(img.display)
+        names.append("raytrace")
     if preview:
         t0 = time.perf_counter()
-        layer = fluid_layer
-        if frame.meshes:  # no GL context at all for a scene without meshes
+        if frame.meshes:  # no GL context at all, and no composite panel, for a scene without meshes
             # lazy: pyrender + trimesh + PyOpenGL (~0.8 s); only frames with meshes are rasterized
             from fluidgan.render.rasterize import composite, rasterize_meshes
 
             mesh_color, mesh_depth = rasterize_meshes(frame.meshes, camera)
-            layer = composite(fluid_layer, (mesh_color, mesh_depth))
-        panels.append(layer[0])
-        put("preview.png", _grid(panels))
+            panels.append(composite(fluid_layer, (mesh_color, mesh_depth))[0])
+            names.append("with meshes")
+        put("preview.png", _grid(panels, names))
         times["preview_s"] = time.perf_counter() - t0
     record = dict(scene=frame.scene, sequence_seed=int(frame.seed), frame_index=int(frame.index),
                   time=float(frame.time), num_particles=frame.num_particles,
