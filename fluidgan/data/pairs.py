@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from fluidgan.render.camera import BYTES_PER_PIXEL, Camera, orbit_path, random_camera
+from fluidgan.render.camera import BYTES_PER_PIXEL, Camera, orbit_camera, random_camera
 from fluidgan.render.encoding import TARGETS
 from fluidgan.render.environment import Environment
 from fluidgan.render.impostor import render_impostors
@@ -73,16 +73,6 @@ def path_seed(sequence_seed: int, camera: int) -> int:
     of the sequence (the impostor seed still changes per frame, `sample_seeds`)."""
     ss = np.random.SeedSequence([int(sequence_seed), int(camera), 0xCA9A7])
     return int(ss.generate_state(1, dtype=np.uint32)[0])
-
-
-def orbit_camera(bounds, azimuth_deg: float, width: int, height: int, distance: float = 1.8,
-                 elevation_deg: float = 30.0, fov_y: float = 45.0) -> Camera:
-    """The camera of the held-out `consecutive` orbit (`fluidgan.render.camera.orbit_path`: looking at
-    the centre of the box `bounds` from `distance` bounding radii at `elevation_deg`) at azimuth
-    `azimuth_deg` degrees. It is the second camera of a 2-frame orbit_path of azimuth_deg / 180 turns,
-    whose azimuth is 2 pi turns * 1 / 2, so both sets use one orbit."""
-    return orbit_path(bounds, 2, width=width, height=height, distance=distance,
-                      elevation_deg=elevation_deg, turns=float(azimuth_deg) / 180.0, fov_y=fov_y)[1]
 
 
 @dataclass(frozen=True)

@@ -187,18 +187,28 @@ def random_camera(bounds, seed: int, width=512, height=512, fov_y=45.0,
     return Camera.look_at(eye, tgt, fov_y=fov_y, width=width, height=height, near=near, far=far)
 
 
+def _orbit_camera(centre, radius, azimuth_rad, width, height, distance, elevation_deg, fov_y) -> Camera:
+    eye = _spherical(centre, distance * radius, azimuth_rad, math.radians(elevation_deg))
+    return Camera.look_at(eye, centre, fov_y=fov_y, width=width, height=height,
+                          near=0.05, far=distance * radius + 2.5 * radius)
+
+
+def orbit_camera(bounds, azimuth_deg: float, width=512, height=512, distance=1.8, elevation_deg=30.0,
+                 fov_y=45.0) -> Camera:
+    """One camera of the orbit `orbit_path` follows, at azimuth `azimuth_deg` degrees: looking at the
+    centre of the box `bounds` from `distance` bounding radii at `elevation_deg`."""
+    centre, radius = _scene_frame(bounds)
+    return _orbit_camera(centre, radius, math.radians(float(azimuth_deg)), width, height, distance,
+                         elevation_deg, fov_y)
+
+
 def orbit_path(bounds, num_frames: int, width=512, height=512, distance=1.8, elevation_deg=30.0,
                turns=1.0, fov_y=45.0) -> list[Camera]:
     """Cameras orbiting the scene centre over `num_frames` consecutive frames."""
     _check_frames(num_frames)
     centre, radius = _scene_frame(bounds)
-    cams = []
-    for k in range(num_frames):
-        az = 2.0 * math.pi * turns * k / max(num_frames, 1)
-        eye = _spherical(centre, distance * radius, az, math.radians(elevation_deg))
-        cams.append(Camera.look_at(eye, centre, fov_y=fov_y, width=width, height=height,
-                                   near=0.05, far=distance * radius + 2.5 * radius))
-    return cams
+    return [_orbit_camera(centre, radius, 2.0 * math.pi * turns * k / max(num_frames, 1), width, height,
+                          distance, elevation_deg, fov_y) for k in range(num_frames)]
 
 
 def zoom_path(bounds, num_frames: int, width=512, height=512, near_distance=0.9, far_distance=3.0,
