@@ -304,5 +304,24 @@ def test_temporal_term_is_guarded():
     # the term itself is bounded like every other: L1 off, a huge weight, a small bound
     with pytest.raises(LossExploded, match="loss_G_temporal"):
         _step(pix2pix(lambda_l1=0.0, lambda_temporal=1e4, loss_bound=100.0), _batch())
-    with pytest.raises(ValueError, match="lambda_temporal must be >= 0"):
+    with pytest.raises(ValueError, match="lambda_l1_next must be >= 0"):
         pix2pix(lambda_temporal=-1.0)
+    with pytest.raises(ValueError, match="lambda_l1_next must be >= 0, got 100.0, 0.0, -1.0"):
+        pix2pix(lambda_l1_next=-1.0)
+    with pytest.raises(KeyError, match="lambda_l1_next"):
+        _step(pix2pix(lambda_l1_next=1.0), _batch(temporal=False))
+
+
+def test_next_frame_l1_control_equals_a_float64_recomputation():
+    """lambda_l1_next (the temporal term's control): one pass over cat(A, A_next), L1 on both frames
+    with their own weights, no temporal term."""
+    torch.manual_seed(0)
+    batch = _batch()
+    losses, _, calls = _step(pix2pix(lambda_l1_next=30.0), batch)
+    assert [shape for shape, _ in calls] == [(4, 3, 32, 32)]
+    assert "train/loss_G_temporal_step" not in losses
+    out = calls[0][1].double().numpy()
+    nxt = 30.0 * np.abs(out[2:] - batch["B_next"].double().numpy()).mean()
+    cur = 100.0 * np.abs(out[:2] - batch["B"].double().numpy()).mean()
+    assert losses["train/loss_G_l1_next_step"].item() == pytest.approx(nxt, rel=1e-5)
+    assert losses["train/loss_G_l1_step"].item() == pytest.approx(cur, rel=1e-5)

@@ -14,6 +14,7 @@ n_critic: ${loss.n_critic}
 gp_lambda: ${loss.gp_lambda}
 lambda_l1: 100.0
 lambda_temporal: 0.0      # weight of mean |(G(A_t+1) - G(A_t)) - (B_t+1 - B_t)|; > 0 needs data.temporal_pairs=true
+lambda_l1_next: 0.0       # L1 on the next frame of temporal batches (the control of lambda_temporal); > 0 needs data.temporal_pairs=true
 n_epochs: 100             # constant learning rate ...
 n_epochs_decay: 100       # ... then linear decay; trainer.max_epochs = n_epochs + n_epochs_decay
 gradient_clip_val: null   # max gradient norm per optimizer (unscaled under 16-mixed)

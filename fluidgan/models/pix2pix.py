@@ -34,6 +34,11 @@ class Pix2PixModule(GANModule):
         no second generator input, the step is that of plain Pix2Pix. When > 0, G runs once on
         cat(A, A_next) (batch norm sees both frames, as one frame's statistics at test time); the
         GAN and L1 terms and the critic use frame t only.
+    lambda_l1_next: weight of a plain L1 term on the next frame, lambda_l1_next * mean |G(A_t+1) -
+        B_t+1| (the same temporal batches). The control of the temporal term: with lambda_temporal=0
+        and lambda_l1_next=lambda_l1 the generator gets the same two frames per batch, but no loss
+        on their change, so a gain of lambda_temporal over it is not merely one of seeing more
+        frames. 0 (default): off.
     n_epochs, n_epochs_decay: constant learning rate for n_epochs, then linear decay over
         n_epochs_decay epochs (train for n_epochs + n_epochs_decay epochs).
     gradient_clip_val: max global gradient norm per optimizer (unscaled under 16-mixed), or None.
@@ -59,14 +64,15 @@ class Pix2PixModule(GANModule):
 
     Batches are dicts with "A" and "B": float (N, C, H, W) in [-1, 1] (and "A_next", "B_next" of the
     same shape for the temporal term). Logged: train/loss_D, train/loss_D_gp (wgan-gp), train/loss_G_gan,
-    train/loss_G_l1, train/loss_G_temporal (lambda_temporal > 0), val/l1, val/psnr, val/ssim, val/flip.
+    train/loss_G_l1, train/loss_G_temporal (lambda_temporal > 0), train/loss_G_l1_next (lambda_l1_next > 0),
+    val/l1, val/psnr, val/ssim, val/flip.
     """
 
     def __init__(self, generator: Callable[..., nn.Module], discriminator: Callable[..., nn.Module],
                  in_channels: int = 3, out_channels: int = 3, gan_mode: str = "vanilla",
                  lr: float = 2e-4, betas: Sequence[float] = (0.5, 0.999), n_critic: int | None = None,
                  gp_lambda: float | None = None, lambda_l1: float = 100.0, lambda_temporal: float = 0.0,
-                 n_epochs: int = 100,
+                 lambda_l1_next: float = 0.0, n_epochs: int = 100,
                  n_epochs_decay: int = 100, gradient_clip_val: float | None = None,
                  channels_last: bool = False, compile_generator: bool = False,
                  compile_discriminator: bool = False, val_flip: bool = True,
@@ -82,8 +88,9 @@ class Pix2PixModule(GANModule):
                            gradient_clip_val=gradient_clip_val, channels_last=channels_last,
                            val_flip=val_flip, val_examples=val_examples, fused_adam=fused_adam,
                            finite_check_every=finite_check_every, loss_bound=loss_bound)
-        if lambda_l1 < 0 or lambda_temporal < 0:
-            raise ValueError(f"lambda_l1 and lambda_temporal must be >= 0, got {lambda_l1}, {lambda_temporal}")
+        if lambda_l1 < 0 or lambda_temporal < 0 or lambda_l1_next < 0:
+            raise ValueError(f"lambda_l1, lambda_temporal and lambda_l1_next must be >= 0, got {lambda_l1}, "
+                             f"{lambda_temporal}, {lambda_l1_next}")
         self.generator = generator(input_nc=in_channels, output_nc=out_channels)
         self.discriminator = discriminator(input_nc=in_channels + out_channels)
         self._check_critics([self.discriminator], compile_discriminator)
@@ -106,15 +113,16 @@ class Pix2PixModule(GANModule):
     def next_images(batch) -> tuple[torch.Tensor, torch.Tensor]:
         """(A_next, B_next) of a temporal batch, each the shape of A / B."""
         if "A_next" not in batch or "B_next" not in batch:
-            raise KeyError(f"model.lambda_temporal > 0 needs batches of consecutive frames (A_next, B_next): "
-                           f"set data.temporal_pairs=true and data.camera_path=true; got keys {sorted(batch)}")
+            raise KeyError(f"model.lambda_temporal > 0 (or lambda_l1_next > 0) needs batches of consecutive frames "
+                           f"(A_next, B_next): set data.temporal_pairs=true and data.camera_path=true; "
+                           f"got keys {sorted(batch)}")
         return batch["A_next"], batch["B_next"]
 
     def training_step(self, batch, batch_idx: int) -> None:
         opt_g, opt_d = self.optimizers()
         A, B = self.images(batch)  # (N, C_in, H, W), (N, C_out, H, W)
         hp = self.hparams
-        temporal = hp.lambda_temporal > 0
+        temporal = hp.lambda_temporal > 0 or hp.lambda_l1_next > 0
         if temporal:
             A_next, B_next = self.next_images(batch)
         self.guard_inputs(batch, batch_idx, ("A", "B", "A_next", "B_next") if temporal else ("A", "B"))
@@ -142,9 +150,11 @@ class Pix2PixModule(GANModule):
             with self.toggled(opt_g):
                 g_terms = {"loss_G_gan": self.gan.generator_loss(self._D(torch.cat([A, fake_B], 1)).float()),
                            "loss_G_l1": hp.lambda_l1 * F.l1_loss(fake_B.float(), B.float())}
-                if temporal:
+                if hp.lambda_temporal > 0:
                     g_terms["loss_G_temporal"] = hp.lambda_temporal * temporal_change_loss(
                         fake_B, fake_B_next, B, B_next)
+                if hp.lambda_l1_next > 0:
+                    g_terms["loss_G_l1_next"] = hp.lambda_l1_next * F.l1_loss(fake_B_next.float(), B_next.float())
                 self.guard(g_terms, batch_idx)
                 self.step_optimizer(opt_g, sum(g_terms.values()))
             log.update({f"train/{k}": v.detach() for k, v in g_terms.items()})
