@@ -51,6 +51,17 @@ def conditioning(loaded) -> tuple[bool, str | None]:
     return background, chain
 
 
+def fluid_only(loaded) -> bool:
+    """Whether a LoadedGenerator predicts fluid + coverage to composite over its input's background
+    channels (model.fluid_only, `fluidgan.models.fluid`): from its hyper-parameters (a checkpoint),
+    else its training config (model.fluid_only; shipped weights keep the run config)."""
+    hp = loaded.hparams if isinstance(loaded.hparams, dict) else {}
+    if "fluid_only" in hp:
+        return bool(hp["fluid_only"])
+    cfg = loaded.config if isinstance(loaded.config, dict) else {}
+    return bool(config_value(cfg, "model", "fluid_only") or False)
+
+
 class ChainedInput:
     """Batch transform of T2 (see the module docstring). ckpt: T1 checkpoint or ``pretrained:<name>``
     of a normals generator; environment / shading: the shading pass's settings (defaults: the

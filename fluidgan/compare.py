@@ -19,6 +19,13 @@ raytrace    ray-traced display sRGB             impostor and screen_space shaded
                                                 shading (reference), raytrace checkpoints
 ==========  ==================================  ==================================================
 
+In the raytrace space every row also has ``psnr_fluid`` and ``flip_fluid``: PSNR and FLIP inside
+the fluid mask of the reference (the ray-traced target's primary-hit coverage), PSNR from the MSE
+over the mask's pixels, FLIP the mean over the mask's pixels of the per-pixel FLIP map of the whole
+image (`fluidgan.metrics.psnr_masked`, `masked_map_mean`); frames without fluid are left out of the
+means (NaN when no frame has fluid). A fluid-only checkpoint (model.fluid_only) is scored on its
+composite over the environment background, as it renders.
+
 Latency per frame (median, ms) is measured on the first frame of each test set at the test-set
 resolution on ``device``: ``net_ms`` the network alone, ``e2e_ms`` particles to final image.
 """
@@ -40,7 +47,7 @@ from omegaconf import OmegaConf
 from fluidgan import metrics
 from fluidgan import validate as v
 from fluidgan.baselines import ScreenSpaceFilter
-from fluidgan.chain import conditioning
+from fluidgan.chain import conditioning, fluid_only
 from fluidgan.checkpoints import CheckpointError, LoadedGenerator
 from fluidgan.data.pairs import PairSettings, Renderers, render_input, render_target
 from fluidgan.data.source import SceneSource
@@ -66,32 +73,53 @@ from fluidgan.sim.errors import SceneError
 from fluidgan.video import write_video
 
 ANIMATION_FORMATS = ("gif", "mp4")
-COLUMNS = ["testset", "space", "method", "kind", "psnr", "psnr_median", "ssim", "flip", "flicker",
-           "tchange", "net_ms", "e2e_ms", "frames"]
+COLUMNS = ["testset", "space", "method", "kind", "psnr", "psnr_median", "ssim", "flip", "psnr_fluid",
+           "flip_fluid", "flicker", "tchange", "net_ms", "e2e_ms", "frames"]
 
 
-def score_sequence(outputs: torch.Tensor, targets: torch.Tensor, with_flip: bool = True) -> dict:
+def score_sequence(outputs: torch.Tensor, targets: torch.Tensor, with_flip: bool = True,
+                   mask: torch.Tensor | None = None) -> dict:
     """Per-frame PSNR (dB), SSIM, FLIP and the sequence's temporal flicker of `outputs` against
-    `targets`, both (T,3,H,W) display values in [0,1] (T >= 2 for flicker, else NaN).
-    Returns {"psnr": [T], "ssim": [T], "flip": [T] (if with_flip), "flicker": float, "tchange": float}."""
+    `targets`, both (T,3,H,W) display values in [0,1] (T >= 2 for flicker, else NaN). mask: the
+    reference's fluid coverage (T,1,H,W) bool, or None; given, also per-frame PSNR and FLIP inside it
+    (NaN for a frame without fluid).
+    Returns {"psnr": [T], "ssim": [T], "flip": [T] (if with_flip), "flicker": float, "tchange": float}
+    plus "psnr_fluid": [T] and "flip_fluid": [T] (if with_flip) with a mask."""
     out = {"psnr": metrics.psnr(outputs, targets).tolist(),
            "ssim": metrics.ssim(outputs, targets).tolist()}
-    if with_flip:
-        out["flip"] = metrics.flip(outputs, targets).tolist()
+    if with_flip:  # one flip-evaluator pass per frame gives the mean and the map for the mask
+        ev = metrics.flip_evaluations(outputs, targets, None)
+        out["flip"] = [m for _, m in ev]
+        if mask is not None:
+            maps = torch.from_numpy(np.stack([e for e, _ in ev]))
+            out["flip_fluid"] = metrics.masked_map_mean(maps, mask.cpu()).tolist()
+    if mask is not None:
+        out["psnr_fluid"] = metrics.psnr_masked(outputs, targets, mask).tolist()
     several = outputs.shape[0] >= 2
     out["flicker"] = float(metrics.temporal_flicker(outputs, targets)) if several else math.nan
     out["tchange"] = float(metrics.temporal_change_error(outputs, targets)) if several else math.nan
     return out
 
 
+def _mean_over_fluid(values: Sequence[float]) -> float:
+    """Mean over the frames that have fluid (non-NaN values); NaN when none has."""
+    a = np.asarray(values, np.float64)
+    a = a[~np.isnan(a)]
+    return float(a.mean()) if a.size else math.nan
+
+
 def summarize(scores: dict) -> dict:
-    """Means over frames (PSNR mean is +inf when a frame matches exactly; psnr_median is robust)."""
+    """Means over frames (PSNR mean is +inf when a frame matches exactly; psnr_median is robust);
+    psnr_fluid / flip_fluid over the frames with fluid."""
     s = {"psnr": float(np.mean(scores["psnr"])), "psnr_median": float(np.median(scores["psnr"])),
          "ssim": float(np.mean(scores["ssim"])), "flicker": scores["flicker"],
          "tchange": scores.get("tchange", math.nan),
          "frames": len(scores["psnr"])}
     if "flip" in scores:
         s["flip"] = float(np.mean(scores["flip"]))
+    for k in ("psnr_fluid", "flip_fluid"):
+        if k in scores:
+            s[k] = _mean_over_fluid(scores[k])
     return s
 
 
@@ -118,8 +146,9 @@ def _target_config(kind: str, loaded: Sequence[LoadedGenerator]) -> dict:
 
 
 def _labels(loaded: Sequence[LoadedGenerator]) -> list[str]:
+    """ckpt<i>_<model>_<target | chained>, with a _fluid suffix for a fluid-only network."""
     return [f"ckpt{i}_{lg.model}_{'chained' if conditioning(lg)[1] else lg.target}"
-            for i, lg in enumerate(loaded)]
+            f"{'_fluid' if fluid_only(lg) else ''}" for i, lg in enumerate(loaded)]
 
 
 _Shader, _renderer, _network_images = Shader, network_renderer, network_images  # older names
@@ -316,10 +345,12 @@ def _score_testset(run: _Run, name: str, rows: list, per_frame: dict) -> dict:
         for space, method in (("normals", "raycast"), ("shaded", "raycast_shaded"), ("raytrace", "raytrace")):
             if space in spaces:
                 spaces[space][1][method] = spaces[space][0]
+    # the raytrace space is also scored inside the reference's fluid coverage
+    fluid_mask = _stack([p.mask for p in pairs["raytrace"]], run.dev).bool() if "raytrace" in spaces else None
     for space, (target, methods) in spaces.items():
         series = {}
         for method, images in methods.items():
-            sc = score_sequence(images, target, run.with_flip)
+            sc = score_sequence(images, target, run.with_flip, fluid_mask if space == "raytrace" else None)
             series[method] = {k: val for k, val in sc.items() if k not in ("flicker", "tchange")}
             kind = ("checkpoint" if method in run.labels else
                     "reference" if method.startswith(("raycast", "raytrace")) else "baseline")

@@ -29,7 +29,7 @@ class Shader:
 def network_renderer(lg: LoadedGenerator, device: str, precision: str, cuda: bool,
                      discard_probability: float, environment, shading) -> RealtimeRenderer:
     """The real-time renderer of one checkpoint with its input conditioning (background channels,
-    chained T1 network) taken from its training config."""
+    chained T1 network) and fluid-only compositing taken from its training config."""
     kw = dict(discard_probability=discard_probability, iso_level=lg.iso_level,
               impostor_hash=lg.impostor_hash, environment=environment, shading=shading,
               channels_last=cuda)
@@ -40,9 +40,12 @@ def network_renderer(lg: LoadedGenerator, device: str, precision: str, cuda: boo
 def network_images(x: RealtimeRenderer, inp: torch.Tensor, cams: Sequence[Camera]) -> torch.Tensor:
     """A checkpoint's output images (T,3,H,W) in [0,1] for impostors `inp` (T,3,H,W) in [0,1]:
     clamped to [-1,1] before the mapping, as the training modules' validation does; a chained
-    network first gets its T1 network's shaded output (clamped to [0,1], as in training)."""
+    network first gets its T1 network's shaded output (clamped to [0,1], as in training); a fluid-only
+    network's output is the composite over the environment background (`RealtimeRenderer.composite`)."""
     if x.chain_from is not None:
         t1 = x.chain_from
         normals = from_network(t1.network_only(t1.network_input(inp, cams)).clamp_(-1.0, 1.0))
         inp = t1.postprocess(normals, list(cams)).clamp_(0.0, 1.0)
-    return from_network(x.network_only(x.network_input(inp, list(cams))).clamp_(-1.0, 1.0))
+    net_in = x.network_input(inp, list(cams))
+    # a fluid-only network's fluid + coverage composited over its input's background (identity otherwise)
+    return from_network(x.composite(x.network_only(net_in).clamp_(-1.0, 1.0), net_in))

@@ -12,6 +12,12 @@ metric       definition                                                   identi
 ``tchange``  mean_t mean|(O_t - O_{t-1}) - (T_t - T_{t-1})|               0
 ===========  ===========================================================  =============
 
+Inside a mask (``psnr_masked``, ``flip_masked``; compare's psnr_fluid / flip_fluid with the
+reference's fluid coverage): PSNR from the MSE over the C values of the mask's pixels only; FLIP as
+the mean over the mask's pixels of the per-pixel FLIP map that flip-evaluator computes on the whole
+image (its spatial filters see the neighbourhood across the mask edge, as in the whole-frame
+figure; only the average is restricted). An image whose mask is empty scores NaN (no fluid to judge).
+
 Higher is better for PSNR and SSIM, lower for FLIP and flicker. PSNR of an exact match is +inf
 (not capped): a mean over images that contains one is +inf, so report a median or count exact
 matches separately. Network outputs in [-1, 1] must be mapped to [0, 1] with (x + 1) / 2 first;
@@ -85,6 +91,25 @@ def ssim(output: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
                                                reduction="none")
 
 
+def flip_evaluations(output: torch.Tensor, target: torch.Tensor,
+                      pixels_per_degree: float | None) -> list[tuple[np.ndarray, float]]:
+    """flip-evaluator's (error map (H, W) float32, mean error) of each image pair, `target` the
+    reference, both read as sRGB display images; inputs (B, 3, H, W) or (3, H, W) in [0, 1]."""
+    o, t = _pair(output, target)
+    if o.shape[1] != 3:
+        raise ValueError(f"flip needs 3-channel (RGB) images, got {o.shape[1]} channels")
+    o = o.detach().float().permute(0, 2, 3, 1).cpu().numpy()  # (B, H, W, 3)
+    t = t.detach().float().permute(0, 2, 3, 1).cpu().numpy()
+    params = {} if pixels_per_degree is None else {"ppd": float(pixels_per_degree)}
+    # flip_evaluator.evaluate(reference, test, "LDR") -> (error map (H, W, 1), mean error, params)
+    out = []
+    for ref, test in zip(t, o):
+        err, mean, _ = flip_evaluator.evaluate(np.ascontiguousarray(ref), np.ascontiguousarray(test), "LDR",
+                                               applyMagma=False, parameters=params)
+        out.append((np.asarray(err, np.float32)[..., 0], float(mean)))
+    return out
+
+
 def flip(output: torch.Tensor, target: torch.Tensor,
          pixels_per_degree: float | None = None) -> torch.Tensor:
     """Mean LDR FLIP error per image (NVIDIA flip-evaluator), both images read as sRGB display
@@ -94,17 +119,60 @@ def flip(output: torch.Tensor, target: torch.Tensor,
     pixels_per_degree: viewing condition; None keeps FLIP's default, 67.02 (a 0.7 m wide 3840 px
     monitor seen from 0.7 m).
     """
+    return torch.tensor([m for _, m in flip_evaluations(output, target, pixels_per_degree)],
+                        dtype=torch.float32)
+
+
+def flip_map(output: torch.Tensor, target: torch.Tensor,
+             pixels_per_degree: float | None = None) -> torch.Tensor:
+    """Per-pixel LDR FLIP error maps (B, H, W) float32 on CPU in [0, 1] (whose mean per image is
+    `flip`); inputs and pixels_per_degree as `flip`."""
+    return torch.from_numpy(np.stack([e for e, _ in flip_evaluations(output, target, pixels_per_degree)]))
+
+
+def _mask(mask: torch.Tensor, images: torch.Tensor) -> torch.Tensor:
+    """Coverage `mask` (B, 1, H, W) or (B, H, W), bool or 0/1 float, of `images` (B, C, H, W) as
+    (B, H, W) bool on the images' device."""
+    if not isinstance(mask, torch.Tensor):
+        raise TypeError(f"mask must be a torch.Tensor (B, 1, H, W), got {type(mask).__name__}")
+    m = mask[:, 0] if mask.ndim == 4 and mask.shape[1] == 1 else mask
+    if tuple(m.shape) != (images.shape[0], *images.shape[2:]):
+        raise ValueError(f"mask {tuple(mask.shape)} does not fit images {tuple(images.shape)}: need "
+                         f"(B, 1, H, W) with their B, H, W")
+    if m.dtype != torch.bool:
+        if not bool(((m == 0) | (m == 1)).all()):
+            raise ValueError("mask must hold coverage 0/1 (or bool) values")
+        m = m != 0
+    return m.to(images.device)
+
+
+def psnr_masked(output: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """PSNR per image inside `mask` (dB, data range 1): 10 log10(1 / MSE) with the MSE over the C
+    values of the mask's pixels: (B,) float64 on the input device; +inf for an exact match there,
+    NaN for an empty mask. Images as `psnr`; mask (B, 1, H, W) bool or 0/1 float."""
     o, t = _pair(output, target)
-    if o.shape[1] != 3:
-        raise ValueError(f"flip needs 3-channel (RGB) images, got {o.shape[1]} channels")
-    o = o.detach().float().permute(0, 2, 3, 1).cpu().numpy()  # (B, H, W, 3)
-    t = t.detach().float().permute(0, 2, 3, 1).cpu().numpy()
-    params = {} if pixels_per_degree is None else {"ppd": float(pixels_per_degree)}
-    # flip_evaluator.evaluate(reference, test, "LDR") -> (error map (H, W, 1), mean error, params)
-    means = [flip_evaluator.evaluate(np.ascontiguousarray(ref), np.ascontiguousarray(test), "LDR",
-                                     applyMagma=False, parameters=params)[1]
-             for ref, test in zip(t, o)]
-    return torch.tensor(means, dtype=torch.float32)
+    m = _mask(mask, o)[:, None].double()  # (B, 1, H, W)
+    count = m.sum(dim=(1, 2, 3)) * o.shape[1]
+    mse = (((o.double() - t.double()) ** 2) * m).sum(dim=(1, 2, 3)) / count
+    return torch.where(count > 0, 10.0 * torch.log10(1.0 / mse), torch.full_like(mse, float("nan")))
+
+
+def flip_masked(output: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
+                pixels_per_degree: float | None = None) -> torch.Tensor:
+    """Mean of the per-pixel FLIP map (`flip_map`, computed on the whole images) over the pixels of
+    `mask`: (B,) float32 on CPU, NaN for an empty mask. mask (B, 1, H, W) bool or 0/1 float."""
+    return masked_map_mean(flip_map(output, target, pixels_per_degree), mask)
+
+
+def masked_map_mean(maps: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of per-pixel error maps (B, H, W) over the pixels of `mask` (B, 1, H, W), accumulated in
+    float64: (B,) float32 on the maps' device, NaN where the mask is empty."""
+    if maps.ndim != 3:
+        raise ValueError(f"maps must be (B, H, W), got {tuple(maps.shape)}")
+    m = _mask(mask, maps[:, None]).double()
+    count = m.sum(dim=(1, 2))
+    mean = (maps.double() * m).sum(dim=(1, 2)) / count
+    return torch.where(count > 0, mean, torch.full_like(mean, float("nan"))).float()
 
 
 def temporal_flicker(outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:

@@ -37,8 +37,9 @@ import warp as wp
 from torch import nn
 
 from fluidgan import validate as v
-from fluidgan.chain import conditioning, load_any_generator
+from fluidgan.chain import conditioning, fluid_only, load_any_generator
 from fluidgan.checkpoints import load_generator
+from fluidgan.models.fluid import composite_output
 from fluidgan.models.networks import ResnetGenerator, UnetGenerator
 from fluidgan.pretrained import load_pretrained
 from fluidgan.render.camera import Camera
@@ -248,6 +249,9 @@ class RealtimeRenderer:
     pad_mode: how an image size that is not a multiple of the network's (`size_multiple`) is padded
     for the network pass ("reflect" | "replicate"; see the module docstring); the impostor and the
     shading run at the camera's size.
+    fluid_only: the network outputs fluid display sRGB + coverage (4 channels; model.fluid_only) and
+    the frame is alpha * fluid + (1 - alpha) * background, the background being its input's
+    environment channels (needs background_input and a raytrace target; `composite`).
     """
 
     def __init__(self, generator: nn.Module, target: str, device: str = "cpu",
@@ -256,7 +260,8 @@ class RealtimeRenderer:
                  discard_probability: float = 0.5, seed: int = 0, impostor_hash: str = "pcg",
                  environment=None, shading=None, info: RendererInfo | None = None,
                  background_input: bool = False, chain_from: RealtimeRenderer | None = None,
-                 exposure: float = 1.0, check_finite: bool = True, pad_mode: str = "replicate"):
+                 exposure: float = 1.0, check_finite: bool = True, pad_mode: str = "replicate",
+                 fluid_only: bool = False):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         if precision not in PRECISIONS:
@@ -276,6 +281,11 @@ class RealtimeRenderer:
         self.pad_mode = pad_mode
         if chain_from is not None and chain_from.target != "normals":
             raise ValueError("chain_from must render a normals (T1) network")
+        self.fluid_only = v.boolean(fluid_only, "fluid_only")
+        if self.fluid_only and (target != "raytrace" or not self.background_input):
+            raise ValueError(f"fluid_only composites the network's fluid over the background channels of "
+                             f"its input: it needs target='raytrace' and background_input=True, got "
+                             f"target={target!r}, background_input={self.background_input}")
         if environment is None and (target == "normals" or background_input):
             environment = Environment.default()  # built once, not per frame
         self.environment, self.shading = environment, shading
@@ -340,8 +350,9 @@ class RealtimeRenderer:
 
     @torch.no_grad()
     def network_only(self, x: torch.Tensor) -> torch.Tensor:
-        """Generator pass: (B,3,H,W) network-range input [-1,1] (any float dtype, any device) ->
-        (B,3,H,W) float32 [-1,1] on the renderer's device. With CUDA graphs the result is a fresh
+        """Generator pass: (B,C_in,H,W) network-range input [-1,1] (any float dtype, any device) ->
+        (B,C_out,H,W) float32 [-1,1] on the renderer's device (C_out 4 for a fluid-only network:
+        `composite` makes the image). With CUDA graphs the result is a fresh
         tensor (the graph's output buffer is copied)."""
         if x.ndim != 4 or x.shape[1] != self.in_channels:
             raise ValueError(f"network input must be (B,{self.in_channels},H,W), got {tuple(x.shape)}")
@@ -351,6 +362,14 @@ class RealtimeRenderer:
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         return self.net(x).to(torch.float32)
+
+    def composite(self, out: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """The network's image from its output `out` (B,C_out,H,W) and input `x` (B,C_in,H,W), both
+        in [-1,1]: `out` itself, or for a fluid-only network (B,4,H,W) the composite
+        alpha * fluid + (1 - alpha) * background over x's background channels (B,3,H,W)."""
+        if not self.fluid_only:
+            return out
+        return composite_output(out, x[:, -3:].to(out.dtype))
 
     def postprocess(self, out01: torch.Tensor, camera: Camera) -> torch.Tensor:
         """[0,1] network image (B,3,H,W) -> display sRGB (B,3,H,W): shading for normals networks
@@ -465,11 +484,13 @@ class RealtimeRenderer:
         if self.background_input:
             bg = background_rays(buf.rot, buf.rays, self.environment, self._consts.image, self.exposure)
             x = torch.cat([x, bg * 2.0 - 1.0], 1)  # (1,6,H,W)
+        x_in = x
         x, box = pad_to_multiple(x, self.size_multiple, self.pad_mode)  # (1,C,Hp,Wp)
         x = x.to(self.dtype)
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
-        out = from_network(crop(self.net(x), box).to(torch.float32))  # (1,3,H,W)
+        # (1,C_out,H,W) -> (1,3,H,W) (fluid-only: composited over the unpadded background channels)
+        out = from_network(self.composite(crop(self.net(x), box).to(torch.float32), x_in))
         if clock:
             clock.mark("network")
         if self.target == "normals":
@@ -509,9 +530,11 @@ class RealtimeRenderer:
 
 
 def conditioning_kwargs(loaded, kwargs: dict, device: str, precision: str) -> None:
-    """Set background_input / chain_from in `kwargs` from a loaded generator's training config."""
+    """Set background_input / fluid_only / chain_from in `kwargs` from a loaded generator's training
+    config (and hyper-parameters)."""
     background, chain = conditioning(loaded)
     kwargs.setdefault("background_input", background)
+    kwargs.setdefault("fluid_only", fluid_only(loaded))
     if chain is not None and "chain_from" not in kwargs:
         t1 = load_any_generator(chain)
         kwargs["chain_from"] = RealtimeRenderer(

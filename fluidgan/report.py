@@ -243,7 +243,8 @@ def write_gif(frames: Sequence[np.ndarray], path, fps: float = 10.0) -> Path:
 
 def metric_plot(series: Mapping[str, Mapping[str, Sequence[float]]], path, title: str = "") -> Path:
     """Per-frame metric curves PNG: one panel per metric, one line per method.
-    series[method][metric] = values per frame (inf values are drawn at the panel's finite maximum)."""
+    series[method][metric] = values per frame (inf values are drawn at the panel's finite maximum, NaN
+    values, e.g. a fluid-mask metric of a frame without fluid, leave a gap)."""
     metrics = list(dict.fromkeys(m for s in series.values() for m in s))
     if not metrics:
         raise ValueError("metric_plot needs at least one metric")
@@ -255,7 +256,7 @@ def metric_plot(series: Mapping[str, Mapping[str, Sequence[float]]], path, title
         for method, s in series.items():
             if metric in s:
                 v = np.asarray(s[metric], np.float64)
-                ax.plot(np.arange(len(v)), np.where(np.isfinite(v), v, top), label=method, lw=1)
+                ax.plot(np.arange(len(v)), np.where(np.isinf(v), top, v), label=method, lw=1)  # NaN: a gap
         ax.set_title(metric, fontsize=8)
         ax.set_xlabel("frame", fontsize=7)
         ax.tick_params(labelsize=6)

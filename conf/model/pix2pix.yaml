@@ -26,3 +26,6 @@ loss_bound: 1.0e+6          # |loss term| above this stops the run (LossExploded
 val_flip: true
 val_examples: 4
 target: normals           # normals | raytrace: what B holds (normals grids get a shaded column)
+fluid_only: false         # true: fluid radiance + coverage (out_channels 4) composited over the background
+                          # channels of A (data.background_input=true, in_channels 6); L1 on fluid pixels only
+lambda_coverage: 10.0     # fluid_only: weight of BCE(alpha, target coverage mask)

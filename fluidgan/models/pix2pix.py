@@ -1,6 +1,7 @@
 # Pix2Pix (Isola et al. 2017): conditional GAN with an L1 term, G: A -> B, a PatchGAN critic that
 # judges cat(A, B); optionally WGAN-GP (Gulrajani et al. 2017) with n_critic critic steps per G step,
-# and a temporal-change L1 term on consecutive frames of one camera path.
+# a temporal-change L1 term on consecutive frames of one camera path, and a fluid-only ray-trace output
+# (fluid radiance + coverage composited over the forward-rendered background, issue 12 s.1).
 """Pix2PixModule: paired image-to-image translation, manual optimization (D step, then G step)."""
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from fluidgan.models import fluid
 from fluidgan.models.common import DEFAULT_LOSS_BOUND, GANModule, check_init_args, maybe_compile
 from fluidgan.models.losses import gradient_penalty, temporal_change_loss
 
@@ -22,7 +24,8 @@ class Pix2PixModule(GANModule):
     ----------
     generator, discriminator: partial constructors (Hydra ``_partial_: true``) called as
         ``generator(input_nc=in_channels, output_nc=out_channels)`` and
-        ``discriminator(input_nc=in_channels + out_channels)`` (the critic sees cat(A, B)).
+        ``discriminator(input_nc=in_channels + out_channels)`` (the critic sees cat(A, B); under
+        fluid_only ``in_channels + 3``, cat(A, composite)).
     in_channels, out_channels: image channels of A and B (3 for both encodings).
     gan_mode: "vanilla" | "lsgan" | "hinge" | "wgan-gp"; under wgan-gp the critic gets a gradient
         penalty (weight `gp_lambda`) and steps on every batch, the generator every `n_critic`-th.
@@ -56,10 +59,20 @@ class Pix2PixModule(GANModule):
     val_flip: also compute FLIP in validation (slower than PSNR/SSIM).
     val_examples: how many images of the first validation batch to keep for the image grid.
     target: "normals" | "raytrace" (what B holds; the image-grid callback shades normals targets).
+    fluid_only: the generator predicts the fluid only (`fluidgan.models.fluid`): out_channels 4
+    (fluid display sRGB + coverage alpha), composited over the background channels of A
+    (data.background_input=true, in_channels 6) as G(A) = alpha * fluid + (1 - alpha) * background;
+    `translate` returns the composite, so validation, image grids, compare and the real-time
+    renderer see the final image. The L1 term becomes the mean over the target's fluid pixels
+    (batch "mask") of |fluid - B| (no gradient into the fluid channels outside the mask), plus
+    lambda_coverage * BCE(alpha, mask). The critic judges cat(A, composite) against cat(A, B) (B
+    is itself the fluid over that background), so it also sees wrong coverage.
+    lambda_coverage: weight of the coverage BCE (fluid_only only).
 
     Batches are dicts with "A" and "B": float (N, C, H, W) in [-1, 1] (and "A_next", "B_next" of the
     same shape for the temporal term). Logged: train/loss_D, train/loss_D_gp (wgan-gp), train/loss_G_gan,
-    train/loss_G_l1, train/loss_G_temporal (lambda_temporal > 0), val/l1, val/psnr, val/ssim, val/flip.
+    train/loss_G_l1, train/loss_G_temporal (lambda_temporal > 0), train/loss_G_coverage
+    (fluid_only), val/l1, val/psnr, val/ssim, val/flip.
     """
 
     def __init__(self, generator: Callable[..., nn.Module], discriminator: Callable[..., nn.Module],
@@ -72,7 +85,8 @@ class Pix2PixModule(GANModule):
                  compile_discriminator: bool = False, val_flip: bool = True,
                  val_examples: int = 4, target: str = "normals", fused_adam: bool = True,
                  finite_check_every: int | None = None,
-                 loss_bound: float | None = DEFAULT_LOSS_BOUND):
+                 loss_bound: float | None = DEFAULT_LOSS_BOUND, fluid_only: bool = False,
+                 lambda_coverage: float = 10.0):
         check_init_args(Pix2PixModule.__init__, {k: v for k, v in locals().items() if k != "self"})
         super().__init__()
         self.save_hyperparameters(ignore=["generator", "discriminator"])
@@ -84,14 +98,34 @@ class Pix2PixModule(GANModule):
                            finite_check_every=finite_check_every, loss_bound=loss_bound)
         if lambda_l1 < 0 or lambda_temporal < 0:
             raise ValueError(f"lambda_l1 and lambda_temporal must be >= 0, got {lambda_l1}, {lambda_temporal}")
+        self._check_fluid_only(fluid_only, in_channels, out_channels, target, lambda_coverage)
         self.generator = generator(input_nc=in_channels, output_nc=out_channels)
-        self.discriminator = discriminator(input_nc=in_channels + out_channels)
+        # the critic judges images: fluid_only's 4 output channels become a 3-channel composite
+        image_channels = fluid.FLUID_CHANNELS if fluid_only else out_channels
+        self.discriminator = discriminator(input_nc=in_channels + image_channels)
         self._check_critics([self.discriminator], compile_discriminator)
         if channels_last:
             self.to(memory_format=torch.channels_last)
         # Compiled callables are kept outside the module tree: checkpoint keys stay the plain ones.
         self.__dict__["_G"] = maybe_compile(self.generator, compile_generator)
         self.__dict__["_D"] = maybe_compile(self.discriminator, compile_discriminator)
+
+    @staticmethod
+    def _check_fluid_only(fluid_only: bool, in_channels: int, out_channels: int, target: str,
+                          lambda_coverage: float) -> None:
+        if lambda_coverage < 0:
+            raise ValueError(f"lambda_coverage must be >= 0, got {lambda_coverage}")
+        if not fluid_only:
+            return
+        need = {"model.out_channels": (out_channels, fluid.OUTPUT_CHANNELS),
+                "model.in_channels": (in_channels, 3 + fluid.BACKGROUND_CHANNELS),
+                "model.target": (target, "raytrace")}
+        bad = {k: got for k, (got, want) in need.items() if got != want}
+        if bad:
+            raise ValueError(f"model.fluid_only=true predicts fluid radiance + coverage of a ray-traced "
+                             f"target over the background channels of the input: it needs "
+                             f"{ {k: want for k, (_, want) in need.items()} } (and data.background_input"
+                             f"=true), got {bad}")
 
     def generator_parameters(self):
         return list(self.generator.parameters())
@@ -100,7 +134,30 @@ class Pix2PixModule(GANModule):
         return list(self.discriminator.parameters())
 
     def translate(self, A: torch.Tensor) -> torch.Tensor:
-        return self._G(A)
+        """G(A) (B,3,H,W) in [-1,1]; fluid_only: the composite over A's background channels."""
+        return self._generate(A)[0]
+
+    def _generate(self, A: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(final image (B,3,H,W), raw generator output (B,out_channels,H,W)), both in [-1,1]."""
+        raw = self._G(A)
+        if not self.hparams.fluid_only:
+            return raw, raw
+        return fluid.composite_output(raw, fluid.background_from_input(A)), raw
+
+    def reconstruction_terms(self, raw: torch.Tensor, fake_B: torch.Tensor, B: torch.Tensor,
+                             batch) -> dict[str, torch.Tensor]:
+        """The weighted L1 term (whole frame; fluid_only: over the target's fluid pixels) and, for
+        fluid_only, the coverage BCE against the batch's target coverage "mask" (B,1,H,W)."""
+        hp = self.hparams
+        if not hp.fluid_only:
+            return {"loss_G_l1": hp.lambda_l1 * F.l1_loss(fake_B.float(), B.float())}
+        if "mask" not in batch:
+            raise KeyError(f"model.fluid_only=true needs the target coverage 'mask' in each batch, got "
+                           f"keys {sorted(batch)}")
+        mask = batch["mask"].to(raw.device)
+        fluid_rgb, alpha = fluid.split_output(raw)
+        return {"loss_G_l1": hp.lambda_l1 * fluid.masked_l1(fluid_rgb, B, mask),
+                "loss_G_coverage": hp.lambda_coverage * fluid.coverage_bce(alpha, mask)}
 
     @staticmethod
     def next_images(batch) -> tuple[torch.Tensor, torch.Tensor]:
@@ -121,9 +178,10 @@ class Pix2PixModule(GANModule):
 
         with self.toggled(opt_g):  # G forward with G trainable, D frozen
             if temporal:  # one pass over both frames: (2N, C_out, H, W) -> two (N, C_out, H, W)
-                fake_B, fake_B_next = self._G(torch.cat([A, A_next])).chunk(2)
+                both, raw = self._generate(torch.cat([A, A_next]))
+                (fake_B, fake_B_next), raw = both.chunk(2), raw.chunk(2)[0]
             else:
-                fake_B = self._G(A)
+                fake_B, raw = self._generate(A)
 
         # Critic step: real pair cat(A, B) against fake pair cat(A, G(A)).
         with self.toggled(opt_d):
@@ -141,7 +199,7 @@ class Pix2PixModule(GANModule):
         if self.generator_turn():
             with self.toggled(opt_g):
                 g_terms = {"loss_G_gan": self.gan.generator_loss(self._D(torch.cat([A, fake_B], 1)).float()),
-                           "loss_G_l1": hp.lambda_l1 * F.l1_loss(fake_B.float(), B.float())}
+                           **self.reconstruction_terms(raw, fake_B, B, batch)}
                 if temporal:
                     g_terms["loss_G_temporal"] = hp.lambda_temporal * temporal_change_loss(
                         fake_B, fake_B_next, B, B_next)
