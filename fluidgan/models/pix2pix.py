@@ -169,7 +169,7 @@ class Pix2PixModule(GANModule):
 
     def training_step(self, batch, batch_idx: int) -> None:
         opt_g, opt_d = self.optimizers()
-        A, B = self.images(batch)  # (N, C_in, H, W), (N, C_out, H, W)
+        A, B = self.images(batch)  # (N, C_in, H, W), (N, 3, H, W) (fluid_only: G gives 4, composited to 3)
         hp = self.hparams
         temporal = hp.lambda_temporal > 0
         if temporal:
