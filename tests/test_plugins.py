@@ -20,7 +20,8 @@ from fluidgan.data.generator import (
 )
 
 BUILTINS = {"dam_break": "datagen.dam_break:DamBreak", "stirred_tank": "datagen.stirred_tank:StirredTank",
-            "drops": "datagen.drops:Drops", "particle_files": "datagen.particle_files:ParticleFiles"}
+            "drops": "datagen.drops:Drops", "particle_files": "datagen.particle_files:ParticleFiles",
+            "falling_body": "datagen.falling_body:FallingBody"}
 
 MYSCENE = '''
 import numpy as np
@@ -204,4 +205,4 @@ def test_builtins_found_from_a_source_tree_without_installation(tmp_path):
             "print(sorted(g.available_generators()))\n"
             "print(type(g.create_generator('dam_break')).__name__)\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True).stdout
-    assert "['dam_break', 'drops', 'particle_files', 'stirred_tank']" in out and "DamBreak" in out
+    assert "['dam_break', 'drops', 'falling_body', 'particle_files', 'stirred_tank']" in out and "DamBreak" in out

@@ -83,23 +83,23 @@ def records_config(init):
     return wrapper
 
 
-# The built-ins as pyproject.toml declares them (tests/test_plugins.py checks the two agree). They are
-# registered from here only when the fluidgan distribution is not installed (a source checkout on
-# PYTHONPATH, e.g. an offline GPU host), so that the built-in scenes are still found.
+# The built-ins as pyproject.toml declares them (tests/test_plugins.py checks the two agree). Those the
+# installed entry points lack are registered from here: no fluidgan distribution installed (a source
+# checkout on PYTHONPATH, e.g. an offline GPU host), or one whose metadata predates a built-in (an
+# editable install not reinstalled since), so that every built-in scene of the imported tree is found.
 BUILTIN_GENERATORS = {
     "dam_break": "datagen.dam_break:DamBreak",
     "stirred_tank": "datagen.stirred_tank:StirredTank",
     "drops": "datagen.drops:Drops",
     "particle_files": "datagen.particle_files:ParticleFiles",
+    "falling_body": "datagen.falling_body:FallingBody",
 }
 
 
 def _entry_points() -> list[EntryPoint]:
     eps = list(entry_points(group=ENTRY_POINT_GROUP))
-    if not any(getattr(ep, "dist", None) is not None and ep.dist.name == "fluidgan" for ep in eps):
-        names = {ep.name for ep in eps}
-        eps += [EntryPoint(n, v, ENTRY_POINT_GROUP) for n, v in BUILTIN_GENERATORS.items() if n not in names]
-    return eps
+    names = {ep.name for ep in eps}
+    return eps + [EntryPoint(n, v, ENTRY_POINT_GROUP) for n, v in BUILTIN_GENERATORS.items() if n not in names]
 
 
 def registered_generators() -> list[GeneratorEntry]:
