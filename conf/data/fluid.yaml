@@ -25,6 +25,9 @@ compresslevel: 0            # 0: raw samples (fast reads); 1..9: zlib, ~9x small
 input:
   discard_probability: 0.5
   hash: pcg               # pcg | gold (the paper's gold noise)
+  meshes: false           # true: scene meshes depth-tested into the impostor (mesh normal/depth there) and
+                          # the normals target, their mask as input channel 4 (model.in_channels: 4);
+                          # its own cache address (fluidgan/data/pairs.py PairSettings.mesh_input)
 camera: {}                # random_camera kwargs: distance, elevation_deg, fov_y, target_jitter
 camera_path: false        # true: camera c of a sequence is one path, an orbit of the domain centre (the
                           # consecutive test set's) from a random start; its own cache address

@@ -143,6 +143,7 @@ def content_hash(pair: Pair) -> str:
 
 _IMAGES = ("input", "target", "radiance")  # (H,W,3) float32, stored channel-first (3,H,W)
 _MASKS = ("mask", "input_mask")  # (H,W) bool
+_OPTIONAL_MASKS = ("mesh_mask",)  # (H,W) bool, stored only when the pair has it (PairSettings.mesh_input)
 _NPY_MAGIC = b"\x93NUMPY"
 _LAYOUTS: dict[bytes, tuple[int, np.dtype]] = {}  # header bytes -> (record offset, dtype)
 
@@ -150,7 +151,8 @@ _LAYOUTS: dict[bytes, tuple[int, np.dtype]] = {}  # header bytes -> (record offs
 def _record_dtype(pair: Pair, meta_len: int) -> np.dtype:
     h, w = pair.mask.shape
     fields = [(n, "<f4", (3, h, w)) for n in _IMAGES if pair.arrays().get(n) is not None]
-    fields += [(n, "?", (h, w)) for n in _MASKS] + [("meta", "u1", (meta_len,))]
+    fields += [(n, "?", (h, w)) for n in _MASKS + _OPTIONAL_MASKS if getattr(pair, n) is not None]
+    fields += [("meta", "u1", (meta_len,))]
     return np.dtype(fields)  # packed: float fields first, so every float sits 4-byte aligned
 
 
@@ -174,7 +176,7 @@ def encode_sample(pair: Pair, compresslevel: int = 0) -> bytes:
                 raise ValueError(f"{n} must be (H,W,3) float32 with (H,W)={pair.mask.shape}, got "
                                  f"{a.shape} {a.dtype}")
             rec[n] = a.transpose(2, 0, 1)
-    for n in _MASKS:
+    for n in _MASKS + tuple(m for m in _OPTIONAL_MASKS if getattr(pair, m) is not None):
         a = getattr(pair, n)
         if a.shape != pair.mask.shape or a.dtype != np.bool_:
             raise ValueError(f"{n} must be (H,W) bool with (H,W)={pair.mask.shape}, got {a.shape} {a.dtype}")
@@ -224,7 +226,8 @@ def decode_sample(data) -> Pair:
     rec = np.frombuffer(data, dtype=dtype, count=1, offset=offset)[0]
     meta = json.loads(rec["meta"].tobytes().decode())
     img = {n: rec[n].transpose(1, 2, 0) if n in dtype.names else None for n in _IMAGES}
-    return Pair(img["input"], img["target"], rec["mask"], rec["input_mask"], meta, img["radiance"])
+    opt = {n: rec[n] for n in _OPTIONAL_MASKS if n in dtype.names}
+    return Pair(img["input"], img["target"], rec["mask"], rec["input_mask"], meta, img["radiance"], **opt)
 
 
 def _replay(log: Path) -> tuple[list[dict], int]:

@@ -16,6 +16,7 @@ from fluidgan.render.camera import BYTES_PER_PIXEL, Camera, orbit_camera, random
 from fluidgan.render.encoding import TARGETS
 from fluidgan.render.environment import Environment
 from fluidgan.render.impostor import render_impostors
+from fluidgan.render.mesh_view import overlay_meshes, render_meshes
 from fluidgan.render.raycast import raycast
 from fluidgan.render.raytrace import raytrace
 from fluidgan.sim.frame import Frame
@@ -95,6 +96,14 @@ class PairSettings:
     when camera_path is on (caches of per-sample cameras keep their addresses).
     options: further keyword arguments of the target renderer (raycast or raytrace: ior, absorption,
     exposure, step, ...), checked against its signature when rendering.
+    mesh_input (config `data.input.meshes`): the frame's scene meshes enter the input and the normals
+    target (issue 12 s.3). Input: the meshes' exact primary-ray hits (`fluidgan.render.mesh_view`) are
+    depth-tested against the impostor fragments (a mesh in front hides them, fragments in front stay) and
+    mesh pixels carry the mesh's camera-space normal and linear depth in the normals/depth encoding;
+    the pair's `mesh_mask` marks them (the network's 4th input channel) and `input_mask` keeps only the
+    fluid left visible. Normals target: the ray cast depth-tests the same meshes (mesh pixels encoded
+    likewise, `mask` the visible fluid). A raytrace target always shows the meshes. The field enters
+    the cache address only when on.
     """
 
     target: str = "normals"
@@ -111,6 +120,7 @@ class PairSettings:
     options: dict = field(default_factory=dict)
     camera_path: bool = False
     orbit_deg_per_frame: float = 0.0
+    mesh_input: bool = False
 
     def __post_init__(self):
         put = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
@@ -128,6 +138,7 @@ class PairSettings:
         for k, v in self.options.items():
             _check_option(k, v)
         boolean(self.camera_path, "data.camera_path")
+        boolean(self.mesh_input, "data.input.meshes")
         put("orbit_deg_per_frame", number(self.orbit_deg_per_frame, "data.orbit_deg_per_frame (degrees)"))
         if not self.camera_path and self.orbit_deg_per_frame != 0.0:
             raise ValueError(f"data.orbit_deg_per_frame={self.orbit_deg_per_frame} moves a camera path: "
@@ -160,9 +171,12 @@ class PairSettings:
         inp = dict(input or {})
         if "hash" in inp:
             inp["impostor_hash"] = inp.pop("hash")
-        unknown = set(inp) - {"discard_probability", "impostor_hash"}
+        if "meshes" in inp:
+            inp["mesh_input"] = inp.pop("meshes")
+        unknown = set(inp) - {"discard_probability", "impostor_hash", "mesh_input"}
         if unknown:
-            raise ValueError(f"unknown input settings {sorted(unknown)}; expected 'discard_probability', 'hash'")
+            raise ValueError(f"unknown input settings {sorted(unknown)}; expected 'discard_probability', 'hash', "
+                             f"'meshes'")
         cam = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in dict(camera or {}).items()}
         return cls(target=kind, width=w, height=h, camera=cam, options=options, camera_path=camera_path,
                    orbit_deg_per_frame=orbit_deg_per_frame, **inp, **t)
@@ -171,6 +185,8 @@ class PairSettings:
         d = asdict(self)
         if not self.camera_path:  # the address of a per-sample-camera cache predates camera paths
             del d["camera_path"], d["orbit_deg_per_frame"]
+        if not self.mesh_input:  # caches without meshes in the input keep their addresses
+            del d["mesh_input"]
         d["format"] = PAIR_FORMAT_VERSION
         return json.loads(canonical_json(d))
 
@@ -198,7 +214,9 @@ class PairSettings:
 class Pair:
     """One training pair. input/target: (H,W,3) float32 in [0,1] (impostor encoding / target image).
     mask: (H,W) bool target coverage. input_mask: (H,W) bool impostor coverage. radiance: (H,W,3)
-    float32 linear HDR of a raytrace target, or None. meta: JSON-able dict that rebuilds the pair."""
+    float32 linear HDR of a raytrace target, or None. meta: JSON-able dict that rebuilds the pair.
+    mesh_mask: (H,W) bool pixels of the input where a scene mesh is the nearest surface (PairSettings.
+    mesh_input), or None."""
 
     input: np.ndarray
     target: np.ndarray
@@ -206,12 +224,15 @@ class Pair:
     input_mask: np.ndarray
     meta: dict
     radiance: np.ndarray | None = None
+    mesh_mask: np.ndarray | None = None
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {"input": self.input, "target": self.target, "mask": self.mask,
                "input_mask": self.input_mask}
         if self.radiance is not None:
             out["radiance"] = self.radiance
+        if self.mesh_mask is not None:
+            out["mesh_mask"] = self.mesh_mask
         return out
 
     def equal(self, other: Pair) -> bool:
@@ -249,10 +270,13 @@ class Renderers:
                                 discard_probability=discard_probability, seed=seed, hash=hash,
                                 device=device)
 
-    def raycast(self, positions, camera, support_radius, iso_level, method, device, **options):
+    def raycast(self, positions, camera, support_radius, iso_level, method, device, meshes=(), **options):
         _check_options(raycast, options, "normals")
         return raycast(positions, camera, support_radius=support_radius, iso_level=iso_level,
-                       method=method, device=device, **options)
+                       method=method, device=device, meshes=meshes, **options)
+
+    def meshes(self, meshes, camera, device):
+        return render_meshes(meshes, camera, device)
 
     def raytrace(self, positions, camera, support_radius, iso_level, method, environment, max_depth,
                  meshes, device, **options):
@@ -278,13 +302,27 @@ def _check_options(fn, options: dict, target: str) -> None:
 
 def render_input(frame: Frame, camera: Camera, settings: PairSettings, impostor_seed: int,
                  renderers: Renderers | None = None, device: str = "cpu"):
-    """Stochastic impostor of `frame` seen by `camera`: ((H,W,3) float32 [0,1], (H,W) bool mask)."""
+    """Stochastic impostor of `frame` seen by `camera`: ((H,W,3) float32 [0,1], (H,W) bool mask); with
+    settings.mesh_input the scene meshes are depth-tested in (`render_scene_input`)."""
+    return render_scene_input(frame, camera, settings, impostor_seed, renderers, device)[:2]
+
+
+def render_scene_input(frame: Frame, camera: Camera, settings: PairSettings, impostor_seed: int,
+                       renderers: Renderers | None = None, device: str = "cpu"):
+    """(encoded (H,W,3) float32 [0,1], fluid mask (H,W) bool, mesh mask (H,W) bool or None): the
+    impostor, and with settings.mesh_input the frame's meshes over it (PairSettings docstring; a frame
+    without meshes gets an all-False mesh mask)."""
     r = renderers or Renderers()
     img = r.impostors(frame.positions, camera, frame.support_radius, settings.iso_level,
                       settings.discard_probability, settings.impostor_hash, impostor_seed, device)
+    mesh_mask = None
+    if settings.mesh_input:
+        mesh_renderer = r.meshes if hasattr(r, "meshes") else Renderers().meshes  # a backend without meshes
+        img = overlay_meshes(img, mesh_renderer(frame.meshes, camera, device))
+        mesh_mask = np.asarray(img.mesh_mask, bool)
     shape = (camera.height, camera.width)
     where = f"impostor of {frame.scene!r} seed {frame.seed} frame {frame.index}"
-    return _checked_image("encoded", img.encoded, shape + (3,), where), np.asarray(img.mask, bool)
+    return _checked_image("encoded", img.encoded, shape + (3,), where), np.asarray(img.mask, bool), mesh_mask
 
 
 def render_target(frame: Frame, camera: Camera, settings: PairSettings,
@@ -295,8 +333,9 @@ def render_target(frame: Frame, camera: Camera, settings: PairSettings,
     shape = (camera.height, camera.width)
     where = f"{settings.target} target of {frame.scene!r} seed {frame.seed} frame {frame.index}"
     if settings.target == "normals":
+        meshes = {"meshes": frame.meshes} if settings.mesh_input and frame.meshes else {}
         img = r.raycast(frame.positions, camera, frame.support_radius, settings.iso_level,
-                        settings.method, device, **settings.options)
+                        settings.method, device, **meshes, **settings.options)
         return _checked_image("encoded", img.encoded, shape + (3,), where), \
             np.asarray(img.mask, bool), None
     img = r.raytrace(frame.positions, camera, frame.support_radius, settings.iso_level, settings.method,
@@ -338,8 +377,8 @@ def make_pair(frame: Frame, sequence_seed: int, frame_number: int, camera_index:
     given (test-set paths). Deterministic in its inputs."""
     cam, imp_seed = sample_camera(frame, sequence_seed, frame_number, camera_index, settings)
     cam = camera if camera is not None else cam
-    inp, inp_mask = render_input(frame, cam, settings, imp_seed, renderers, device)
+    inp, inp_mask, mesh_mask = render_scene_input(frame, cam, settings, imp_seed, renderers, device)
     tgt, mask, radiance = render_target(frame, cam, settings, renderers, device)
     meta = sample_meta(frame, sequence_seed, frame_number, camera_index, cam, imp_seed, settings,
                        cache_hash)
-    return Pair(inp, tgt, mask, inp_mask, meta, radiance)
+    return Pair(inp, tgt, mask, inp_mask, meta, radiance, mesh_mask)

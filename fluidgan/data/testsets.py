@@ -1,18 +1,33 @@
 # Named held-out test sequences as in the paper (Sec. 3.4): consecutive simulation steps seen by an
 # orbiting camera, and a zoom-in/zoom-out path; reproducible, from a reserved seed range, on demand.
+# `falling_body` (issue 12 s.3) is the orbit on the mesh scene of that name, whatever scene trains.
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
 from fluidgan.data.cache import PairCache
+from fluidgan.data.generator import build_scene
 from fluidgan.data.pairs import Pair, PairSettings, Renderers, make_pair, sample_key
 from fluidgan.data.source import SceneSource, cache_config
 from fluidgan.render.camera import orbit_path, zoom_path
 
 # Sequence seeds at or above this value belong to test sets; training/validation seeds stay below.
 TESTSET_SEED_BASE = 900_000_000
-TESTSETS = {"consecutive": (0, orbit_path), "zoom": (1, zoom_path)}
+TESTSETS = {"consecutive": (0, orbit_path), "zoom": (1, zoom_path), "falling_body": (2, orbit_path)}
+# test sets bound to a scene (registry name): they render it even when another scene trains; a caller's
+# scene of that name (e.g. a smaller falling_body config) is used as given
+TESTSET_SCENES = {"falling_body": "falling_body"}
+INTERLEAVED_SETS = 2  # consecutive and zoom: seed k of set i is BASE + 2 k + i (cached sets keep their seeds)
+
+
+def testset_scene(name: str, scene: Any) -> Any:
+    """The scene test set `name` renders: `scene`, unless the set is bound to another (TESTSET_SCENES),
+    then that scene's registry name (its plugin defaults)."""
+    bound = TESTSET_SCENES.get(name)
+    if bound is None or build_scene(scene).name == bound:
+        return scene
+    return bound
 
 
 def heldout_sequence_seed(name: str, seed: int = 0) -> int:
@@ -21,7 +36,10 @@ def heldout_sequence_seed(name: str, seed: int = 0) -> int:
         raise ValueError(f"unknown test set {name!r}; expected one of {sorted(TESTSETS)}")
     if not (0 <= seed < 1_000_000):
         raise ValueError(f"test set seed must be in [0, 1e6), got {seed}")
-    return TESTSET_SEED_BASE + len(TESTSETS) * int(seed) + TESTSETS[name][0]
+    index = TESTSETS[name][0]
+    if index < INTERLEAVED_SETS:  # the first sets interleave (their seeds predate the others)
+        return TESTSET_SEED_BASE + INTERLEAVED_SETS * int(seed) + index
+    return TESTSET_SEED_BASE + 1_000_000 * index + int(seed)  # a block of 1e6 seeds per later set
 
 
 def make_testset(name: str, scene: Any, num_frames: int = 16, resolution: Any = 64,
@@ -29,11 +47,14 @@ def make_testset(name: str, scene: Any, num_frames: int = 16, resolution: Any = 
                  renderers: Renderers | None = None, device: str = "cpu",
                  cache_dir: str | Path | None = None) -> list[Pair]:
     """`num_frames` consecutive frames of one held-out sequence, frame k seen by camera k of the named
-    path: "consecutive" orbits once around the domain, "zoom" moves in and back out. Returns Pairs
+    path: "consecutive" orbits once around the domain, "zoom" moves in and back out, "falling_body" orbits
+    the falling_body scene (`testset_scene`; a mesh scene held out for solids in the fluid: with
+    input={"meshes": True} its meshes enter the input and a normals target). Returns Pairs
     (input/target (H,W,3) float32 [0,1]). With `cache_dir`, samples are kept in a PairCache addressed
     by the scene, pair settings and test-set name/length/seed, and read back (checksummed) next time.
     """
     settings = PairSettings.from_config(target, resolution, input)
+    scene = testset_scene(name, scene)
     seq = heldout_sequence_seed(name, seed)
     extra = {"testset": {"name": name, "num_frames": int(num_frames), "seed": int(seed)}}
     cache = PairCache(cache_dir, cache_config(scene, settings, **extra)) if cache_dir is not None else None

@@ -11,6 +11,7 @@ from fluidgan.render.camera import Camera
 from fluidgan.render.encoding import SurfaceImage
 from fluidgan.render.field import ParticleBvh, field_at, field_grad_at
 from fluidgan.render.field_grid import FieldGrid, starts_inside
+from fluidgan.render.mesh_view import overlay_meshes, render_meshes
 from fluidgan.render.polyroot import NO_ROOT
 from fluidgan.render.surface_walk import first_hit_grid
 
@@ -252,7 +253,7 @@ def camera_arrays(camera: Camera, device: str, origin=(0.0, 0.0, 0.0)):
 def raycast(positions, camera: Camera, support_radius: float, iso_level: float = 0.5,
             method: str = "exact", step: float | None = None, device: str = "cpu",
             window: float = DEFAULT_WINDOW, max_candidates: int = DEFAULT_MAX_CANDIDATES,
-            refine_iterations: int = 30, particles: ParticleBvh | None = None) -> SurfaceImage:
+            refine_iterations: int = 30, particles: ParticleBvh | None = None, meshes=()) -> SurfaceImage:
     """First hit of each primary ray of `camera` with the surface F = iso_level.
 
     positions: (N,3) float32 world metres (numpy, torch or warp). support_radius: R in metres.
@@ -269,8 +270,13 @@ def raycast(positions, camera: Camera, support_radius: float, iso_level: float =
     times, and if it still overflows, CandidateOverflowError names how many rays were affected.
     particles: a prebuilt ParticleBvh (reuse across cameras); otherwise one is built on `device`
     ("cpu" or "cuda:N", where the kernels run; a given `particles` brings its own device).
+    meshes: scene meshes (fluidgan.sim.frame.MeshInstance or trimesh.Trimesh, world space) as opaque
+    occluders: each ray's exact first triangle hit (`fluidgan.render.mesh_view.render_meshes`, a warp BVH
+    mesh) is depth-tested against its fluid hit, the nearer wins. Without meshes no mesh query runs.
     Returns SurfaceImage (numpy, host): depth (H,W) float32 linear depth along -z (m, +inf on miss,
-    hits limited to [near, far]), normal (H,W,3) camera-space unit normals, mask (H,W) bool.
+    hits limited to [near, far]), normal (H,W,3) camera-space unit normals, mask (H,W) bool; with
+    meshes a mesh_view.SceneImage: mask the fluid left visible, mesh_mask the mesh pixels, depth/normal
+    and `encoded` of the nearest surface of either kind.
     """
     check_settings(iso_level, method, step, window, max_candidates)
     check_camera(camera)
@@ -294,6 +300,8 @@ def raycast(positions, camera: Camera, support_radius: float, iso_level: float =
             wp.launch(raycast_march, dim=H * W,
                       inputs=common + [float(step or DEFAULT_STEP), int(refine_iterations)],
                       outputs=[depth, normal, hit], device=device)
-    return SurfaceImage(depth=depth.numpy().reshape(H, W).astype(np.float32),
-                        normal=normal.numpy().reshape(H, W, 3).astype(np.float32),
-                        mask=hit.numpy().reshape(H, W).astype(bool), camera=camera)
+    fluid = SurfaceImage(depth=depth.numpy().reshape(H, W).astype(np.float32),
+                         normal=normal.numpy().reshape(H, W, 3).astype(np.float32),
+                         mask=hit.numpy().reshape(H, W).astype(bool), camera=camera)
+    meshes = list(meshes or ())
+    return overlay_meshes(fluid, render_meshes(meshes, camera, device)) if meshes else fluid

@@ -14,6 +14,7 @@ from fluidgan.render.environment import Environment, env_lookup
 from fluidgan.render.field import ParticleBvh
 from fluidgan.render.field_grid import FieldGrid, grid_exit, starts_inside
 from fluidgan.render.fresnel import fresnel_dielectric_wp, refract_dir
+from fluidgan.render.mesh_view import SceneMeshes
 from fluidgan.render.polyroot import NO_ROOT
 from fluidgan.render.raycast import (
     DEFAULT_MAX_CANDIDATES,
@@ -33,50 +34,6 @@ MAX_DEPTH_LIMIT = 16
 STACK = MAX_DEPTH_LIMIT + 2  # depth-first: at most one pending sibling per level
 SECONDARY_T_MAX = wp.constant(1.0e6)
 PACKED = 10  # per pixel: radiance (3), depth, camera normal (3), hit, overflow flag, rays traced
-
-
-class SceneMeshes:
-    """Opaque scene meshes merged into one wp.Mesh on `device`, with a Lambert albedo per face.
-
-    meshes: fluidgan.sim.frame.MeshInstance (world-space vertices, `color`) or trimesh.Trimesh
-    (albedo from `default_color`). origin (3,) float64: subtracted from the vertices in float64 (the
-    particles' ParticleBvh.origin: the kernels work in its local coordinates)."""
-
-    def __init__(self, meshes, device: str = "cpu", default_color=(0.6, 0.6, 0.6), origin=None):
-        verts, faces, colors = [], [], []
-        offset = 0
-        self.origin = np.zeros(3) if origin is None else np.asarray(origin, np.float64)
-        for m in meshes:
-            v = np.asarray(m.vertices, np.float64)
-            if v.ndim == 2 and v.shape[1] == 3 and not np.all(np.isfinite(v)):
-                raise ValueError(f"mesh {getattr(m, 'name', '?')!r}: vertices contain NaN or inf")
-            v = (v - self.origin).astype(np.float32) if v.ndim == 2 and v.shape[1:] == (3,) else v
-            f = np.asarray(m.faces, np.int64)
-            if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
-                raise ValueError(f"mesh {getattr(m, 'name', '?')!r}: need (V,3) vertices and (F,3) "
-                                 f"faces, got {v.shape} and {f.shape}")
-            if len(f) and (f.min() < 0 or f.max() >= len(v)):
-                raise ValueError(f"mesh {getattr(m, 'name', '?')!r}: face index out of range")
-            c = getattr(m, "color", None) if not hasattr(m, "visual") else None
-            colors.append(np.tile(np.asarray(c if c is not None else default_color, np.float32),
-                                  (len(f), 1)))
-            verts.append(v)
-            faces.append(f + offset)
-            offset += len(v)
-        self.num_faces = int(sum(len(f) for f in faces))
-        self.mesh = None
-        if self.num_faces:
-            self.points = wp.array(np.concatenate(verts), dtype=wp.vec3, device=device)
-            self.indices = wp.array(np.concatenate(faces).astype(np.int32).ravel(), dtype=wp.int32,
-                                    device=device)
-            self.mesh = wp.Mesh(points=self.points, indices=self.indices)
-            self.face_color = wp.array(np.concatenate(colors), dtype=wp.vec3, device=device)
-        else:
-            self.face_color = wp.zeros(1, dtype=wp.vec3, device=device)
-
-    @property
-    def id(self) -> int:
-        return 0 if self.mesh is None else self.mesh.id
 
 
 @wp.struct
