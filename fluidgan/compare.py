@@ -44,7 +44,7 @@ from fluidgan.chain import conditioning
 from fluidgan.checkpoints import CheckpointError, LoadedGenerator
 from fluidgan.data.pairs import PairSettings, Renderers, render_input, render_target
 from fluidgan.data.source import SceneSource
-from fluidgan.data.testsets import TESTSETS, heldout_sequence_seed, make_testset, testset_scene
+from fluidgan.data.testsets import TESTSETS, heldout_sequence_seed, make_testset, scene_of_testset
 from fluidgan.inference import Shader, network_images, network_renderer
 from fluidgan.logs import configure as configure_logs
 from fluidgan.pretrained import PREFIX, resolve_generator  # "pretrained:<name>" or a .ckpt path
@@ -299,7 +299,7 @@ def _score_testset(run: _Run, name: str, rows: list, per_frame: dict) -> dict:
         if not all(np.array_equal(a.input, b.input) for a, b in zip(first, pairs[k])):
             raise RuntimeError(f"test set {name!r}: impostor inputs differ between targets {run.kinds}")
     cams = [Camera.from_dict(p.meta["camera"]) for p in first]
-    frames = SceneSource(testset_scene(name, run.scene), run.num_frames, frame_cache_dir=run.cache_dir / "frames",
+    frames = SceneSource(scene_of_testset(name, run.scene), run.num_frames, frame_cache_dir=run.cache_dir / "frames",
                          device=run.device).sequence(heldout_sequence_seed(name, run.seed))
     R = float(frames[0].support_radius)
     ssf = ScreenSpaceFilter(**{**run.fcfg, "sigma_depth": run.fcfg.get("sigma_depth") or 0.5 * R})

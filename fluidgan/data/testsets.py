@@ -21,7 +21,7 @@ TESTSET_SCENES = {"falling_body": "falling_body"}
 INTERLEAVED_SETS = 2  # consecutive and zoom: seed k of set i is BASE + 2 k + i (cached sets keep their seeds)
 
 
-def testset_scene(name: str, scene: Any) -> Any:
+def scene_of_testset(name: str, scene: Any) -> Any:
     """The scene test set `name` renders: `scene`, unless the set is bound to another (TESTSET_SCENES),
     then that scene's registry name (its plugin defaults)."""
     bound = TESTSET_SCENES.get(name)
@@ -48,13 +48,13 @@ def make_testset(name: str, scene: Any, num_frames: int = 16, resolution: Any = 
                  cache_dir: str | Path | None = None) -> list[Pair]:
     """`num_frames` consecutive frames of one held-out sequence, frame k seen by camera k of the named
     path: "consecutive" orbits once around the domain, "zoom" moves in and back out, "falling_body" orbits
-    the falling_body scene (`testset_scene`; a mesh scene held out for solids in the fluid: with
+    the falling_body scene (`scene_of_testset`; a mesh scene held out for solids in the fluid: with
     input={"meshes": True} its meshes enter the input and a normals target). Returns Pairs
     (input/target (H,W,3) float32 [0,1]). With `cache_dir`, samples are kept in a PairCache addressed
     by the scene, pair settings and test-set name/length/seed, and read back (checksummed) next time.
     """
     settings = PairSettings.from_config(target, resolution, input)
-    scene = testset_scene(name, scene)
+    scene = scene_of_testset(name, scene)
     seq = heldout_sequence_seed(name, seed)
     extra = {"testset": {"name": name, "num_frames": int(num_frames), "seed": int(seed)}}
     cache = PairCache(cache_dir, cache_config(scene, settings, **extra)) if cache_dir is not None else None
