@@ -25,6 +25,8 @@ flip: true                  # FLIP is the slowest metric
 grid_frames: 4              # rows of the image grid per test set
 animation: false            # also anim_<testset>.<animation_format>: every frame, the grid's columns side by side
 animation_format: gif       # gif | mp4 (H.264 via fluidgan.video, imageio-ffmpeg)
+environment: null           # default | procedural:<k> | exr:<k> | file:<path>: ray-traced targets, shading and
+                            # network inputs under it (held-out: procedural:100, exr:101); null = the checkpoints'
 cache_dir: cache            # pair and frame cache (relative to the working directory)
 renderers: null             # _target_ of an alternative renderer object (tests); null = fluidgan.render
 out: outputs/compare/${now:%Y-%m-%d_%H-%M-%S}

@@ -20,6 +20,7 @@ import torch
 
 from fluidgan.render.camera import Camera
 from fluidgan.render.environment import Environment
+from fluidgan.render.environment_input import DEFAULT_IOR
 from fluidgan.render.shading import ShadingSettings, shade
 
 
@@ -49,6 +50,18 @@ def conditioning(loaded) -> tuple[bool, str | None]:
     if isinstance(transform, dict) and str(transform.get("_target_", "")).endswith("ChainedInput"):
         chain = str(transform["ckpt"])
     return background, chain
+
+
+def environment_conditioning(loaded) -> dict:
+    """The environment inputs of a LoadedGenerator from its training config: environment_input
+    (data.environment_input), the target's ior and exposure (defaults 1.33, 1.0) and the trained
+    environment (target.environment: a name, a list of names, or None when the config has none)."""
+    cfg = loaded.config if isinstance(loaded.config, dict) else {}
+    target = config_value(cfg, "data", "target") or config_value(cfg, "target")
+    t = target if isinstance(target, dict) else {}
+    return {"environment_input": bool(config_value(cfg, "data", "environment_input") or False),
+            "ior": float(t.get("ior", DEFAULT_IOR)), "exposure": float(t.get("exposure", 1.0)),
+            "environment": t.get("environment")}
 
 
 class ChainedInput:

@@ -21,6 +21,14 @@ raytrace    ray-traced display sRGB             impostor and screen_space shaded
 
 Latency per frame (median, ms) is measured on the first frame of each test set at the test-set
 resolution on ``device``: ``net_ms`` the network alone, ``e2e_ms`` particles to final image.
+
+One environment per run (``environment=<name>``, fluidgan.render.environments: e.g. a held-out
+``procedural:100``): the ray-traced test targets are rendered under it, every shading pass (the
+baselines, normals networks, ray cast + shading) and every network's background / environment input
+channels use it. Without it, the environment the checkpoints' raytrace target was trained under
+(``default`` when none); a checkpoint trained on a set of environments needs ``environment=``.
+
+    python -m fluidgan.compare ckpts=[multienv.ckpt,alone.ckpt] environment=procedural:100
 """
 from __future__ import annotations
 
@@ -51,6 +59,9 @@ from fluidgan.pretrained import PREFIX, resolve_generator  # "pretrained:<name>"
 from fluidgan.progress import Progress
 from fluidgan.realtime import RealtimeRenderer, median_time
 from fluidgan.render.camera import Camera
+from fluidgan.render.environment import Environment
+from fluidgan.render.environments import check_name as check_environment_name
+from fluidgan.render.environments import named_environment
 from fluidgan.report import (
     format_markdown_report,
     git_revision,
@@ -115,6 +126,29 @@ def _target_config(kind: str, loaded: Sequence[LoadedGenerator]) -> dict:
         if isinstance(t, dict) and t.get("kind") == kind:
             return dict(t)
     return {"kind": kind}
+
+
+def run_environment(environment, loaded: Sequence[LoadedGenerator]) -> tuple[str | None, Environment | None]:
+    """(name, Environment) a compare run renders and shades under: `environment` a name (checked),
+    an Environment object (shading and network inputs only, the targets keep the checkpoints'
+    environment: name None), or None: the single environment of the first checkpoint's raytrace
+    target config ("default" when it names none); a set there is refused (name one)."""
+    if isinstance(environment, Environment):
+        return None, environment
+    if environment is None:
+        trained = _target_config("raytrace", loaded).get("environment", "default")
+        if not isinstance(trained, str):
+            raise v.ConfigError(f"the checkpoints were trained on the environments {list(trained)}: pass "
+                                f"environment=<name> (one of them or a held-out one) to score under one")
+        environment = trained
+    name = check_environment_name(environment, "environment")
+    return name, named_environment(name)
+
+
+def _test_target(kind: str, loaded: Sequence[LoadedGenerator], environment: str | None) -> dict:
+    """`_target_config` with the run's environment for ray-traced targets."""
+    cfg = _target_config(kind, loaded)
+    return {**cfg, "environment": environment} if kind == "raytrace" and environment is not None else cfg
 
 
 def _labels(loaded: Sequence[LoadedGenerator]) -> list[str]:
@@ -183,6 +217,7 @@ class _Run:
     imp: dict
     fcfg: dict
     shader: Shader
+    environment: str | None  # the test targets' environment name (None: the checkpoints')
     rr: list[RealtimeRenderer]
     renderers: Any          # as given (None: fluidgan.render), for the test sets
     r: Renderers            # resolved, for the latency baselines
@@ -218,7 +253,8 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
     each method | reference) side by side; animation_format "gif" (Pillow) or "mp4" (H.264 yuv420p
     through fluidgan.video, 10 fps, the strip edge-padded to an even size). progress:
     test sets done/total (a log line every few seconds when output is not a terminal). Returns the
-    JSON document that results.json holds."""
+    JSON document that results.json holds. environment: a name (module docstring), an Environment
+    (shading and network inputs only) or None."""
     # every setting checked before a checkpoint is read or a frame simulated
     if not ckpts or isinstance(ckpts, str):
         raise v.ConfigError(f"ckpts must list at least one checkpoint, got {ckpts!r}")
@@ -253,6 +289,7 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
     doc = {"git_revision": git_revision(), "device": _device_name(run.dev), "precision": precision,
            "settings": {"testsets": list(testsets), "num_frames": num_frames, "resolution": resolution,
                         "seed": seed, "discard_probability": dp, "filter": run.fcfg,
+                        "environment": run.environment or run.shader.environment.name,
                         "pairs": {k: s.to_dict() for k, s in run.settings.items()}},
            "checkpoints": {lab: {**lg.summary(), "config": lg.config,
                                  "git_revision": _recorded_revision(lg.config)}
@@ -277,13 +314,14 @@ def _setup(ckpts, scene, out, num_frames, resolution, width, height, device, pre
     kinds = sorted({"normals" if lab in chained else lg.target for lab, lg in zip(labels, loaded)}
                    | ({"normals"} if include_reference else set()))
     imp = {"discard_probability": float(dp)}
-    settings = {k: PairSettings.from_config(_target_config(k, loaded), resolution, imp) for k in kinds}
+    env_name, env = run_environment(environment, loaded)
+    settings = {k: PairSettings.from_config(_test_target(k, loaded, env_name), resolution, imp) for k in kinds}
     fcfg = dict(filter or {}) if not isinstance(filter, ScreenSpaceFilter) else asdict(filter)
-    shader = Shader(environment, shading)  # its environment is shared with the real-time renderers
+    shader = Shader(env, shading)  # its environment is shared with the real-time renderers
     dev = torch.device(device)
     rr = [network_renderer(lg, device, precision, dev.type == "cuda", float(dp), shader.environment,
                            shading) for lg in loaded]
-    return _Run(loaded, labels, chained, kinds, settings, imp, fcfg, shader, rr, renderers,
+    return _Run(loaded, labels, chained, kinds, settings, imp, fcfg, shader, env_name, rr, renderers,
                 _renderers(renderers), dev, scene, num_frames, resolution, seed, device, cache_dir, out,
                 include_reference, with_flip, latency_repeats, grid_frames, animation)
 
@@ -292,7 +330,7 @@ def _score_testset(run: _Run, name: str, rows: list, per_frame: dict) -> dict:
     """Render test set `name`, score every method in every space (rows and per_frame filled in),
     write its plots, grid and animation; returns its latency table."""
     pairs = {k: make_testset(name, run.scene, run.num_frames, run.resolution,
-                             _target_config(k, run.loaded), run.seed, run.imp, run.renderers, run.device,
+                             _test_target(k, run.loaded, run.environment), run.seed, run.imp, run.renderers, run.device,
                              run.cache_dir) for k in run.kinds}
     first = pairs[run.kinds[0]]
     for k in run.kinds[1:]:  # the impostor input does not depend on the target
@@ -460,7 +498,7 @@ def main_from_config(cfg) -> dict:
                    with_flip=c["flip"], grid_frames=c["grid_frames"],
                    renderers=renderers, cache_dir=c.get("cache_dir"),
                    animation=c.get("animation", False), progress=c.get("progress", True),
-                   animation_format=c.get("animation_format", "gif"))
+                   animation_format=c.get("animation_format", "gif"), environment=c.get("environment"))
 
 
 @hydra.main(config_path="../conf", config_name="compare", version_base="1.3")

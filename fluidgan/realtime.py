@@ -37,13 +37,15 @@ import warp as wp
 from torch import nn
 
 from fluidgan import validate as v
-from fluidgan.chain import conditioning, load_any_generator
+from fluidgan.chain import conditioning, environment_conditioning, load_any_generator
 from fluidgan.checkpoints import load_generator
 from fluidgan.models.networks import ResnetGenerator, UnetGenerator
 from fluidgan.pretrained import load_pretrained
 from fluidgan.render.camera import Camera
 from fluidgan.render.encoding import TARGETS
 from fluidgan.render.environment import Environment
+from fluidgan.render.environment_input import DEFAULT_IOR, environment_channels, environment_channels_for
+from fluidgan.render.environments import named_environment
 from fluidgan.render.impostor import ImpostorRenderer
 from fluidgan.render.shading import (
     ShadingTensors,
@@ -240,11 +242,15 @@ class RealtimeRenderer:
     channels_last: NHWC memory format for the convolutions. cuda_graphs: capture one CUDA graph per
     input shape (CUDA only; ignored on CPU). support_radius, iso_level, discard_probability, seed,
     impostor_hash: impostor settings (metres; see `fluidgan.render.render_impostors`). environment, shading:
-    passed to `fluidgan.render.shading.shade` for normals networks. background_input: the network
+    passed to `fluidgan.render.shading.shade` for normals networks; environment may be an
+    Environment or a name (`fluidgan.render.environments`). background_input: the network
     takes the environment seen along the primary rays as channels 4-6 (a model trained with
-    data.background_input=true). check_finite: render() raises on NaN/inf positions (one device
-    sync per frame). chain_from: the renderer of a T1 normals network whose shaded output
-    is this network's input (a chained T2 model; its output is display sRGB, target "raytrace").
+    data.background_input=true). environment_input: it takes 6 more channels, the environment along
+    the impostor normals' reflected and refracted directions at index `ior`
+    (`fluidgan.render.environment_input`; data.environment_input=true), after those.
+    check_finite: render() raises on NaN/inf positions (one device sync per frame). chain_from: the
+    renderer of a T1 normals network whose shaded output is this network's input (a chained T2
+    model; its output is display sRGB, target "raytrace").
     pad_mode: how an image size that is not a multiple of the network's (`size_multiple`) is padded
     for the network pass ("reflect" | "replicate"; see the module docstring); the impostor and the
     shading run at the camera's size.
@@ -256,7 +262,8 @@ class RealtimeRenderer:
                  discard_probability: float = 0.5, seed: int = 0, impostor_hash: str = "pcg",
                  environment=None, shading=None, info: RendererInfo | None = None,
                  background_input: bool = False, chain_from: RealtimeRenderer | None = None,
-                 exposure: float = 1.0, check_finite: bool = True, pad_mode: str = "replicate"):
+                 exposure: float = 1.0, check_finite: bool = True, pad_mode: str = "replicate",
+                 environment_input: bool = False, ior: float = DEFAULT_IOR):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         if precision not in PRECISIONS:
@@ -276,7 +283,13 @@ class RealtimeRenderer:
         self.pad_mode = pad_mode
         if chain_from is not None and chain_from.target != "normals":
             raise ValueError("chain_from must render a normals (T1) network")
-        if environment is None and (target == "normals" or background_input):
+        self.environment_input, self.ior = bool(environment_input), v.number(ior, "ior", gt=1.0)
+        if self.environment_input and chain_from is not None:
+            raise ValueError("environment_input reads impostor normals; a chained network's input is "
+                             "its T1 network's shaded image")
+        if isinstance(environment, str):
+            environment = named_environment(environment)
+        if environment is None and (target == "normals" or background_input or environment_input):
             environment = Environment.default()  # built once, not per frame
         self.environment, self.shading = environment, shading
         net = generator.eval().requires_grad_(False).to(self.device, self.dtype)
@@ -285,6 +298,11 @@ class RealtimeRenderer:
         self.net = net
         first = next((m for m in net.modules() if isinstance(m, nn.Conv2d)), None)
         self.in_channels = first.in_channels if first is not None else 3
+        expected = 3 + 3 * self.background_input + 6 * self.environment_input
+        if first is not None and self.in_channels != expected:
+            raise ValueError(f"the generator takes {self.in_channels} input channels; background_input="
+                             f"{self.background_input} and environment_input={self.environment_input} "
+                             f"give {expected}")
         self.size_multiple = network_multiple(net, self.in_channels)
         self.info = info or RendererInfo(target=target)
         self.info.parameters = sum(p.numel() for p in net.parameters())
@@ -361,14 +379,18 @@ class RealtimeRenderer:
 
     def network_input(self, image01: torch.Tensor, cameras) -> torch.Tensor:
         """The network's input from its [0,1] image (B,3,H,W): the impostor encoding (or, chained,
-        the T1 renderer's shaded output) mapped to [-1,1], plus the background channels when the
-        network takes them. cameras: a Camera or a list of B."""
+        the T1 renderer's shaded output) mapped to [-1,1], plus the background channels and the
+        environment channels when the network takes them. cameras: a Camera or a list of B."""
         x = to_network(image01)
-        if not self.background_input:
-            return x
         b, _, h, w = x.shape
-        bg = environment_background(cameras, b, h, w, self.environment, self.exposure, x.device, x.dtype)
-        return torch.cat([x, bg * 2.0 - 1.0], 1)  # (B,6,H,W)
+        parts = [x]
+        if self.background_input:
+            bg = environment_background(cameras, b, h, w, self.environment, self.exposure, x.device, x.dtype)
+            parts.append(bg * 2.0 - 1.0)  # (B,3,H,W)
+        if self.environment_input:
+            ch = environment_channels_for(image01, cameras, self.environment, self.ior, self.exposure)
+            parts.append(ch * 2.0 - 1.0)  # (B,6,H,W)
+        return torch.cat(parts, 1) if len(parts) > 1 else x
 
     @torch.no_grad()
     def render(self, positions, camera: Camera, support_radius: float | None = None,
@@ -465,6 +487,10 @@ class RealtimeRenderer:
         if self.background_input:
             bg = background_rays(buf.rot, buf.rays, self.environment, self._consts.image, self.exposure)
             x = torch.cat([x, bg * 2.0 - 1.0], 1)  # (1,6,H,W)
+        if self.environment_input:
+            ch = environment_channels(img01, buf.rot, buf.rays, self.environment, self._consts.image,
+                                      self.ior, self.exposure)
+            x = torch.cat([x, ch * 2.0 - 1.0], 1)  # (1,C+6,H,W)
         x, box = pad_to_multiple(x, self.size_multiple, self.pad_mode)  # (1,C,Hp,Wp)
         x = x.to(self.dtype)
         if self.channels_last:
@@ -509,9 +535,16 @@ class RealtimeRenderer:
 
 
 def conditioning_kwargs(loaded, kwargs: dict, device: str, precision: str) -> None:
-    """Set background_input / chain_from in `kwargs` from a loaded generator's training config."""
+    """Set background_input / chain_from / environment_input, ior, exposure in `kwargs` from a loaded
+    generator's training config; without an environment given, a network trained under one named
+    environment renders under it (a set: the default environment)."""
     background, chain = conditioning(loaded)
     kwargs.setdefault("background_input", background)
+    env = environment_conditioning(loaded)
+    for k in ("environment_input", "ior", "exposure"):
+        kwargs.setdefault(k, env[k])
+    if kwargs.get("environment") is None and isinstance(env["environment"], str):
+        kwargs["environment"] = named_environment(env["environment"])
     if chain is not None and "chain_from" not in kwargs:
         t1 = load_any_generator(chain)
         kwargs["chain_from"] = RealtimeRenderer(

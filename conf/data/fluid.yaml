@@ -31,6 +31,9 @@ camera_path: false        # true: camera c of a sequence is one path, an orbit o
 orbit_deg_per_frame: 0.0  # camera-path azimuth step per frame, degrees (0: a fixed camera per path)
 temporal_pairs: false     # true: training batches hold frames t and t+1 of one path (A_next, B_next, ...)
                           # for model.lambda_temporal; needs camera_path and paired
+environment_input: false  # true (raytrace targets): 6 more input channels, the sample's environment along the
+                          # reflected and refracted impostor normals (fluidgan/render/environment_input.py);
+                          # target.environment may then list a set: [procedural:0, exr:6, ...]
 testsets: [consecutive, zoom]
 testset_frames: null       # frames per held-out set; null: the scene's num_frames
 shuffle: true

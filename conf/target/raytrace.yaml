@@ -5,7 +5,8 @@ kind: raytrace
 iso_level: 0.5
 method: exact
 max_depth: 4
-environment: default
+environment: default     # a name (default | procedural:<k> | exr:<k> | file:<path>, fluidgan/render/environments.py)
+                         # or a list of names: each sample renders under one, drawn from its identity
 keep_radiance: true
 ior: 1.33
 absorption: [0.45, 0.09, 0.06]

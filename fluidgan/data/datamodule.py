@@ -32,6 +32,8 @@ from fluidgan.data.pairs import PairSettings, Renderers, sample_key
 from fluidgan.data.source import PairFactory, SceneSource, cache_config, sample_keys, scene_config
 from fluidgan.data.testsets import TESTSET_SEED_BASE, TESTSETS, make_testset
 from fluidgan.render.camera import Camera
+from fluidgan.render.environment_input import DEFAULT_IOR, environment_channels_for
+from fluidgan.render.environments import named_environment
 from fluidgan.render.shading import environment_background
 
 MODES = ("on_the_fly", "cached")
@@ -111,6 +113,10 @@ class FluidPairDataModule(L.LightningDataModule):
     |                     | sRGB mapped to [-1,1], `fluidgan.render.shading.environment_background`)|
     |                     | to A as channels 4-6: the ray-trace network then need not guess the     |
     |                     | background of a fixed environment; set the model's in_channels to 6     |
+    | environment_input   | append 6 channels (raytrace targets): the sample's environment along the |
+    |                     | reflected and refracted directions of the impostor normals, display sRGB |
+    |                     | mapped to [-1,1] (`fluidgan.render.environment_input`), after the        |
+    |                     | background channels; in_channels 3 (+3 background) + 6                   |
     | input_transform     | a batch -> batch callable (or its Hydra mapping with `_target_`) run on |
     |                     | the device after transfer, e.g. fluidgan.chain.ChainedInput (T2 input:  |
     |                     | a trained T1 generator's output, shaded; target: the shaded target)     |
@@ -132,7 +138,7 @@ class FluidPairDataModule(L.LightningDataModule):
                  pin_memory: bool = False, renderers: Renderers | None = None, progress: bool = False,
                  compresslevel: int = 0, preload: bool = False, background_input: bool = False,
                  input_transform: Any = None, camera_path: bool = False, orbit_deg_per_frame: float = 0.0,
-                 temporal_pairs: bool = False):
+                 temporal_pairs: bool = False, environment_input: bool = False):
         super().__init__()
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -155,7 +161,7 @@ class FluidPairDataModule(L.LightningDataModule):
                            ("generate_missing", generate_missing), ("pin_memory", pin_memory),
                            ("progress", progress), ("preload", preload),
                            ("background_input", background_input), ("camera_path", camera_path),
-                           ("temporal_pairs", temporal_pairs)):
+                           ("temporal_pairs", temporal_pairs), ("environment_input", environment_input)):
             v.boolean(flag, f"data.{name}")
         if temporal_pairs and not (camera_path and paired):
             raise v.ConfigError(f"data.temporal_pairs=true pairs frames t and t+1 of one camera path with "
@@ -185,6 +191,9 @@ class FluidPairDataModule(L.LightningDataModule):
             raise ValueError(f"preload=true holds cached samples in device memory; it needs "
                              f"mode='cached', got mode={mode!r}")
         self.input_transform = self._batch_transform(input_transform)
+        self.environment_input = bool(environment_input)
+        self._check_environment_input()
+        self._env_images: dict = {}  # environment maps on the training device (environment_channels_for)
         self.source = SceneSource(scene, frames_per_sequence,
                                   frame_cache_dir=self.cache_dir / "frames" if self.cache_dir else None,
                                   device=device)
@@ -205,6 +214,18 @@ class FluidPairDataModule(L.LightningDataModule):
             val = scene_config(val) if k == "scene" and hasattr(val, "frames") else to_plain(val)
             self.hparams[k] = (val if find_unplain(val) is None
                                else f"<{type(val).__module__}.{type(val).__qualname__}>")
+
+    def _check_environment_input(self) -> None:
+        """environment_input computes its channels from the impostor and the target's environment:
+        it needs a raytrace target and the impostor as A (no input_transform)."""
+        if not self.environment_input:
+            return
+        if self.settings.target != "raytrace":
+            raise v.ConfigError(f"data.environment_input=true looks up the ray-traced target's environment: "
+                                f"it needs target=raytrace, got {self.settings.target!r}")
+        if self.input_transform is not None:
+            raise v.ConfigError("data.environment_input=true reads the impostor normals of A: it cannot "
+                                "follow data.input_transform (A is then no impostor)")
 
     @staticmethod
     def _batch_transform(input_transform: Any):
@@ -283,7 +304,22 @@ class FluidPairDataModule(L.LightningDataModule):
                                         exposure=float(self.settings.options.get("exposure", 1.0)),
                                         device=A.device)
             batch = {**batch, "A": torch.cat([A, bg.to(A.dtype) * 2.0 - 1.0], 1)}  # (B,6,H,W)
+        if self.environment_input:
+            batch = {**batch, "A": torch.cat([batch["A"], self.environment_channels(batch)], 1)}
         return batch
+
+    def environment_channels(self, batch: dict) -> torch.Tensor:
+        """The environment channels (B,6,H,W) in [-1,1] of a batch: each sample's environment (its
+        meta's "environment", else the target's one), camera and impostor (A's first 3 channels)."""
+        A = batch["A"]
+        cams = [Camera.from_dict(m["A"]["camera"]) for m in batch["meta"]]
+        one = self.settings.environments[0]
+        envs = [named_environment(m["A"].get("environment", one)) for m in batch["meta"]]
+        o = self.settings.options
+        ch = environment_channels_for((A[:, :3].float() + 1.0) * 0.5, cams, envs,
+                                      float(o.get("ior", DEFAULT_IOR)), float(o.get("exposure", 1.0)),
+                                      self._env_images)
+        return ch.to(A.dtype) * 2.0 - 1.0
 
     def _loader(self, ds, shuffle: bool) -> DataLoader:
         if isinstance(ds, ResidentPairs):

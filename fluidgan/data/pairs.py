@@ -14,7 +14,9 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from fluidgan.render.camera import BYTES_PER_PIXEL, Camera, orbit_camera, random_camera
 from fluidgan.render.encoding import TARGETS
-from fluidgan.render.environment import Environment
+from fluidgan.render.environments import check_name as check_environment_name
+from fluidgan.render.environments import identity as environment_identity
+from fluidgan.render.environments import named_environment
 from fluidgan.render.impostor import render_impostors
 from fluidgan.render.raycast import raycast
 from fluidgan.render.raytrace import raytrace
@@ -32,6 +34,26 @@ def _check_option(key: str, value) -> None:
             _check_option(f"{key}[{i}]", x)
     elif isinstance(value, float) or (isinstance(value, str) and key.split("[")[0] in _NUMERIC_OPTIONS):
         number(value, f"target.{key}")
+
+
+def _environment_set(value, target: str) -> str | tuple[str, ...]:
+    """target.environment as one name or a tuple of >= 2 distinct names (a raytrace target's set)."""
+    if isinstance(value, str):
+        return check_environment_name(value, "target.environment")
+    if not isinstance(value, (list, tuple)) or not value:
+        raise ValueError(f"target.environment must be a name or a non-empty list of names, got {value!r}")
+    names = tuple(check_environment_name(n, f"target.environment[{i}]") for i, n in enumerate(value))
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise ValueError(f"target.environment lists {dup} more than once; list each environment once")
+    if len(names) == 1:
+        return names[0]
+    if target != "raytrace":
+        raise ValueError(f"a {target} target is not rendered under an environment: target.environment "
+                         f"takes one name there, got the set {list(names)}")
+    return names
+
+
 PAIR_FORMAT_VERSION = 1  # bump when pair contents change meaning; it is part of every cache hash
 
 
@@ -83,7 +105,10 @@ class PairSettings:
     width, height: pixels. discard_probability: impostor fragment discard probability in [0,1).
     impostor_hash: fragment-discard hash ("pcg" | "gold"). iso_level: metaball iso level T (the
     impostor spheres use the isolated-particle radius at T too). method: ray-cast root finder ("exact" | "march").
-    max_depth: ray-tracing recursion depth. environment: environment map name ("default").
+    max_depth: ray-tracing recursion depth. environment: environment map name ("default",
+    "procedural:<k>", "exr:<k>", "file:<path>"; fluidgan.render.environments) or, for a raytrace
+    target, a list of names: each sample then renders under one of them (`sample_environment`) and
+    records it in its meta ("environment"). A one-name list is that name (the same cache address).
     keep_radiance: also keep the linear HDR radiance of a raytrace target.
     camera: keyword arguments of `fluidgan.render.random_camera` (distance, elevation_deg, fov_y, ...).
     camera_path: False (default): every sample draws its own random camera from (sequence seed, frame,
@@ -105,7 +130,7 @@ class PairSettings:
     iso_level: float = 0.5
     method: str = "exact"
     max_depth: int = 4
-    environment: str = "default"
+    environment: str | tuple[str, ...] = "default"
     keep_radiance: bool = True
     camera: dict = field(default_factory=dict)
     options: dict = field(default_factory=dict)
@@ -123,7 +148,7 @@ class PairSettings:
         put("iso_level", number(self.iso_level, "target.iso_level", gt=0.0, lt=1.0))
         choice(self.method, "target.method", ("exact", "march"))
         put("max_depth", integer(self.max_depth, "target.max_depth", ge=1))
-        choice(self.environment, "target.environment", ("default",))
+        put("environment", _environment_set(self.environment, self.target))
         boolean(self.keep_radiance, "target.keep_radiance")
         for k, v in self.options.items():
             _check_option(k, v)
@@ -167,8 +192,16 @@ class PairSettings:
         return cls(target=kind, width=w, height=h, camera=cam, options=options, camera_path=camera_path,
                    orbit_deg_per_frame=orbit_deg_per_frame, **inp, **t)
 
+    @property
+    def environments(self) -> tuple[str, ...]:
+        """The environment names samples are rendered under (one, or the set)."""
+        return (self.environment,) if isinstance(self.environment, str) else self.environment
+
     def to_dict(self) -> dict:
         d = asdict(self)
+        files = {n: environment_identity(n) for n in self.environments if n.startswith("file:")}
+        if files:  # file maps are addressed by their content too (absent otherwise: old addresses)
+            d["environment_files"] = files
         if not self.camera_path:  # the address of a per-sample-camera cache predates camera paths
             del d["camera_path"], d["orbit_deg_per_frame"]
         d["format"] = PAIR_FORMAT_VERSION
@@ -256,11 +289,10 @@ class Renderers:
 
     def raytrace(self, positions, camera, support_radius, iso_level, method, environment, max_depth,
                  meshes, device, **options):
-        if environment != "default":
-            raise ValueError(f"environment {environment!r} is not known; expected 'default'")
+        """`environment` is a name (fluidgan.render.environments.named_environment)."""
         _check_options(raytrace, options, "raytrace")
         return raytrace(positions, camera, support_radius=support_radius, iso_level=iso_level,
-                        method=method, environment=Environment.default(), max_depth=max_depth,
+                        method=method, environment=named_environment(environment), max_depth=max_depth,
                         meshes=meshes, device=device, **options)
 
 
@@ -288,10 +320,18 @@ def render_input(frame: Frame, camera: Camera, settings: PairSettings, impostor_
 
 
 def render_target(frame: Frame, camera: Camera, settings: PairSettings,
-                  renderers: Renderers | None = None, device: str = "cpu"):
+                  renderers: Renderers | None = None, device: str = "cpu", environment: str | None = None):
     """Target of `frame` seen by `camera`: ((H,W,3) float32 [0,1], (H,W) bool mask, radiance or None).
-    normals: encoded exact ray cast. raytrace: tone-mapped display sRGB (+ linear HDR radiance)."""
+    normals: encoded exact ray cast. raytrace: tone-mapped display sRGB (+ linear HDR radiance) under
+    `environment` (a name of settings.environments; None: the settings' one environment)."""
     r = renderers or Renderers()
+    if environment is None:
+        if len(settings.environments) > 1:
+            raise ValueError(f"settings render under {len(settings.environments)} environments: name "
+                             "the sample's (`sample_environment`)")
+        environment = settings.environments[0]
+    elif environment not in settings.environments:
+        raise ValueError(f"environment {environment!r} is not one of the settings' {list(settings.environments)}")
     shape = (camera.height, camera.width)
     where = f"{settings.target} target of {frame.scene!r} seed {frame.seed} frame {frame.index}"
     if settings.target == "normals":
@@ -300,16 +340,35 @@ def render_target(frame: Frame, camera: Camera, settings: PairSettings,
         return _checked_image("encoded", img.encoded, shape + (3,), where), \
             np.asarray(img.mask, bool), None
     img = r.raytrace(frame.positions, camera, frame.support_radius, settings.iso_level, settings.method,
-                     settings.environment, settings.max_depth, frame.meshes, device, **settings.options)
+                     environment, settings.max_depth, frame.meshes, device, **settings.options)
     display = _checked_image("display", img.display, shape + (3,), where)
     radiance = (_checked_image("radiance", img.radiance, shape + (3,), where, hi=None)
                 if settings.keep_radiance else None)
     return display, np.asarray(img.mask, bool), radiance
 
 
+def sample_environment(settings: PairSettings, sequence_seed: int, frame_number: int, camera_index: int,
+                       path: bool | None = None) -> str:
+    """The environment sample (sequence_seed, frame_number, camera_index) renders under: with one
+    environment that one; with a set of n, index (o + f) mod n, where the offset o is drawn from
+    SeedSequence([sequence seed, camera index, 0xE7A1]): the frames of one camera cycle through the
+    whole set (any n consecutive frames cover it once each). On a camera path (path=None: settings.
+    camera_path; make_pair passes True for the test-set paths) the frame term is dropped: one
+    environment for the whole path, so its frame-to-frame change is the fluid's."""
+    names = settings.environments
+    if len(names) == 1:
+        return names[0]
+    ss = np.random.SeedSequence([int(sequence_seed), int(camera_index), 0xE7A1])
+    offset = int(ss.generate_state(1, dtype=np.uint32)[0]) % len(names)
+    on_path = settings.camera_path if path is None else path
+    return names[offset if on_path else (offset + int(frame_number)) % len(names)]
+
+
 def sample_meta(frame: Frame, sequence_seed: int, frame_number: int, camera_index: int,
-                camera: Camera, impostor_seed: int, settings: PairSettings, cache_hash: str) -> dict:
-    """JSON-normalized metadata that rebuilds a sample (floats survive the JSON round trip exactly)."""
+                camera: Camera, impostor_seed: int, settings: PairSettings, cache_hash: str,
+                environment: str | None = None) -> dict:
+    """JSON-normalized metadata that rebuilds a sample (floats survive the JSON round trip exactly).
+    environment: the sample's, recorded when the settings hold a set (absent otherwise)."""
     meta = dict(scene=frame.scene, sequence_seed=int(sequence_seed), frame=int(frame_number),
                 frame_index=int(frame.index), time=float(frame.time), camera_index=int(camera_index),
                 camera=camera.to_dict(), impostor_seed=int(impostor_seed), target=settings.target,
@@ -317,6 +376,8 @@ def sample_meta(frame: Frame, sequence_seed: int, frame_number: int, camera_inde
     if settings.camera_path:  # absent otherwise: per-sample-camera samples keep their bytes
         meta["camera_path"] = {"camera_seed": path_seed(sequence_seed, camera_index),
                                "orbit_deg_per_frame": settings.orbit_deg_per_frame}
+    if len(settings.environments) > 1:  # absent otherwise: single-environment samples keep their bytes
+        meta["environment"] = environment
     return json.loads(canonical_json(meta))
 
 
@@ -335,11 +396,13 @@ def make_pair(frame: Frame, sequence_seed: int, frame_number: int, camera_index:
               device: str = "cpu", camera: Camera | None = None) -> Pair:
     """Render sample (sequence_seed, frame_number, camera_index); frame_number is the frame's position
     in its sequence. The camera is drawn from the sample seeds around frame.domain unless `camera` is
-    given (test-set paths). Deterministic in its inputs."""
+    given (test-set paths, which keep one environment, `sample_environment`). Deterministic in its inputs."""
     cam, imp_seed = sample_camera(frame, sequence_seed, frame_number, camera_index, settings)
     cam = camera if camera is not None else cam
+    env = sample_environment(settings, sequence_seed, frame_number, camera_index,
+                             path=True if camera is not None else None)
     inp, inp_mask = render_input(frame, cam, settings, imp_seed, renderers, device)
-    tgt, mask, radiance = render_target(frame, cam, settings, renderers, device)
+    tgt, mask, radiance = render_target(frame, cam, settings, renderers, device, env)
     meta = sample_meta(frame, sequence_seed, frame_number, camera_index, cam, imp_seed, settings,
-                       cache_hash)
+                       cache_hash, env)
     return Pair(inp, tgt, mask, inp_mask, meta, radiance)
