@@ -21,7 +21,7 @@ from fluidgan.render.impostor import render_impostors
 from fluidgan.render.raycast import raycast
 from fluidgan.render.raytrace import raytrace
 from fluidgan.sim.frame import Frame
-from fluidgan.validate import boolean, check_memory, choice, integer, number
+from fluidgan.validate import ConfigError, boolean, check_memory, choice, integer, number
 from fluidgan.validate import resolution as check_resolution
 
 # target options that take numbers: a string for one is refused with its key (floats must be finite)
@@ -41,15 +41,15 @@ def _environment_set(value, target: str) -> str | tuple[str, ...]:
     if isinstance(value, str):
         return check_environment_name(value, "target.environment")
     if not isinstance(value, (list, tuple)) or not value:
-        raise ValueError(f"target.environment must be a name or a non-empty list of names, got {value!r}")
+        raise ConfigError(f"target.environment must be a name or a non-empty list of names, got {value!r}")
     names = tuple(check_environment_name(n, f"target.environment[{i}]") for i, n in enumerate(value))
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
-        raise ValueError(f"target.environment lists {dup} more than once; list each environment once")
+        raise ConfigError(f"target.environment lists {dup} more than once; list each environment once")
     if len(names) == 1:
         return names[0]
     if target != "raytrace":
-        raise ValueError(f"a {target} target is not rendered under an environment: target.environment "
+        raise ConfigError(f"a {target} target is not rendered under an environment: target.environment "
                          f"takes one name there, got the set {list(names)}")
     return names
 
