@@ -110,7 +110,9 @@ def test_fast_experiments_fit_one_gpu_and_ship_small():
             net = instantiate({**gen, "input_nc": cfg.model.in_channels, "output_nc": cfg.model.out_channels})
             assert 2 * count_parameters(net) <= 8_000_000, name
             assert cfg.data.get("background_input", False) == (name.startswith("t3_")), name
-            assert cfg.model.in_channels == (6 if name.startswith("t3_") else 3), name
+            # impostor 3, + 3 background channels, + 6 environment channels (issue 12 s.2)
+            assert cfg.model.in_channels == 3 + 3 * bool(cfg.data.get("background_input", False)) + \
+                6 * bool(cfg.data.get("environment_input", False)), name
 
 
 def test_unknown_key_fails_with_hydra_message(tmp_path):
