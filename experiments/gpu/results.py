@@ -40,6 +40,8 @@ TRAININGS = {  # run name -> experiment and extra overrides
     "t3_cyclegan_raytrace": ("t3_cyclegan_raytrace", []),
     "t3_pix2pix_raytrace_nobg": ("t3_pix2pix_raytrace", ["data.background_input=false", "model.in_channels=3",
                                                           "task_name=t3_pix2pix_raytrace_nobg"]),
+    # issue 12 s.1: fluid radiance + coverage composited over the environment, against t3_pix2pix_raytrace
+    "t3_pix2pix_raytrace_fluid": ("t3_pix2pix_raytrace_fluid", []),
 }
 T0 = time.time()
 
@@ -203,7 +205,7 @@ from pathlib import Path
 from fluidgan.pretrained import export_pretrained
 ckpts, root, res = json.loads(Path(sys.argv[1]).read_text()), Path(sys.argv[2]), int(sys.argv[3])
 for name, ckpt in ckpts.items():
-    if name.endswith("_nobg"):  # an ablation for the table, not a shipping candidate
+    if name.endswith(("_nobg", "_fluid")):  # ablation / issue-12 variant for the table, not a shipping candidate
         continue
     try:  # one root per weight: the shipped set is chosen afterwards within the total size limit
         p = export_pretrained(ckpt, name, out_root=root / name, resolution=res)
