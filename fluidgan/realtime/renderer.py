@@ -1,37 +1,11 @@
-# Real-time rendering pass (paper sec. 3.5): particles + camera -> stochastic impostor (warp) ->
-# A-to-B generator (fp16/bf16, channels_last, CUDA graphs on CUDA) -> shading pass for normals nets.
-"""Real-time fluid rendering with a trained generator.
-
-    from fluidgan.realtime import RealtimeRenderer
-    rr = RealtimeRenderer.from_checkpoint("runs/x/last.ckpt", device="cuda:0", precision="bf16")
-    image = rr.render(positions, camera, support_radius=0.04)   # (H,W,3) float32 sRGB on device
-
-The frame stays on the renderer's device: positions (torch or warp array there; numpy is copied
-in as a convenience) -> warp impostor kernels writing the encoding straight into a torch tensor
-(`wp.from_torch`, no host copy) -> generator -> shading (`shade_rays`) -> (H,W,3) tensor. On CUDA
-the whole frame, warp launches included, is one CUDA graph per (particle count, image size),
-replayed with the frame's positions, camera and seed; on CPU it runs eagerly, the same operations.
-Only the A-to-B generator is loaded from a checkpoint (no discriminators, no B-to-A generator).
-The network sees the impostor encoding mapped from [0,1] to [-1,1] and its tanh output is mapped
-back to [0,1], exactly as in training (`to_network` / `from_network`).
-
-Any image size (e.g. 1920x1080): the impostor is rendered and shaded at the camera's size; only the
-network input is padded, centred, to the network's size multiple (`network_multiple`: 2**num_downs
-for the U-Net, 4 for the ResNet, a probe otherwise), the pad filled with the edge pixels repeated
-(`pad_mode="replicate"`, default; "reflect" mirrors the image), and the network output is
-cropped back. 1920x1080 with a 128-multiple U-Net runs the network at 1920x1152 (36 rows above and
-below). A size that is already a multiple runs unpadded. Padding instead of rendering a wider field
-of view keeps one impostor/shading buffer of the requested size and keeps the discard-hash pattern of
-the requested image; the border cost is measured in experiments/realtime_padding (1080p, noise-free impostor: mean
-abs sRGB difference 0.019 in the 4 edge rows, 0.003 at 32-64 rows, 0.0002 beyond; reflect 0.024).
-"""
+# RealtimeRenderer: particles + camera -> impostor (warp, into torch) -> generator -> shading (torch or
+# one fused warp kernel) -> (H,W,3) display on the device; one CUDA graph per frame shape on CUDA.
+"""The renderer of `fluidgan.realtime` (the package docstring describes the frame)."""
 from __future__ import annotations
 
-import contextlib
-import time
+import warnings
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 import warp as wp
 from torch import nn
@@ -39,12 +13,27 @@ from torch import nn
 from fluidgan import validate as v
 from fluidgan.chain import conditioning, load_any_generator
 from fluidgan.checkpoints import load_generator
-from fluidgan.models.networks import ResnetGenerator, UnetGenerator
+from fluidgan.models.fast_resnet import COMPILE_MODES, FusedResnetGenerator, compile_generator
+from fluidgan.models.networks import ResnetGenerator
 from fluidgan.pretrained import load_pretrained
+from fluidgan.realtime.frame import (
+    PAD_MODES,
+    PRECISIONS,
+    FrameBuffers,
+    GraphedNetwork,
+    StageClock,
+    crop,
+    from_network,
+    median_time,
+    network_multiple,
+    pad_to_multiple,
+    positions_tensor,
+    to_network,
+    warp_stream,
+)
 from fluidgan.render.camera import Camera
 from fluidgan.render.encoding import TARGETS
 from fluidgan.render.environment import Environment
-from fluidgan.render.impostor import ImpostorRenderer
 from fluidgan.render.shading import (
     ShadingTensors,
     background_rays,
@@ -53,171 +42,10 @@ from fluidgan.render.shading import (
     shade,
     shade_rays,
 )
+from fluidgan.render.shading_fused import FusedShading
 
-STAGES = ("impostor", "network", "shading")
-
-PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}
-PAD_MODES = ("reflect", "replicate")
-
-
-def network_multiple(net: nn.Module, channels: int = 3, limit: int = 1024) -> int:
-    """The size multiple the image network `net` needs (H and W divisible by it): from the
-    architecture for fluidgan's generators (UnetGenerator 2**num_downs, ResnetGenerator 4), else the
-    smallest power of two p <= `limit` for which a (1, channels, p, p) zero input goes through (a
-    probe in eval mode, no grad, on the network's device and dtype)."""
-    if isinstance(net, UnetGenerator):
-        return 2 ** net.num_downs
-    if isinstance(net, ResnetGenerator):
-        return 4
-    p = next(net.parameters(), None)
-    kw = dict(device=p.device, dtype=p.dtype) if p is not None and p.is_floating_point() else {}
-    was, m = net.training, 1
-    net.eval()
-    try:
-        while m <= limit:
-            try:
-                with torch.no_grad():
-                    net(torch.zeros(1, channels, m, m, **kw))
-                return m
-            except (ValueError, RuntimeError):
-                m *= 2
-    finally:
-        net.train(was)
-    raise ValueError(f"{type(net).__name__} takes no square input of a power-of-two size <= {limit}")
-
-
-def padded_size(height: int, width: int, multiple: int) -> tuple[int, int]:
-    """(H, W) rounded up to `multiple` (the size the network runs at)."""
-    return -(-height // multiple) * multiple, -(-width // multiple) * multiple
-
-
-def pad_to_multiple(x: torch.Tensor, multiple: int, mode: str = "reflect") -> tuple[torch.Tensor, tuple]:
-    """Pad (B,C,H,W) `x`, centred (the odd row/column at the bottom/right), to H and W divisible by
-    `multiple` with `mode` ("reflect" | "replicate", torch.nn.functional.pad). Returns the padded
-    (B,C,Hp,Wp) tensor (`x` itself when no pad is needed) and the crop (top, left, H, W) that
-    `crop` takes back out."""
-    if mode not in PAD_MODES:
-        raise ValueError(f"pad_mode must be one of {PAD_MODES}, got {mode!r}")
-    h, w = x.shape[-2:]
-    h_pad, w_pad = padded_size(h, w, multiple)
-    top, left = (h_pad - h) // 2, (w_pad - w) // 2
-    box = (top, left, h, w)
-    if (h_pad, w_pad) == (h, w):
-        return x, box
-    if mode == "reflect" and (h_pad - h - top >= h or w_pad - w - left >= w):
-        raise ValueError(f"reflect padding of {w}x{h} to {w_pad}x{h_pad} needs a pad smaller than the image; "
-                         "use pad_mode='replicate'")
-    return torch.nn.functional.pad(x, (left, w_pad - w - left, top, h_pad - h - top), mode=mode), box
-
-
-def crop(x: torch.Tensor, box: tuple) -> torch.Tensor:
-    """The (B,C,H,W) window `box` = (top, left, H, W) of a padded (B,C,Hp,Wp) tensor (a view)."""
-    top, left, h, w = box
-    if x.shape[-2:] == (h, w):
-        return x
-    return x[..., top:top + h, left:left + w]
-
-
-def to_network(encoded01: torch.Tensor) -> torch.Tensor:
-    """[0,1] image -> [-1,1] network input (the training-time mapping)."""
-    return encoded01 * 2.0 - 1.0
-
-
-def from_network(out: torch.Tensor) -> torch.Tensor:
-    """[-1,1] network output -> [0,1] image (the training-time mapping)."""
-    return (out + 1.0) * 0.5
-
-
-class _GraphedNetwork:
-    """Runs `net` on fixed-shape inputs from CUDA graphs captured on first use of each shape."""
-
-    def __init__(self, net: nn.Module, dtype: torch.dtype, channels_last: bool, warmup: int = 3):
-        self.net, self.dtype, self.channels_last, self.warmup = net, dtype, channels_last, warmup
-        self.graphs: dict[tuple, tuple[torch.cuda.CUDAGraph, torch.Tensor, torch.Tensor]] = {}
-
-    def _capture(self, x: torch.Tensor):
-        fmt = torch.channels_last if self.channels_last else torch.contiguous_format
-        static_in = torch.empty(x.shape, dtype=self.dtype, device=x.device).contiguous(memory_format=fmt)
-        static_in.copy_(x)
-        side = torch.cuda.Stream(device=x.device)
-        side.wait_stream(torch.cuda.current_stream(x.device))
-        with torch.cuda.stream(side), torch.no_grad():
-            for _ in range(self.warmup):
-                self.net(static_in)
-        torch.cuda.current_stream(x.device).wait_stream(side)
-        graph = torch.cuda.CUDAGraph()
-        with torch.cuda.graph(graph), torch.no_grad():
-            static_out = self.net(static_in)
-        return graph, static_in, static_out
-
-    def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        key = (tuple(x.shape), x.device)
-        if key not in self.graphs:
-            self.graphs[key] = self._capture(x)
-        graph, static_in, static_out = self.graphs[key]
-        static_in.copy_(x)
-        graph.replay()
-        return static_out
-
-
-class _FrameBuffers:
-    """Static device buffers of one frame shape: particle positions (N,3), the impostor renderer and
-    its outputs as torch tensors (encoding (1,3,H,W), mask (H,W)), the camera's view->world rotation
-    (1,3,3) and primary rays (1,H,W,3), and, once captured, the CUDA graph and its output."""
-
-    def __init__(self, num_particles: int, height: int, width: int, device: torch.device):
-        wp.init()  # idempotent; from_torch below needs the runtime
-        self.wp_device = "cpu" if device.type == "cpu" else f"cuda:{device.index or 0}"
-        self.positions = torch.zeros(num_particles, 3, dtype=torch.float32, device=device)
-        self.positions_wp = wp.from_torch(self.positions, dtype=wp.vec3)
-        self.impostor = ImpostorRenderer(width, height, self.wp_device)
-        self.encoded = torch.zeros(1, 3, height, width, dtype=torch.float32, device=device)
-        self.mask = torch.zeros(height, width, dtype=torch.bool, device=device)
-        self.encoded_wp = wp.from_torch(self.encoded[0])
-        self.mask_wp = wp.from_torch(self.mask, dtype=wp.bool)
-        self.rot = torch.zeros(1, 3, 3, dtype=torch.float32, device=device)
-        self.rays = torch.zeros(1, height, width, 3, dtype=torch.float32, device=device)
-        self.rays_key = None
-        self.graph = None
-        self.out: torch.Tensor | None = None
-
-
-def _warp_stream(device: torch.device):
-    """Context that makes warp launch on torch's current CUDA stream (a no-op on CPU), so warp and
-    torch work is ordered, and captured together."""
-    if device.type != "cuda":
-        return contextlib.nullcontext()
-    return wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream(device)))
-
-
-class StageClock:
-    """Per-stage milliseconds of one frame: CUDA events on CUDA, perf_counter (after the stage's
-    work is done: CPU ops are synchronous) on CPU. `mark(stage)` ends a stage; `ms()` reads them."""
-
-    def __init__(self, device: torch.device):
-        self.cuda = device.type == "cuda"
-        self.marks: list[tuple[str, object]] = []
-        self.start = self._now()
-
-    def _now(self):
-        if self.cuda:
-            e = torch.cuda.Event(enable_timing=True)
-            e.record()
-            return e
-        return time.perf_counter()
-
-    def mark(self, stage: str) -> None:
-        self.marks.append((stage, self._now()))
-
-    def ms(self) -> dict[str, float]:
-        if self.cuda:
-            self.marks[-1][1].synchronize()
-        out, prev = {}, self.start
-        for stage, t in self.marks:
-            out[stage] = out.get(stage, 0.0) + (prev.elapsed_time(t) if self.cuda else 1e3 * (t - prev))
-            prev = t
-        out["total"] = sum(out.values())
-        return out
+SHADING_IMPLS = ("torch", "fused")                    # torch: shade_rays; fused: one warp kernel
+NETWORK_IMPLS = ("reference", "fused", "compiled")    # the trained module | FusedResnetGenerator | torch.compile
 
 
 @dataclass
@@ -246,17 +74,26 @@ class RealtimeRenderer:
     sync per frame). chain_from: the renderer of a T1 normals network whose shaded output
     is this network's input (a chained T2 model; its output is display sRGB, target "raytrace").
     pad_mode: how an image size that is not a multiple of the network's (`size_multiple`) is padded
-    for the network pass ("reflect" | "replicate"; see the module docstring); the impostor and the
+    for the network pass ("reflect" | "replicate"; see the package docstring); the impostor and the
     shading run at the camera's size.
+    cuda_graphs: capture the whole frame as one CUDA graph per (N, H, W) on CUDA; None (default): on
+    CUDA yes, on CPU no; True on a CPU device is ignored with a warning (graphs hold CUDA work only).
+    shading_impl: "torch" (`shade_rays`, the training reference; default) or "fused" (one warp kernel,
+    `fluidgan.render.shading_fused`, within 2e-5 of torch). network_impl: "reference" (the trained
+    module; default), "fused" (`FusedResnetGenerator`: a ResnetGenerator with instance norm rebuilt
+    with its norms fused; other architectures are refused) or "compiled" (torch.compile of the fused
+    ResNet, or of the module itself for other architectures; compile_mode, one graph per shape,
+    compiled on the first frame of the shape). `net` stays the trained module; `frame_net` runs.
     """
 
     def __init__(self, generator: nn.Module, target: str, device: str = "cpu",
-                 precision: str = "fp32", channels_last: bool = True, cuda_graphs: bool = True,
+                 precision: str = "fp32", channels_last: bool = True, cuda_graphs: bool | None = None,
                  support_radius: float | None = None, iso_level: float = 0.5,
                  discard_probability: float = 0.5, seed: int = 0, impostor_hash: str = "pcg",
                  environment=None, shading=None, info: RendererInfo | None = None,
                  background_input: bool = False, chain_from: RealtimeRenderer | None = None,
-                 exposure: float = 1.0, check_finite: bool = True, pad_mode: str = "replicate"):
+                 exposure: float = 1.0, check_finite: bool = True, pad_mode: str = "replicate",
+                 shading_impl: str = "torch", network_impl: str = "reference", compile_mode: str = "default"):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         if precision not in PRECISIONS:
@@ -266,7 +103,10 @@ class RealtimeRenderer:
             raise ValueError("precision 'fp16' needs a CUDA device; use 'fp32' or 'bf16' on CPU")
         self.target, self.precision, self.dtype = target, precision, PRECISIONS[precision]
         self.channels_last = bool(channels_last)
-        self.use_graphs = bool(cuda_graphs) and self.device.type == "cuda"
+        self.use_graphs = _use_graphs(cuda_graphs, self.device)
+        self.shading_impl = v.choice(shading_impl, "shading_impl", SHADING_IMPLS, error=ValueError)
+        self.network_impl = v.choice(network_impl, "network_impl", NETWORK_IMPLS, error=ValueError)
+        self.compile_mode = v.choice(compile_mode, "compile_mode", COMPILE_MODES, error=ValueError)
         self.support_radius, self.iso_level = support_radius, iso_level
         self.discard_probability, self.seed, self.impostor_hash = discard_probability, seed, impostor_hash
         self.background_input, self.chain_from, self.exposure = bool(background_input), chain_from, exposure
@@ -283,20 +123,22 @@ class RealtimeRenderer:
         if self.channels_last:
             net = net.to(memory_format=torch.channels_last)
         self.net = net
+        self.frame_net = frame_network(net, self.network_impl, self.compile_mode)
         first = next((m for m in net.modules() if isinstance(m, nn.Conv2d)), None)
         self.in_channels = first.in_channels if first is not None else 3
         self.size_multiple = network_multiple(net, self.in_channels)
         self.info = info or RendererInfo(target=target)
         self.info.parameters = sum(p.numel() for p in net.parameters())
-        self._graphed = _GraphedNetwork(net, self.dtype, self.channels_last) if self.use_graphs else None
-        self._frames: dict[tuple[int, int, int], _FrameBuffers] = {}
+        self._graphed = GraphedNetwork(self.frame_net, self.dtype, self.channels_last) if self.use_graphs else None
+        self._frames: dict[tuple[int, int, int], FrameBuffers] = {}
         self._consts = None
         if environment is not None:
             self._consts = ShadingTensors.build(environment, shading, self.device, torch.float32)
+        self._fused_shading = FusedShading(self._consts) if target == "normals" and shading_impl == "fused" else None
 
     @classmethod
     def from_checkpoint(cls, path, device: str = "cpu", precision: str = "bf16",
-                        channels_last: bool = True, cuda_graphs: bool = True, **kwargs) -> RealtimeRenderer:
+                        channels_last: bool = True, cuda_graphs: bool | None = None, **kwargs) -> RealtimeRenderer:
         """Load only the A-to-B generator of a Pix2Pix or CycleGAN checkpoint (see
         `fluidgan.checkpoints.load_generator`); the target kind comes from the checkpoint's config.
         kwargs go to the constructor (support_radius, discard_probability, environment, ...)."""
@@ -305,7 +147,7 @@ class RealtimeRenderer:
 
     @classmethod
     def from_pretrained(cls, name: str, device: str = "cpu", precision: str = "bf16",
-                        channels_last: bool = True, cuda_graphs: bool = True, root=None,
+                        channels_last: bool = True, cuda_graphs: bool | None = None, root=None,
                         **kwargs) -> RealtimeRenderer:
         """Load the shipped generator `name` (see `fluidgan.pretrained.load_pretrained`: sha256
         checked, fp16 weights widened to fp32, then cast to `precision`); target kind and impostor
@@ -333,8 +175,9 @@ class RealtimeRenderer:
         """Stochastic impostor of `positions` (N,3) float32 metres seen by `camera` (discard hash
         seed `seed`, default the renderer's), rendered on the device into the frame buffers:
         ((1,3,H,W) float32 encoding in [0,1] on the renderer's device, (1,1,H,W) bool mask)."""
-        buf = self._prepare(self._positions_tensor(positions), camera, support_radius, seed)
-        with _warp_stream(self.device):
+        buf = self._prepare(positions_tensor(positions, self.device, self.check_finite), camera,
+                            support_radius, seed)
+        with warp_stream(self.device):
             buf.impostor.launch(buf.positions_wp, buf.encoded_wp, buf.mask_wp)
         return buf.encoded.clone(), buf.mask.clone()[None, None]
 
@@ -350,7 +193,7 @@ class RealtimeRenderer:
             return self._graphed(x).to(torch.float32, copy=True)
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
-        return self.net(x).to(torch.float32)
+        return self.frame_net(x).to(torch.float32)
 
     def postprocess(self, out01: torch.Tensor, camera: Camera) -> torch.Tensor:
         """[0,1] network image (B,3,H,W) -> display sRGB (B,3,H,W): shading for normals networks
@@ -374,13 +217,14 @@ class RealtimeRenderer:
     def render(self, positions, camera: Camera, support_radius: float | None = None,
                seed: int | None = None, timings: dict | None = None) -> torch.Tensor:
         """Particles (N,3) float32 world metres + camera -> (H,W,3) float32 display sRGB in [0,1]
-        on the renderer's device. positions: torch tensor or warp array (on this device: no host
-        copy; elsewhere: copied once) or numpy (copied in, a convenience). seed: impostor discard
+        on the renderer's device (a torch tensor). positions: a torch tensor or warp array on the
+        renderer's device (used in place, no host copy; another device is refused) or numpy (copied
+        in, a convenience; see `fluidgan.realtime.frame.positions_tensor`). seed: impostor discard
         seed of this frame (default the renderer's). On CUDA with cuda_graphs the frame replays a
         graph captured on the first frame of its shape (N, H, W); the result is a fresh tensor.
         timings: a dict to receive per-stage milliseconds ({impostor, network, shading, total});
         the frame then runs eagerly with a clock between the stages (`StageClock`)."""
-        pos = self._positions_tensor(positions)
+        pos = positions_tensor(positions, self.device, self.check_finite)
         buf = self._prepare(pos, camera, support_radius, seed)
         if timings is not None:
             clock = StageClock(self.device)
@@ -394,27 +238,7 @@ class RealtimeRenderer:
         buf.graph.replay()
         return buf.out.clone()
 
-    def _positions_tensor(self, positions) -> torch.Tensor:
-        """(N,3) float32 torch tensor on the renderer's device (a view where it already is one)."""
-        if isinstance(positions, torch.Tensor):
-            pos = positions.detach()
-        elif type(positions).__module__.startswith("warp"):
-            pos = wp.to_torch(positions).detach()
-        else:
-            arr = np.asarray(positions)
-            if arr.dtype != np.float32:
-                raise ValueError(f"positions must be float32, got {arr.dtype}")
-            pos = torch.from_numpy(np.ascontiguousarray(arr))
-        if pos.ndim != 2 or pos.shape[1] != 3:
-            raise ValueError(f"positions must be (N,3), got shape {tuple(pos.shape)}")
-        if pos.dtype != torch.float32:
-            raise ValueError(f"positions must be float32, got {pos.dtype}")
-        pos = pos.to(self.device, non_blocking=True)
-        if self.check_finite and not bool(torch.isfinite(pos).all()):
-            raise ValueError(f"positions contain {int((~torch.isfinite(pos)).sum())} NaN or inf values")
-        return pos
-
-    def _prepare(self, pos: torch.Tensor, camera: Camera, support_radius, seed) -> _FrameBuffers:
+    def _prepare(self, pos: torch.Tensor, camera: Camera, support_radius, seed) -> FrameBuffers:
         """The frame's buffers for its shape, filled with this frame's inputs (device copies only:
         positions; the camera's rotation (9 floats) and impostor settings (one struct))."""
         r = support_radius if support_radius is not None else self.support_radius
@@ -428,7 +252,7 @@ class RealtimeRenderer:
         key = (int(pos.shape[0]), h, w)
         buf = self._frames.get(key)
         if buf is None:
-            buf = self._frames[key] = _FrameBuffers(*key, self.device)
+            buf = self._frames[key] = FrameBuffers(*key, self.device)
         for rr in (self, self.chain_from):
             if rr is not None and rr._consts is None:
                 rr._consts = ShadingTensors.build(rr.environment, rr.shading, self.device, torch.float32)
@@ -437,7 +261,7 @@ class RealtimeRenderer:
             rot, rays = camera_rays(camera, 1, h, w, self.device, torch.float32)
         else:  # the rotation alone, the same float64 -> float32 rounding as camera_rays
             rot, rays = torch.as_tensor(camera.basis().T)[None].to(self.device, torch.float32), None
-        with _warp_stream(self.device):
+        with warp_stream(self.device):
             buf.positions.copy_(pos)
             buf.rot.copy_(rot)
             if rays is not None:
@@ -448,9 +272,9 @@ class RealtimeRenderer:
                                   imp.impostor_hash)
         return buf
 
-    def _frame(self, buf: _FrameBuffers, clock: StageClock | None = None) -> torch.Tensor:
+    def _frame(self, buf: FrameBuffers, clock: StageClock | None = None) -> torch.Tensor:
         """One frame on the buffers' inputs, device work only (what the CUDA graph holds)."""
-        with _warp_stream(self.device):
+        with warp_stream(self.device):
             buf.impostor.launch(buf.positions_wp, buf.encoded_wp, buf.mask_wp)
         if clock:
             clock.mark("impostor")
@@ -459,7 +283,7 @@ class RealtimeRenderer:
             img = self.chain_from._translate(img, buf, clock)
         return self._translate(img, buf, clock)[0].permute(1, 2, 0)  # (H,W,3)
 
-    def _translate(self, img01: torch.Tensor, buf: _FrameBuffers, clock: StageClock | None = None):
+    def _translate(self, img01: torch.Tensor, buf: FrameBuffers, clock: StageClock | None = None):
         """[0,1] input image (1,3,H,W) -> network -> [0,1] -> shading (normals) -> (1,3,H,W)."""
         x = to_network(img01)
         if self.background_input:
@@ -469,16 +293,20 @@ class RealtimeRenderer:
         x = x.to(self.dtype)
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
-        out = from_network(crop(self.net(x), box).to(torch.float32))  # (1,3,H,W)
+        out = crop(self.frame_net(x), box).to(torch.float32)  # (1,3,H,W) in [-1,1]
         if clock:
             clock.mark("network")
-        if self.target == "normals":
-            out = shade_rays(out, None, buf.rot, buf.rays, self._consts)
+        if self._fused_shading is not None:  # [-1,1] -> [0,1] inside the kernel
+            out = self._fused_shading(out, buf.rot, buf.rays, input_range="network")
+        elif self.target == "normals":
+            out = shade_rays(from_network(out), None, buf.rot, buf.rays, self._consts)
+        else:
+            out = from_network(out)
         if clock:
             clock.mark("shading")
         return out
 
-    def _capture(self, buf: _FrameBuffers, warmup: int = 3) -> None:
+    def _capture(self, buf: FrameBuffers, warmup: int = 3) -> None:
         """Capture the frame (warp launches and torch ops on one stream) as a CUDA graph."""
         stream = torch.cuda.Stream(device=self.device)
         stream.wait_stream(torch.cuda.current_stream(self.device))
@@ -518,25 +346,41 @@ def conditioning_kwargs(loaded, kwargs: dict, device: str, precision: str) -> No
             t1.generator, t1.target, device, precision, channels_last=kwargs.get("channels_last", True),
             discard_probability=t1.discard_probability, iso_level=t1.iso_level,
             impostor_hash=t1.impostor_hash, environment=kwargs.get("environment"),
-            shading=kwargs.get("shading"))
+            shading=kwargs.get("shading"), shading_impl=kwargs.get("shading_impl", "torch"),
+            network_impl=_fusable(kwargs.get("network_impl", "reference"), t1.generator),
+            compile_mode=kwargs.get("compile_mode", "default"))
 
 
-def median_time(fn, device: torch.device | str, repeats: int, warmup: int) -> float:
-    """Median wall seconds of `fn()` over `repeats` calls after `warmup` calls, synchronising the
-    CUDA device after each call so that queued kernels are counted."""
-    device = torch.device(device)
+def _fusable(network_impl: str, net: nn.Module) -> str:
+    """`network_impl` for a chained T1 network: "fused" only where it is a ResnetGenerator."""
+    return "reference" if network_impl == "fused" and not isinstance(net, ResnetGenerator) else network_impl
 
-    def sync():
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
 
-    for _ in range(warmup):
-        fn()
-    sync()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        sync()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+def _use_graphs(cuda_graphs: bool | None, device: torch.device) -> bool:
+    """Whether the frame is captured as CUDA graphs: None -> on CUDA only; True on a CPU device is
+    ignored with a warning (a CUDA graph holds CUDA work; the CPU frame runs the same ops eagerly)."""
+    if cuda_graphs is None:
+        return device.type == "cuda"
+    if not isinstance(cuda_graphs, bool):
+        raise ValueError(f"cuda_graphs must be true, false or null, got {cuda_graphs!r}")
+    if cuda_graphs and device.type != "cuda":
+        warnings.warn(f"cuda_graphs=True is ignored on device {device}: CUDA graphs capture CUDA work only; "
+                      "the frame runs eagerly (pass cuda_graphs=None to choose by device)", stacklevel=3)
+        return False
+    return cuda_graphs
+
+
+def frame_network(net: nn.Module, network_impl: str, compile_mode: str = "default") -> nn.Module:
+    """The module the frame runs for the trained `net` (already on its device, dtype and memory format):
+    "reference": `net` itself; "fused": `FusedResnetGenerator.from_trained(net)` (a ResnetGenerator with
+    instance norm; anything else is refused); "compiled": torch.compile (`compile_generator`, mode
+    `compile_mode`) of the fused ResNet where `net` is one with instance norm, else of `net`."""
+    if network_impl == "reference":
+        return net
+    is_in_resnet = isinstance(net, ResnetGenerator) and any(isinstance(m, nn.InstanceNorm2d) for m in net.modules())
+    if network_impl == "fused" and not is_in_resnet:
+        raise ValueError(f"network_impl='fused' rebuilds a ResnetGenerator with instance norm, got "
+                         f"{type(net).__name__}; use 'compiled' or 'reference'")
+    fused = FusedResnetGenerator.from_trained(net) if is_in_resnet else net
+    return fused if network_impl == "fused" else compile_generator(fused, compile_mode)
+
