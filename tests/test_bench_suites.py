@@ -26,8 +26,7 @@ TINY = {
     "data": ["suite.size=tiny"],
     "impostor": ["suite.size=tiny"],
     "networks": ["suite.size=tiny"],
-    "realtime": ["suite.sizes.cpu.frames=2", "suite.sizes.cpu.particles=[300]", "suite.sizes.cpu.resolutions=[64]",
-                 "suite.sizes.cpu.precisions=[fp32,bf16]"],
+    "realtime": ["suite.size=tiny", "suite.sizes.tiny.precisions=[fp32,bf16]"],
     "render": ["suite.sizes.cpu.width=16", "suite.sizes.cpu.height=16",
                "suite.sizes.cpu.scenes=[{kind:cluster,particles:60}]", "suite.steps=[0.2]", "suite.depths=[1]",
                "suite.repeats=1", "suite.reference_pixels=20", "suite.speedup=null"],
@@ -191,9 +190,13 @@ def test_data_feed_and_parity(tmp_path_factory):
 
 
 def test_realtime_frame_error_against_the_cpu_fp32_frame(tmp_path_factory):
-    rows = {r["precision"]: r for r in read(tiny_run("realtime", tmp_path_factory) / "results.csv")}
-    assert float(rows["fp32"]["max_abs_diff_cpu_fp32"]) < 1e-4  # channels_last only: fp32 rounding
-    assert 1e-4 < float(rows["bf16"]["max_abs_diff_cpu_fp32"]) < 0.5
+    rows = read(tiny_run("realtime", tmp_path_factory) / "results.csv")
+    paths = {(r["network"], r["path"], r["precision"]) for r in rows}
+    assert paths == {(n, p, q) for n in ("resnet2/4", "unet5/4") for p in ("host", "device", "fused")
+                     for q in ("fp32", "bf16")}
+    for r in rows:  # fp32: channels_last, fused kernels: fp32 rounding; bf16: its 8-bit mantissa
+        err = float(r["max_abs_diff_cpu_fp32"])
+        assert (err < 1e-4) if r["precision"] == "fp32" else (1e-4 < err < 0.5), r
 
 
 # ---------------------------------------------------------------------------------------- run_all.sh

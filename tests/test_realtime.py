@@ -274,17 +274,22 @@ def test_bench_suite_realtime_writes_the_stage_table(tmp_path):
         cfg = compose("bench", overrides=["suite=realtime", f"suite.experiments_dir={tmp_path}",
                                           "suite.devices=[cpu]", "suite.sizes.cpu.frames=2",
                                           "suite.sizes.cpu.particles=[300]",
-                                          "suite.sizes.cpu.resolutions=[128,[160,90]]"])  # 160x90: padded input
+                                          "suite.sizes.cpu.resolutions=[128,[160,90]]",  # 160x90: padded input
+                                          "suite.sizes.cpu.networks=[pretrained:t1_pix2pix_normals_128]",
+                                          "suite.sizes.cpu.paths=[host,device]"])
     out = run(cfg.suite)
     rows = list(csv.DictReader(open(out / "results.csv")))
-    assert [(r["width"], r["height"]) for r in rows] == [("128", "128"), ("160", "90")]
+    assert [(r["width"], r["height"], r["path"]) for r in rows] == [
+        ("128", "128", "host"), ("128", "128", "device"), ("160", "90", "host"), ("160", "90", "device")]
     assert all(r["device"] == "cpu" and int(r["particles"]) == 343 for r in rows)  # 7^3
+    # the network runs at the next multiple of 2**num_downs (7 downs: 128) of each side, centred pad
+    assert {(r["net_width"], r["net_height"]) for r in rows} == {("128", "128"), ("256", "128")}
     for row in rows:
         r = {k: float(row[k]) for k in ("impostor_ms", "network_ms", "shading_ms", "staged_total_ms",
                                         "frame_ms", "fps")}
         assert all(v > 0 for v in r.values())
         assert r["fps"] == pytest.approx(1e3 / r["frame_ms"], rel=1e-3)
-    assert (out / "README.md").read_text().count("| cpu |") == 2 and (out / "results.png").exists()
+    assert (out / "README.md").read_text().count("| cpu |") == 4 and (out / "results.png").exists()
 
 
 def _padded_reference(gen, pos, cam, target, mode):

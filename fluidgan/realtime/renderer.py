@@ -347,11 +347,11 @@ def conditioning_kwargs(loaded, kwargs: dict, device: str, precision: str) -> No
             discard_probability=t1.discard_probability, iso_level=t1.iso_level,
             impostor_hash=t1.impostor_hash, environment=kwargs.get("environment"),
             shading=kwargs.get("shading"), shading_impl=kwargs.get("shading_impl", "torch"),
-            network_impl=_fusable(kwargs.get("network_impl", "reference"), t1.generator),
+            network_impl=fusable_impl(kwargs.get("network_impl", "reference"), t1.generator),
             compile_mode=kwargs.get("compile_mode", "default"))
 
 
-def _fusable(network_impl: str, net: nn.Module) -> str:
+def fusable_impl(network_impl: str, net: nn.Module) -> str:
     """`network_impl` for a chained T1 network: "fused" only where it is a ResnetGenerator."""
     return "reference" if network_impl == "fused" and not isinstance(net, ResnetGenerator) else network_impl
 
