@@ -120,8 +120,8 @@ def build_renderer(cfg) -> RealtimeRenderer:
     loaded = load_any_generator(str(cfg.ckpt))
     kwargs = {} if cfg.get("discard_probability") is None else \
         {"discard_probability": float(cfg.discard_probability)}
-    return RealtimeRenderer._from_loaded(loaded, str(cfg.ckpt), dev, str(cfg.precision), True,
-                                         bool(cfg.cuda_graphs), kwargs)
+    graphs = bool(cfg.cuda_graphs) and dev.startswith("cuda")  # view.yaml: CUDA only, the CPU frame runs eagerly
+    return RealtimeRenderer._from_loaded(loaded, str(cfg.ckpt), dev, str(cfg.precision), True, graphs, kwargs)
 
 
 def simulation(cfg):
