@@ -56,7 +56,10 @@ sizes:
     cpu_reference: true
   cuda:                   # issue 11 s.2 goals: median of >= 200 frames
     networks: ["pretrained:t1_pix2pix_normals_128", unet8, resnet9]
-    resolutions: [512, [1920, 1080]]   # 1080p: impostor and shading at 1920x1080; U-Net input padded (replicate) to 1920x1152, ResNet unpadded
+    # 1080p: impostor and shading at 1920x1080; the network input padded (centred, edge pixels replicated) to
+    # the next multiple of its size: 1920x1152 for the 7-down pretrained U-Net, 2048x1280 for unet8 (256),
+    # none for the ResNet (4); the net_width/net_height columns say which
+    resolutions: [512, [1920, 1080]]
     particles: [250047]
     precisions: [bf16]
     paths: [host, device, fused, compiled, eager_tf32]

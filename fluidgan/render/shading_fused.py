@@ -15,6 +15,8 @@ pow, sqrt) of warp's and torch's math libraries, amplified a few times by the sp
 """
 from __future__ import annotations
 
+import contextlib
+
 import torch
 import warp as wp
 
@@ -225,9 +227,17 @@ class FusedShading:
             raise ValueError(f"out must be a ({b},3,{h},{w}) float32 tensor on {self.device}, got "
                              f"{tuple(out.shape)} {out.dtype} on {out.device}")
         mask_wp = wp.from_torch(self._no_mask if mask is None else mask[:, 0])
-        wp.launch(shade_kernel, dim=(b, h, w), device=self.wp_device,
-                  inputs=[wp.from_torch(enc), mask_wp, wp.from_torch(rot.contiguous(), dtype=wp.mat33),
-                          wp.from_torch(rays.contiguous(), dtype=wp.vec3), self.image_wp,
-                          self._params[(input_range, self.output, self.background, mask is not None)],
-                          wp.from_torch(out)])
+        with self._torch_stream():
+            wp.launch(shade_kernel, dim=(b, h, w), device=self.wp_device,
+                      inputs=[wp.from_torch(enc), mask_wp, wp.from_torch(rot.contiguous(), dtype=wp.mat33),
+                              wp.from_torch(rays.contiguous(), dtype=wp.vec3), self.image_wp,
+                              self._params[(input_range, self.output, self.background, mask is not None)],
+                              wp.from_torch(out)])
         return out
+
+    def _torch_stream(self):
+        """On CUDA, launch on torch's current stream (ordered after the torch work that wrote the inputs,
+        and captured with it into a CUDA graph); a no-op on the CPU."""
+        if self.device.type != "cuda":
+            return contextlib.nullcontext()
+        return wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream(self.device)))
