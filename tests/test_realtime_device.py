@@ -196,6 +196,8 @@ def test_fast_paths_equal_reference_and_device_inputs_equal_numpy(kind, target):
     from_warp2d = fast.render(wp.array(pos, dtype=wp.float32, device="cpu"), cam)
     assert isinstance(from_torch, torch.Tensor) and from_torch.device.type == "cpu"
     assert torch.equal(from_torch, got) and torch.equal(from_warp, got) and torch.equal(from_warp2d, got)
+    as_numpy = fast.render_numpy(pos, cam)
+    assert isinstance(as_numpy, np.ndarray) and np.array_equal(as_numpy, got.numpy())
 
 
 def test_bad_positions_are_refused_with_specific_errors():

@@ -33,6 +33,7 @@ paths:                    # the frame pipelines a size lists (benchmarks/realtim
     precision: fp32       # a path's own precision replaces the size's list
     networks: [resnet9]   # and runs only for these networks
 compile_mode: default     # torch.compile mode of the compiled path (fluidgan.models.fast_resnet.COMPILE_MODES)
+cudnn_benchmark: true     # CUDA: let cuDNN time its convolution algorithms per (fixed) shape, for every path alike
 sizes:
   tiny:                   # tests: seconds on one core; random compact networks (resnet<blocks>/<ngf>, unet<downs>/<ngf>)
     networks: [resnet2/4, unet5/4]

@@ -238,7 +238,12 @@ def run(cfg) -> Path:
             raise ValueError(f"sizes.paths names {unknown}; the paths are {sorted(paths)}")
         if sizes.get("threads") and dev.type == "cpu":
             torch.set_num_threads(int(sizes.threads))
-        rows += device_rows(dev, sizes, paths, str(cfg.get("compile_mode", "default")))
+        benchmark = torch.backends.cudnn.benchmark
+        torch.backends.cudnn.benchmark = bool(cfg.get("cudnn_benchmark")) and dev.type == "cuda"
+        try:
+            rows += device_rows(dev, sizes, paths, str(cfg.get("compile_mode", "default")))
+        finally:
+            torch.backends.cudnn.benchmark = benchmark
     write_csv(out / "results.csv", rows, FIELDS)
     _plot(rows, out / "results.png")
     write_atomic(out / "README.md", _readme(cfg, rows))
@@ -250,7 +255,9 @@ def _readme(cfg, rows) -> str:
     return (f"# Real-time frame: stage table\n\nCommand: `{cfg.command}`\n\n"
             f"Machine: {platform.node()} {platform.processor() or platform.machine()}, GPU: {card}, "
             f"torch {torch.__version__}, cuDNN TF32 {torch.backends.cudnn.allow_tf32} (PyTorch's default: fp32 "
-            "convolutions on CUDA may use TF32).\n\nPaths: `host` the frame before issue 11 (impostor to numpy and "
+            f"convolutions on CUDA may use TF32), cudnn.benchmark on CUDA {bool(cfg.get('cudnn_benchmark'))}, "
+            f"torch.compile mode {cfg.get('compile_mode', 'default')}.\n\n"
+            "Paths: `host` the frame before issue 11 (impostor to numpy and "
             "back), `device` the device-resident frame with the reference network and torch shading, `fused` / "
             "`compiled` with the fused shading kernel and the fused / compiled network, `eager_tf32` the "
             "reference architecture's eager fp32 pass. Stage ms are medians of frames timed with a clock between "

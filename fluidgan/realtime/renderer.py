@@ -6,6 +6,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import warp as wp
 from torch import nn
@@ -65,8 +66,8 @@ class RealtimeRenderer:
     target: "normals" (output is a normals/depth encoding; shaded with `fluidgan.render.shading`)
     or "raytrace" (output is display sRGB). device: torch device string ("cpu", "cuda:0").
     precision: "fp32" | "bf16" | "fp16" (weights and activations in that dtype; output back in fp32).
-    channels_last: NHWC memory format for the convolutions. cuda_graphs: capture one CUDA graph per
-    input shape (CUDA only; ignored on CPU). support_radius, iso_level, discard_probability, seed,
+    The generator module is moved and cast in place (pass a copy to keep the caller's).
+    channels_last: NHWC memory format for the convolutions. support_radius, iso_level, discard_probability, seed,
     impostor_hash: impostor settings (metres; see `fluidgan.render.render_impostors`). environment, shading:
     passed to `fluidgan.render.shading.shade` for normals networks. background_input: the network
     takes the environment seen along the primary rays as channels 4-6 (a model trained with
@@ -237,6 +238,11 @@ class RealtimeRenderer:
             self._capture(buf)
         buf.graph.replay()
         return buf.out.clone()
+
+    def render_numpy(self, positions, camera: Camera, support_radius: float | None = None,
+                     seed: int | None = None) -> np.ndarray:
+        """`render`, returned as a (H,W,3) float32 numpy array on the host (one device->host copy)."""
+        return self.render(positions, camera, support_radius, seed).cpu().numpy()
 
     def _prepare(self, pos: torch.Tensor, camera: Camera, support_radius, seed) -> FrameBuffers:
         """The frame's buffers for its shape, filled with this frame's inputs (device copies only:
