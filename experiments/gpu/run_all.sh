@@ -42,7 +42,8 @@ for name in ${STEPS:-$( [[ $group == A ]] && echo sim scenes impostor render dat
     stress) step stress 600 python3 -m fluidgan.bench suite=stress suite.device=cuda:0 "${out[@]}" ;;
     stress_small) step stress_small 150 python3 -m fluidgan.bench suite=stress suite.device=cuda:0 suite.size=cpu \
                     suite.tag="${card}_cpu_sizes" "${out[@]}" ;;   # the CPU table's sizes, on the card
-    pytest_gpu) step pytest_gpu 60 python3 -m pytest -q -m gpu -p no:cacheprovider tests/test_impostor.py tests/test_realtime.py tests/test_sim_gpu.py ;;
+    pytest_gpu) step pytest_gpu 240 python3 -m pytest -q -m gpu -p no:cacheprovider tests/test_impostor.py tests/test_realtime.py \
+                tests/test_realtime_device.py tests/test_sim_gpu.py ;;   # 240 s: the compiled-ResNet frames compile
     networks) step networks 420 python3 -m fluidgan.bench suite=networks suite.device=cuda:0 "${out[@]}" ;;
     train) step train 200 python3 -m fluidgan.bench suite=train suite.device=cuda:0 "${out[@]}" ;;
     train_stability) step train_stability 240 python3 -m fluidgan.bench suite=train_stability suite.device=cuda:0 "${out[@]}" ;;

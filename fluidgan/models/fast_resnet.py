@@ -42,11 +42,11 @@ def instance_norm_act(y: torch.Tensor, eps: float, relu: bool, residual: torch.T
     statistics and arithmetic in float32 (float64 for a float64 `y`), one rounding to y's dtype."""
     x = y if y.dtype in (torch.float32, torch.float64) else y.float()
     var, mean = torch.var_mean(x, dim=(2, 3), correction=0, keepdim=True)  # (B,C,1,1) each
-    out = (x - mean) * torch.rsqrt(var + eps)
+    out = (x - mean).mul_(torch.rsqrt(var + eps))  # a fresh tensor: the in-place steps below are safe
     if relu:
-        out = torch.relu(out)
+        out.relu_()
     if residual is not None:
-        out = out + residual
+        out.add_(residual)
     return out.to(y.dtype)
 
 
