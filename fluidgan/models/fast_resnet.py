@@ -17,9 +17,12 @@ What changes, each exact in real arithmetic:
   over (1, B*C, H, W), which copies a channels_last activation to NCHW and back.
 - Dropout (identity in eval) is left out; reflection padding layers are kept as they are.
 
-Eager, this saves the copies but not kernel launches; `compile_generator` (torch.compile, Inductor)
-turns each norm into one reduction and one pointwise kernel fused with the ReLU, the skip addition and
-the next reflection pad, and the CUDA graph of the real-time frame removes the launch cost. Bound
+Eager, this saves the NCHW copies but not passes over memory: on the CPU (one thread, ResNet-9 ngf 16
+at 128x128) it is slower than the trained network (41 vs 28 ms NCHW, 37 vs 32 ms channels_last), as
+ATen's CPU instance norm is one fused kernel. It is the form `compile_generator` (torch.compile,
+Inductor) turns into one reduction and one pointwise kernel per norm, fused with the ReLU, the skip
+addition and the next reflection pad; the CUDA graph of the real-time frame removes the launch cost.
+Which is faster on a GPU is what `bench suite=realtime` measures (paths fused, compiled). Bound
 (tests/test_realtime_device.py, random weights, float64 reference): float32 within 1e-5 of the trained
 network's float64 output on [-1,1] outputs, float64 within 1e-12.
 """
