@@ -1,5 +1,7 @@
 # The real-time pipeline reproduces the training-time path (impostor encoding -> [-1,1] -> generator
 # -> [0,1] -> shading for normals nets) on the same input, in fp32 on CPU.
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -246,9 +248,10 @@ def test_cuda_frame_graph_equals_eager_and_cpu(target, monkeypatch):
     pos, cam = _scene()
     cam = cam.with_resolution(64, 64)
     kw = dict(precision="fp32", channels_last=False, support_radius=R)
-    graphed = RealtimeRenderer(gen, target, device="cuda:0", cuda_graphs=True, **kw)
-    eager = RealtimeRenderer(gen, target, device="cuda:0", cuda_graphs=False, **kw)
-    cpu = RealtimeRenderer(gen, target, device="cpu", **kw)
+    # each renderer its own copy: a renderer moves and casts its module in place
+    graphed = RealtimeRenderer(copy.deepcopy(gen), target, device="cuda:0", cuda_graphs=True, **kw)
+    eager = RealtimeRenderer(copy.deepcopy(gen), target, device="cuda:0", cuda_graphs=False, **kw)
+    cpu = RealtimeRenderer(copy.deepcopy(gen), target, device="cpu", **kw)
     for seed, shift in ((0, 0.0), (5, 0.02)):
         p = pos + np.float32(shift)
         pw = wp.array(p, dtype=wp.vec3, device="cuda:0")

@@ -265,9 +265,11 @@ def test_cuda_fast_frame_graph_equals_eager_and_cpu(target, network_impl, monkey
     gen = ResnetGenerator(ngf=8, n_blocks=2)
     pos, cam = _scene(64, 64)
     kw = dict(precision="fp32", support_radius=R, shading_impl="fused", network_impl=network_impl)
-    graphed = RealtimeRenderer(gen, target, device="cuda:0", cuda_graphs=True, **kw)
-    eager = RealtimeRenderer(gen, target, device="cuda:0", cuda_graphs=False, **kw)
-    cpu = RealtimeRenderer(gen, target, device="cpu", precision="fp32", channels_last=False, support_radius=R)
+    # each renderer its own copy: a renderer moves and casts its module in place
+    graphed = RealtimeRenderer(copy.deepcopy(gen), target, device="cuda:0", cuda_graphs=True, **kw)
+    eager = RealtimeRenderer(copy.deepcopy(gen), target, device="cuda:0", cuda_graphs=False, **kw)
+    cpu = RealtimeRenderer(copy.deepcopy(gen), target, device="cpu", precision="fp32", channels_last=False,
+                           support_radius=R)
     for seed, shift in ((0, 0.0), (5, 0.02)):
         p = torch.from_numpy(pos + np.float32(shift)).cuda()
         g = graphed.render(p, cam, seed=seed)
