@@ -147,7 +147,10 @@ def warp_stream(device: torch.device):
     torch work is ordered, and captured together."""
     if device.type != "cuda":
         return contextlib.nullcontext()
-    return wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream(device)))
+    current = torch.cuda.current_stream(device)
+    if wp.get_stream(f"cuda:{current.device.index}").cuda_stream == current.cuda_stream:
+        return contextlib.nullcontext()  # already there (e.g. inside the frame's graph capture)
+    return wp.ScopedStream(wp.stream_from_torch(current))
 
 
 class StageClock:

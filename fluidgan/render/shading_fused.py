@@ -240,4 +240,7 @@ class FusedShading:
         and captured with it into a CUDA graph); a no-op on the CPU."""
         if self.device.type != "cuda":
             return contextlib.nullcontext()
-        return wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream(self.device)))
+        current = torch.cuda.current_stream(self.device)
+        if wp.get_stream(self.wp_device).cuda_stream == current.cuda_stream:
+            return contextlib.nullcontext()  # already there (e.g. inside the frame's graph capture)
+        return wp.ScopedStream(wp.stream_from_torch(current))
