@@ -45,7 +45,7 @@ OUTPUTS = {"data": {"results.csv": "FIELDS", "parity.csv": "PARITY_FIELDS"},
 # columns that may be blank (not applicable to a row) in a tiny CPU run
 BLANK_OK = {"data": {"num_workers", "verify", "bytes_per_sample", "note", "radiance_max_rel_diff", "samples",
                      "seconds", "target", "resolution"},
-            "networks": {"peak_mem_mib", "error"}, "scenes": {"error"},
+            "networks": {"peak_mem_mib", "error"}, "scenes": {"error"}, "realtime": {"error"},
             "render": None, "train": None}  # None: the suite's own tests check which cells apply
 
 _RUNS: dict[str, Path] = {}

@@ -2,12 +2,16 @@
 # and float64), the fused-instance-norm ResNet against the trained network in float64, the renderer's fast
 # paths against its reference path, the device-resident inputs against numpy, and the input checks.
 import copy
+import csv
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 import warp as wp
+from hydra import compose, initialize_config_dir
 
+from fluidgan.benchmarks import realtime as realtime_suite
 from fluidgan.models.fast_resnet import FusedResnetGenerator, compile_generator, instance_norm_act
 from fluidgan.models.networks import ResnetGenerator, UnetGenerator
 from fluidgan.realtime import RealtimeRenderer, frame_network
@@ -238,6 +242,25 @@ def test_compiled_resnet_equals_trained_network_in_float64():
         ref64 = _float64(net)(x.double())
         got = frame_network(net, "compiled")(x).double()
     assert (got - ref64).abs().max().item() <= RESNET_BOUND and ref64.std() > 0.05
+
+
+def test_bench_rows_of_a_failing_path_carry_its_error(tmp_path):
+    """suite=realtime at the tiny size with a path that cannot be built: its row names the error and has
+    no numbers; the working path's row is measured, with the stage sum equal to its staged total."""
+    conf = str(Path(__file__).resolve().parents[1] / "conf")
+    with initialize_config_dir(config_dir=conf, version_base="1.3"):
+        cfg = compose("bench", overrides=[
+            "suite=realtime", "suite.size=tiny", f"suite.experiments_dir={tmp_path}",
+            "suite.sizes.tiny.networks=[unet5/4]",
+            "+suite.paths.broken={positions: device, shading_impl: warp9, network_impl: reference, cuda_graphs: false}",
+            "suite.sizes.tiny.paths=[device,broken]"])
+    rows = list(csv.DictReader(open(realtime_suite.run(cfg.suite) / "results.csv")))
+    good, bad = rows
+    assert (good["path"], bad["path"]) == ("device", "broken")
+    assert good["error"] == "" and bad["error"].startswith("ValueError: shading_impl must be one of")
+    assert bad["frame_ms"] == "" and float(good["frame_ms"]) > 0
+    stages = sum(float(good[f"{s}_ms"]) for s in ("impostor", "network", "shading"))
+    assert stages == pytest.approx(float(good["staged_total_ms"]), rel=0.05)  # medians of sums vs sums of medians
 
 
 # --- CUDA (the lead's GPU session) -------------------------------------------------------------------

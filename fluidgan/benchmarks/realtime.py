@@ -37,7 +37,7 @@ from fluidgan.benchmarks.common import out_dir, suite_size
 from fluidgan.models.networks import ResnetGenerator, UnetGenerator
 from fluidgan.pretrained import load_pretrained
 from fluidgan.realtime import STAGES, RealtimeRenderer, StageClock, crop, from_network, pad_to_multiple, to_network
-from fluidgan.realtime.frame import padded_size
+from fluidgan.realtime.frame import network_multiple, padded_size
 from fluidgan.realtime.renderer import fusable_impl
 from fluidgan.render.camera import Camera
 from fluidgan.render.impostor import render_impostors
@@ -46,7 +46,7 @@ from fluidgan.report import _mpl, markdown_table, save_figure, write_atomic, wri
 
 FIELDS = ["device", "network", "path", "precision", "positions", "shading_impl", "network_impl", "cuda_graphs",
           "width", "height", "net_width", "net_height", "particles", "frames",
-          *[f"{s}_ms" for s in STAGES], "staged_total_ms", "frame_ms", "fps", "max_abs_diff_cpu_fp32"]
+          *[f"{s}_ms" for s in STAGES], "staged_total_ms", "frame_ms", "fps", "max_abs_diff_cpu_fp32", "error"]
 POSITIONS = ("numpy", "device")
 
 
@@ -181,22 +181,30 @@ def cpu_reference_frame(net: torch.nn.Module, target: str, pos, cam: Camera, sup
 
 
 def path_row(dev, spec, net, target, path: FramePath, precision, scene, ref, sizes, compile_mode) -> dict:
-    """One row: the renderer of `path` on `dev`, measured; its seed-0 frame against `ref` (or None)."""
+    """One row: the renderer of `path` on `dev`, measured; its seed-0 frame against `ref` (or None).
+    A path that fails (e.g. torch.compile without a working Triton) gives a row with its `error` and
+    no numbers, and the suite goes on with the next."""
     pos, cam, r = scene
     impl = fusable_impl(path.network_impl, net)  # "fused" falls back to the trained module for a U-Net
-    # a copy: the renderer casts its module in place, and a bf16 cast would round the next rows' weights
-    rr = RealtimeRenderer(copy.deepcopy(net), target, device=str(dev), precision=str(precision), channels_last=True,
-                          cuda_graphs=path.cuda_graphs and dev.type == "cuda", support_radius=r,
-                          shading_impl=path.shading_impl, network_impl=impl, compile_mode=compile_mode)
-    nh, nw = padded_size(cam.height, cam.width, rr.size_multiple)
+    nh, nw = padded_size(cam.height, cam.width, network_multiple(net))
     row = {"device": str(dev), "network": str(spec), "path": path.name, "precision": str(precision),
            "positions": path.positions, "shading_impl": path.shading_impl, "network_impl": impl,
-           "cuda_graphs": rr.use_graphs, "width": cam.width, "height": cam.height, "net_width": nw,
-           "net_height": nh, "particles": int(pos.shape[0]), "frames": int(sizes.frames)}
-    fn = frame_fn(rr, path, pos, cam, r)
-    row.update(measure(fn, dev, int(sizes.frames), int(sizes.warmup)))
-    if ref is not None:
-        row["max_abs_diff_cpu_fp32"] = float((fn(0).cpu() - ref).abs().max())
+           "cuda_graphs": path.cuda_graphs and dev.type == "cuda", "width": cam.width, "height": cam.height,
+           "net_width": nw, "net_height": nh, "particles": int(pos.shape[0]), "frames": int(sizes.frames),
+           "error": ""}
+    try:
+        # a copy: the renderer casts its module in place, and a bf16 cast would round the next rows' weights
+        rr = RealtimeRenderer(copy.deepcopy(net), target, device=str(dev), precision=str(precision),
+                              channels_last=True, cuda_graphs=row["cuda_graphs"], support_radius=r,
+                              shading_impl=path.shading_impl, network_impl=impl, compile_mode=compile_mode)
+        fn = frame_fn(rr, path, pos, cam, r)
+        row.update(measure(fn, dev, int(sizes.frames), int(sizes.warmup)))
+        if ref is not None:
+            row["max_abs_diff_cpu_fp32"] = float((fn(0).cpu() - ref).abs().max())
+    except Exception as e:  # record it and go on: one failing path must not lose the table
+        row["error"] = f"{type(e).__name__}: {e}"[:300]
+        if dev.type == "cuda":
+            torch.cuda.synchronize(dev)
     return row
 
 
@@ -276,10 +284,10 @@ def _plot(rows, path) -> None:
     fig, ax = plt.subplots(figsize=(max(4.0, 1.2 * len(rows)), 3.2), dpi=100)
     bottom = np.zeros(len(rows))
     for s in STAGES:
-        v = np.array([r[f"{s}_ms"] for r in rows])
+        v = np.array([r.get(f"{s}_ms", np.nan) for r in rows], dtype=float)
         ax.bar(range(len(rows)), v, bottom=bottom, label=s)
-        bottom += v
-    ax.plot(range(len(rows)), [r["frame_ms"] for r in rows], "k_", markersize=20, label="whole frame")
+        bottom += np.nan_to_num(v)
+    ax.plot(range(len(rows)), [r.get("frame_ms", np.nan) for r in rows], "k_", markersize=20, label="whole frame")
     ax.set_xticks(range(len(rows)))
     ax.set_xticklabels([f"{r['network'].split(':')[-1][:14]}\n{r['path']} {r['precision']}\n{r['width']}x{r['height']}"
                         for r in rows], fontsize=7)
