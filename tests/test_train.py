@@ -51,6 +51,8 @@ def tiny(experiment: str | None, data: list[str] = SYNTHETIC) -> list[str]:
         o += ["model.generator.n_blocks=2"]
     if experiment in FAST:  # samples rendered on the fly on the CPU, not preloaded on a GPU
         o += ["++data.preload=false", "++data.device=cpu"]
+    if experiment and experiment.endswith("_solids"):  # falling_body's rest gap: >= 2 of FLUID_TINY's spacings
+        o += ["data.scene.clearance=0.16"]
     return o
 
 
@@ -110,9 +112,10 @@ def test_fast_experiments_fit_one_gpu_and_ship_small():
             net = instantiate({**gen, "input_nc": cfg.model.in_channels, "output_nc": cfg.model.out_channels})
             assert 2 * count_parameters(net) <= 8_000_000, name
             assert cfg.data.get("background_input", False) == (name.startswith("t3_")), name
-            # impostor 3, + 3 background channels, + 6 environment channels (issue 12 s.2)
+            # impostor 3, + 3 background channels, + 6 environment channels (issue 12 s.2), + the mesh
+            # mask (issue 12 s.3)
             assert cfg.model.in_channels == 3 + 3 * bool(cfg.data.get("background_input", False)) + \
-                6 * bool(cfg.data.get("environment_input", False)), name
+                6 * bool(cfg.data.get("environment_input", False)) + bool(cfg.data.input.get("meshes", False)), name
 
 
 def test_unknown_key_fails_with_hydra_message(tmp_path):

@@ -6,10 +6,11 @@
 # The mesh-input cache has its own address: fill it first (or let prepare_data do it):
 #   python -m fluidgan.generate scene=falling_body resolution=256 'camera={distance: [0.9, 3.0]}' input.meshes=true device=cuda:0
 #   python -m fluidgan.train +experiment=t1_pix2pix_normals_solids
-# CPU smoke size: python -m fluidgan.train +experiment=t1_pix2pix_normals_solids trainer=cpu data.device=cpu
+# A smoke run of ~35 s on 2 CPU cores, not a result:
+# CPU-sized: python -m fluidgan.train +experiment=t1_pix2pix_normals_solids trainer=cpu data.device=cpu
 #   data.preload=false data.resolution=32 model.generator.num_downs=5 data.num_sequences=1 data.val_sequences=1
 #   data.frames_per_sequence=2 data.batch_size=2 data.scene.spacing=0.08 data.scene.clearance=0.16
-#   data.num_workers=0 callbacks.time_budget.seconds=20   (~35 s on 2 CPU cores: a smoke run, not a result)
+#   data.num_workers=0 callbacks.time_budget.seconds=20
 defaults:
   - t1_pix2pix_normals
   - override /scene@data.scene: falling_body
