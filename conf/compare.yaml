@@ -27,6 +27,8 @@ animation: false            # also anim_<testset>.<animation_format>: every fram
 animation_format: gif       # gif | mp4 (H.264 via fluidgan.video, imageio-ffmpeg)
 environment: null           # default | procedural:<k> | exr:<k> | file:<path>: ray-traced targets, shading and
                             # network inputs under it (held-out: procedural:100, exr:101); null = the checkpoints'
+meshes: null                # test sets with the scene meshes in the input (data.input.meshes); null = on when a
+                            # checkpoint was trained with them; false refuses such a checkpoint
 cache_dir: cache            # pair and frame cache (relative to the working directory)
 renderers: null             # _target_ of an alternative renderer object (tests); null = fluidgan.render
 out: outputs/compare/${now:%Y-%m-%d_%H-%M-%S}

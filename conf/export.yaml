@@ -3,6 +3,7 @@
 ckpt: ???
 resolution: 256             # the ONNX graph has this static input size (int or [width, height])
 formats: [torchscript, onnx]
+fluid_output: composite     # fluid-only networks: composite (the rendered image, 3 channels) | raw (fluid + coverage)
 atol: 1.0e-4                # max |exported - eager| allowed in fp32
 out: outputs/export/${now:%Y-%m-%d_%H-%M-%S}
 

@@ -52,6 +52,32 @@ def conditioning(loaded) -> tuple[bool, str | None]:
     return background, chain
 
 
+def mesh_input(loaded) -> bool:
+    """Whether a LoadedGenerator takes the scene meshes in its input (data.input.meshes, issue 12 s.3):
+    the meshes depth-tested into the impostor and the mesh mask as input channel 4
+    (`fluidgan.data.pairs.render_scene_input`), from its training config."""
+    cfg = loaded.config if isinstance(loaded.config, dict) else {}
+    return bool(config_value(cfg, "data", "input", "meshes") or False)
+
+
+def input_channels(loaded) -> list[str]:
+    """Names of a LoadedGenerator's input channels in the order training builds them (`to_tensors`,
+    then `FluidPairDataModule.condition`): the impostor encoding (nx, ny, depth; a chained network:
+    its T1 network's shaded sRGB), the mesh mask (data.input.meshes), the background along the primary
+    rays (data.background_input), the environment along the reflected and refracted directions
+    (data.environment_input). Every channel is in the network range [-1,1]."""
+    background, chain = conditioning(loaded)
+    names = ["t1_shaded_r", "t1_shaded_g", "t1_shaded_b"] if chain else ["impostor_nx", "impostor_ny",
+                                                                          "impostor_depth"]
+    if mesh_input(loaded):
+        names.append("mesh_mask")
+    if background:
+        names += ["background_r", "background_g", "background_b"]
+    if environment_conditioning(loaded)["environment_input"]:
+        names += [f"environment_{d}_{c}" for d in ("reflected", "refracted") for c in "rgb"]
+    return names
+
+
 def fluid_only(loaded) -> bool:
     """Whether a LoadedGenerator predicts fluid + coverage to composite over its input's background
     channels (model.fluid_only, `fluidgan.models.fluid`): from its hyper-parameters (a checkpoint),

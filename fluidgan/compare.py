@@ -36,13 +36,27 @@ channels use it. Without it, the environment the checkpoints' raytrace target wa
 (``default`` when none); a checkpoint trained on a set of environments needs ``environment=``.
 
     python -m fluidgan.compare ckpts=[multienv.ckpt,alone.ckpt] environment=procedural:100
+
+Solids in the fluid (issue 12 s.3). A checkpoint trained with ``data.input.meshes=true`` gets its
+input as in training: the test sets are then rendered with the option (``meshes=null``: on when any
+checkpoint takes meshes; the cache address of such a set has ``mesh_input`` in it, so it never
+reads a set rendered without meshes), the scene meshes depth-tested into the impostor and the mesh
+mask as channel 4, and the normals target ray-casts the meshes too (a ray-traced target always
+shows them). The other methods see the same scene: the impostor baseline is that input, the
+screen-space filter smooths its fluid and keeps its mesh pixels, a checkpoint without mesh input gets
+the plain impostor of the same frame, camera and seed (what it was trained on), and in the shaded
+space the meshes of the normals images are shaded like the fluid (a normals network's output does
+not tell them apart; the target's coverage is its fluid and mesh pixels). ``meshes=false`` with a
+mesh-input checkpoint is refused, and so is a test set whose pairs carry no mesh mask.
+
+    python -m fluidgan.compare ckpts=[t1_solids.ckpt,t1.ckpt] testsets=[falling_body]
 """
 from __future__ import annotations
 
 import math
 import platform
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -55,9 +69,9 @@ from omegaconf import OmegaConf
 from fluidgan import metrics
 from fluidgan import validate as v
 from fluidgan.baselines import ScreenSpaceFilter
-from fluidgan.chain import conditioning, fluid_only
+from fluidgan.chain import conditioning, fluid_only, mesh_input
 from fluidgan.checkpoints import CheckpointError, LoadedGenerator
-from fluidgan.data.pairs import PairSettings, Renderers, render_input, render_target
+from fluidgan.data.pairs import Pair, PairSettings, Renderers, render_input, render_target
 from fluidgan.data.source import SceneSource
 from fluidgan.data.testsets import TESTSETS, heldout_sequence_seed, make_testset, scene_of_testset
 from fluidgan.inference import Shader, network_images, network_renderer
@@ -188,6 +202,39 @@ def _labels(loaded: Sequence[LoadedGenerator]) -> list[str]:
 _Shader, _renderer, _network_images = Shader, network_renderer, network_images  # older names
 
 
+def run_meshes(meshes: bool | None, ckpts: Sequence[str], loaded: Sequence[LoadedGenerator]) -> bool:
+    """Whether the run's test sets are rendered with the scene meshes in the input (data.input.meshes):
+    `meshes` as given (None: whether any checkpoint was trained with them); a mesh-input checkpoint
+    with meshes=False is refused."""
+    takes = [p for p, lg in zip(ckpts, loaded) if mesh_input(lg)]
+    if meshes is None:
+        return bool(takes)
+    if not meshes and takes:
+        raise v.ConfigError(f"ckpts {takes} were trained with data.input.meshes=true (the scene meshes "
+                            "depth-tested into the impostor, a mesh mask channel): they cannot be scored on "
+                            "test sets rendered without meshes (meshes=false); use meshes=null or true")
+    return bool(meshes)
+
+
+def mesh_masks(pairs: Sequence[Pair], name: str, label: str) -> list:
+    """The mesh masks (H,W) bool of a test set's pairs for mesh-input checkpoint `label`; a set whose
+    pairs were rendered without meshes (no mesh mask) is refused."""
+    missing = [p.meta.get("key", "?") for p in pairs if p.mesh_mask is None]
+    if missing:
+        raise v.ConfigError(f"{label} was trained with data.input.meshes=true, but test set {name!r} was "
+                            f"rendered without meshes ({len(missing)} samples without a mesh mask, e.g. "
+                            f"{missing[0]}): render it with input.meshes=true (compare meshes=null or true)")
+    return [p.mesh_mask for p in pairs]
+
+
+def plain_inputs(run: _Run, frames, pairs: Sequence[Pair]) -> list:
+    """The impostors (H,W,3) of the test pairs without the scene meshes (frame, camera and impostor
+    seed of each pair): the input of a checkpoint trained without mesh input in a mesh run."""
+    s = replace(next(iter(run.settings.values())), mesh_input=False)
+    return [render_input(f, Camera.from_dict(p.meta["camera"]), s, int(p.meta["impostor_seed"]),
+                         run.renderers, run.device)[0] for f, p in zip(frames, pairs)]
+
+
 def _latency_baselines(frame, cam, imp_seed, settings: dict, r, device, shader, ssf, repeats) -> dict:
     """Median ms per frame of the baselines and the reference renderers on one frame, through the
     same render functions the data pipeline uses. settings: target kind -> PairSettings of the
@@ -264,6 +311,7 @@ class _Run:
     grid_frames: int
     animation: bool
     animation_format: str = "gif"
+    meshes: bool = False    # test sets with the scene meshes in the input (`run_meshes`)
 
 
 def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequence[str] = ("consecutive", "zoom"),
@@ -272,7 +320,8 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
             filter: ScreenSpaceFilter | dict | None = None, latency_repeats: int = 3,
             with_flip: bool = True, grid_frames: int = 4, renderers=None,
             cache_dir: str | Path | None = None, environment=None, shading=None,
-            animation: bool = False, progress: bool = True, animation_format: str = "gif") -> dict:
+            animation: bool = False, progress: bool = True, animation_format: str = "gif",
+            meshes: bool | None = None) -> dict:
     """Score `ckpts` and the baselines on the named held-out test sets of `scene` and write the report
     under `out` (module docstring). scene: a scene name, Hydra mapping or generator object (see
     fluidgan.data.testsets.make_testset). resolution: int or [width, height]. discard_probability:
@@ -283,7 +332,8 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
     through fluidgan.video, 10 fps, the strip edge-padded to an even size). progress:
     test sets done/total (a log line every few seconds when output is not a terminal). Returns the
     JSON document that results.json holds. environment: a name (module docstring), an Environment
-    (shading and network inputs only) or None."""
+    (shading and network inputs only) or None. meshes: render the test sets with the scene meshes in
+    the input (module docstring "Solids in the fluid"); None: when a checkpoint takes them."""
     # every setting checked before a checkpoint is read or a frame simulated
     if not ckpts or isinstance(ckpts, str):
         raise v.ConfigError(f"ckpts must list at least one checkpoint, got {ckpts!r}")
@@ -303,11 +353,13 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
     for flag, name in ((with_flip, "flip"), (animation, "animation"), (include_reference, "include_reference"),
                        (progress, "progress")):
         v.boolean(flag, name)
+    if meshes is not None:
+        v.boolean(meshes, "meshes")
     out = Path(out)
     run = _setup(ckpts, scene, out, num_frames, resolution, width, height, device, precision,
                  include_reference, seed, discard_probability, filter, latency_repeats, with_flip,
                  grid_frames, renderers, Path(cache_dir) if cache_dir is not None else out / "cache",
-                 environment, shading, animation)
+                 environment, shading, animation, meshes)
     run.animation_format = animation_format
     rows, per_frame, latency = [], {}, {}
     with Progress(len(testsets), "compare: test sets", enabled=progress) as bar:
@@ -319,6 +371,7 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
            "settings": {"testsets": list(testsets), "num_frames": num_frames, "resolution": resolution,
                         "seed": seed, "discard_probability": dp, "filter": run.fcfg,
                         "environment": run.environment or run.shader.environment.name,
+                        "meshes": run.meshes,
                         "pairs": {k: s.to_dict() for k, s in run.settings.items()}},
            "checkpoints": {lab: {**lg.summary(), "config": lg.config,
                                  "git_revision": _recorded_revision(lg.config)}
@@ -330,7 +383,7 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
 
 def _setup(ckpts, scene, out, num_frames, resolution, width, height, device, precision, include_reference,
            seed, discard_probability, filter, latency_repeats, with_flip, grid_frames, renderers,
-           cache_dir, environment, shading, animation) -> _Run:
+           cache_dir, environment, shading, animation, meshes=None) -> _Run:
     """Load the checkpoints (each checked against the resolution before any test set is simulated)
     and build what every test set shares."""
     loaded = [resolve_generator(p) for p in ckpts]
@@ -343,6 +396,9 @@ def _setup(ckpts, scene, out, num_frames, resolution, width, height, device, pre
     kinds = sorted({"normals" if lab in chained else lg.target for lab, lg in zip(labels, loaded)}
                    | ({"normals"} if include_reference else set()))
     imp = {"discard_probability": float(dp)}
+    with_meshes = run_meshes(meshes, ckpts, loaded)
+    if with_meshes:  # absent otherwise: the test sets keep their cache addresses
+        imp["meshes"] = True
     env_name, env = run_environment(environment, loaded)
     settings = {k: PairSettings.from_config(_test_target(k, loaded, env_name), resolution, imp) for k in kinds}
     fcfg = dict(filter or {}) if not isinstance(filter, ScreenSpaceFilter) else asdict(filter)
@@ -352,7 +408,7 @@ def _setup(ckpts, scene, out, num_frames, resolution, width, height, device, pre
                            shading) for lg in loaded]
     return _Run(loaded, labels, chained, kinds, settings, imp, fcfg, shader, env_name, rr, renderers,
                 _renderers(renderers), dev, scene, num_frames, resolution, seed, device, cache_dir, out,
-                include_reference, with_flip, latency_repeats, grid_frames, animation)
+                include_reference, with_flip, latency_repeats, grid_frames, animation, meshes=with_meshes)
 
 
 def _score_testset(run: _Run, name: str, rows: list, per_frame: dict) -> dict:
@@ -370,15 +426,15 @@ def _score_testset(run: _Run, name: str, rows: list, per_frame: dict) -> dict:
                          device=run.device).sequence(heldout_sequence_seed(name, run.seed))
     R = float(frames[0].support_radius)
     ssf = ScreenSpaceFilter(**{**run.fcfg, "sigma_depth": run.fcfg.get("sigma_depth") or 0.5 * R})
-    display, outs, ssf_enc = _display_images(run, first, cams, ssf)
+    display, outs, ssf_enc = _display_images(run, name, first, frames, cams, ssf)
     spaces = _spaces(run, pairs, display, outs, ssf_enc, cams)
     lat = _latency_baselines(frames[0], cams[0], int(first[0].meta["impostor_seed"]), run.settings, run.r,
                              run.device, run.shader, ssf, run.latency_repeats)
     H, W = display["input"].shape[2:]
     for lab, x in zip(run.labels, run.rr):
         lat[lab] = {"net_ms": 1e3 * x.time_network(H, W, repeats=run.latency_repeats, warmup=1),
-                    "e2e_ms": 1e3 * x.time_render(frames[0].positions, cams[0], R,
-                                                  repeats=run.latency_repeats, warmup=1)}
+                    "e2e_ms": 1e3 * x.time_render(frames[0].positions, cams[0], R, repeats=run.latency_repeats,
+                                                  warmup=1, meshes=frames[0].meshes if x.mesh_input else None)}
     if run.include_reference:  # the reference renderer in its own space's table, with its time
         for space, method in (("normals", "raycast"), ("shaded", "raycast_shaded"), ("raytrace", "raytrace")):
             if space in spaces:
@@ -401,25 +457,42 @@ def _score_testset(run: _Run, name: str, rows: list, per_frame: dict) -> dict:
     return lat
 
 
-def _display_images(run: _Run, first, cams, ssf) -> tuple[dict, list, torch.Tensor]:
+def _display_images(run: _Run, name: str, first, frames, cams, ssf) -> tuple[dict, list, torch.Tensor]:
     """Every method's displayable images (T,3,H,W) in [0,1] by column name, and the networks' raw
     outputs in their own space, and the screen-space filter's encoded normals (T,3,H,W)."""
     dev = run.dev
     inp = _stack([p.input for p in first], dev)                        # (T,3,H,W) [0,1]
-    inp_mask = _stack([p.input_mask for p in first], dev).bool()       # (T,1,H,W)
+    inp_mask = _stack([p.input_mask for p in first], dev).bool()       # (T,1,H,W) visible fluid
     near = torch.tensor([c.near for c in cams], device=dev).view(-1, 1, 1, 1)
     far = torch.tensor([c.far for c in cams], device=dev).view(-1, 1, 1, 1)
     depth = torch.where(inp_mask, near + (1.0 - inp[:, 2:3]) * (far - near), math.inf)
     ssf_enc, ssf_mask = zip(*(ssf(depth[t:t + 1], inp_mask[t:t + 1], cams[t]) for t in range(len(cams))))
     ssf_enc, ssf_mask = torch.cat(ssf_enc), torch.cat(ssf_mask)
+    seen = inp_mask
+    if run.meshes:  # the filter smooths the fluid; the mesh pixels stay as the input has them
+        mesh = _stack([p.mesh_mask if p.mesh_mask is not None else np.zeros_like(p.input_mask)
+                       for p in first], dev).bool()  # (T,1,H,W)
+        ssf_enc, ssf_mask, seen = torch.where(mesh, inp, ssf_enc), ssf_mask | mesh, inp_mask | mesh
     with torch.no_grad():
         # clamp to [-1,1] before mapping, as the training modules' validation does
-        outs = [network_images(x, inp, cams) for x in run.rr]
-    display = {"input": inp, "impostor": run.shader(inp, inp_mask, cams),
+        outs = [network_images(x, *_network_input(run, name, lab, x, inp, first, frames), cams)
+                for lab, x in zip(run.labels, run.rr)]
+    display = {"input": inp, "impostor": run.shader(inp, seen, cams),
                "screen_space": run.shader(ssf_enc, ssf_mask, cams)}
     for lab, lg, o in zip(run.labels, run.loaded, outs):
         display[lab] = run.shader(o, None, cams) if lg.target == "normals" else o
     return display, outs, ssf_enc
+
+
+def _network_input(run: _Run, name: str, label: str, x: RealtimeRenderer, inp: torch.Tensor, first,
+                   frames) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """(image (T,3,H,W) [0,1], mesh mask (T,1,H,W) or None) a checkpoint's renderer `x` gets: the test
+    input with its mesh mask for a mesh-input network, the plain impostor in a mesh run for any other."""
+    if x.mesh_input:
+        return inp, _stack(mesh_masks(first, name, label), run.dev).bool()
+    if run.meshes:
+        return _stack(plain_inputs(run, frames, first), run.dev), None
+    return inp, None
 
 
 def _spaces(run: _Run, pairs: dict, display: dict, outs: list, ssf_enc: torch.Tensor, cams) -> dict:
@@ -430,6 +503,8 @@ def _spaces(run: _Run, pairs: dict, display: dict, outs: list, ssf_enc: torch.Te
     if "normals" in pairs:
         tgt = _stack([p.target for p in pairs["normals"]], dev)
         tmask = _stack([p.mask for p in pairs["normals"]], dev).bool()
+        if run.meshes:  # shaded like the fluid: the target's mesh pixels are its encoded non-fluid ones
+            tmask = tmask | (tgt != 0).any(1, keepdim=True)
         display["ray cast + shading"] = run.shader(tgt, tmask, cams)
         if any(lg.target == "normals" for lg in loaded) or run.chained:
             spaces["normals"] = (tgt, {"impostor": display["input"], "screen_space": ssf_enc,
@@ -529,7 +604,8 @@ def main_from_config(cfg) -> dict:
                    with_flip=c["flip"], grid_frames=c["grid_frames"],
                    renderers=renderers, cache_dir=c.get("cache_dir"),
                    animation=c.get("animation", False), progress=c.get("progress", True),
-                   animation_format=c.get("animation_format", "gif"), environment=c.get("environment"))
+                   animation_format=c.get("animation_format", "gif"), environment=c.get("environment"),
+                   meshes=c.get("meshes"))
 
 
 @hydra.main(config_path="../conf", config_name="compare", version_base="1.3")

@@ -11,6 +11,18 @@ or from Python:
 
 ONNX files are checked with onnxruntime when it is installed (extra ``export``), otherwise with
 ``onnx.reference.ReferenceEvaluator`` (exact but slow; fine for small inputs).
+
+A checkpoint's exported module takes its network's input as training built it, (1,C,H,W) in [-1,1]
+with the channels of `fluidgan.chain.input_channels` (impostor nx, ny, depth; then the mesh mask
+with data.input.meshes, in {-1, 1}; the background with data.background_input; the 6 environment
+channels with data.environment_input); generator.export.json lists them (``input_channels``) and the
+numeric check runs on a seeded random input of that layout (the mesh mask channel drawn from
+{-1, 1}). The output is (1,3,H,W) in [-1,1] (normals/depth encoding or display sRGB). A fluid-only
+network (model.fluid_only) is exported, by default (``fluid_output=composite``), as `FluidComposite`:
+the generator followed by the composite ``alpha * fluid + (1 - alpha) * background`` over its
+input's background channels (`fluidgan.models.fluid`), i.e. the image it renders, 3 channels;
+``fluid_output=raw`` exports the bare generator, whose 4 channels are fluid sRGB and coverage
+(alpha = (c3 + 1) / 2). ``output_channels`` in the json says which.
 """
 from __future__ import annotations
 
@@ -25,13 +37,31 @@ import torch
 from omegaconf import OmegaConf
 
 from fluidgan import validate as v
+from fluidgan.chain import fluid_only, input_channels
 from fluidgan.checkpoints import CheckpointError
 from fluidgan.logs import configure as configure_logs
+from fluidgan.models.fluid import composite_output
 from fluidgan.pretrained import PREFIX, resolve_generator
 from fluidgan.report import atomic_path, write_atomic
 
 DEFAULT_ATOL = 1e-4
 FORMATS = ("torchscript", "onnx")
+FLUID_OUTPUTS = ("composite", "raw")   # what a fluid-only checkpoint's export returns (module docstring)
+MASK_CHANNELS = ("mesh_mask",)        # binary input channels: the example draws them from {-1, 1}
+
+
+class FluidComposite(torch.nn.Module):
+    """A fluid-only generator with its compositing: x (B,C,H,W) in [-1,1] -> generator (B,4,H,W) ->
+    alpha * fluid + (1 - alpha) * x[:, background:background + 3] (B,3,H,W) in [-1,1]
+    (`fluidgan.models.fluid.composite_output`), what the training module's forward and the real-time
+    renderer compute. background: index of the input's first background channel."""
+
+    def __init__(self, generator: torch.nn.Module, background: int):
+        super().__init__()
+        self.generator, self.background = generator, int(background)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return composite_output(self.generator(x), x[:, self.background:self.background + 3])
 
 
 class ExportMismatchError(RuntimeError):
@@ -187,28 +217,64 @@ def export_generator(generator: torch.nn.Module, example: torch.Tensor, out_dir:
     return checks
 
 
+def example_input(channels: list[str], height: int, width: int, seed: int = 0) -> torch.Tensor:
+    """Seeded random network input (1,C,H,W) float32 in [-1,1] with the channel layout `channels`
+    (`fluidgan.chain.input_channels`): uniform, the binary channels (MASK_CHANNELS) in {-1, 1}."""
+    g = torch.Generator().manual_seed(int(seed))
+    x = torch.rand(1, len(channels), int(height), int(width), generator=g) * 2 - 1
+    for c, name in enumerate(channels):
+        if name in MASK_CHANNELS:
+            x[:, c] = torch.where(x[:, c] > 0, 1.0, -1.0)
+    return x
+
+
+def exported_module(loaded, channels: list[str], fluid_output: str = "composite") -> tuple[torch.nn.Module, list[str]]:
+    """(module to export, its output channel names) of a LoadedGenerator whose input has `channels`:
+    the generator (3 outputs), or for a fluid-only network `FluidComposite` (fluid_output "composite")
+    or the generator with its 4 fluid + coverage outputs ("raw")."""
+    if not fluid_only(loaded):
+        names = ["nx", "ny", "depth"] if loaded.target == "normals" else ["r", "g", "b"]
+        return loaded.generator, names
+    if fluid_output == "raw":
+        return loaded.generator, ["fluid_r", "fluid_g", "fluid_b", "coverage"]
+    if "background_r" not in channels:
+        raise CheckpointError(f"a fluid-only network composites over background channels; its input "
+                              f"{channels} has none (data.background_input=false?)")
+    return FluidComposite(loaded.generator, channels.index("background_r")), ["r", "g", "b"]
+
+
 def export_checkpoint(ckpt: str | os.PathLike, out_dir: str | os.PathLike, resolution=256,
                       formats=("torchscript", "onnx"), atol: float = DEFAULT_ATOL,
-                      seed: int = 0) -> list[ExportCheck]:
+                      seed: int = 0, fluid_output: str = "composite") -> list[ExportCheck]:
     """Export the A-to-B generator of a Pix2Pix/CycleGAN checkpoint (fluidgan.checkpoints) at
-    `resolution` (int or [width, height]) and check each file against the eager generator on a
-    seeded random input in [-1,1] (fp32, CPU). Files: <out_dir>/generator.{pt,onnx,export.json}."""
+    `resolution` (int or [width, height]), with the input channels its training config gives
+    (module docstring), and check each file against the eager module on a seeded random input in
+    [-1,1] (`example_input`; fp32, CPU). fluid_output: "composite" | "raw", what a fluid-only
+    checkpoint's export returns. Files: <out_dir>/generator.{pt,onnx,export.json}."""
     # every argument checked before the checkpoint is read and anything is written
     formats = v.choices(formats, "formats", FORMATS)
     w, h = v.resolution(resolution)
     atol = v.number(atol, "atol", gt=0)
     seed = v.integer(seed, "seed", ge=0)
+    fluid_output = v.choice(fluid_output, "fluid_output", FLUID_OUTPUTS)
     if not str(ckpt).startswith(PREFIX):
         v.existing_file(ckpt, "ckpt")
     loaded = resolve_generator(ckpt, map_location="cpu")  # a .ckpt path or "pretrained:<name>"
+    channels = input_channels(loaded)
+    first = next((m for m in loaded.generator.modules() if isinstance(m, torch.nn.Conv2d)), None)
+    if first is not None and first.in_channels != len(channels):
+        raise CheckpointError(f"ckpt {ckpt}: the generator takes {first.in_channels} input channels, its "
+                              f"training config gives {len(channels)} ({channels})")
     v.network_resolution(loaded.generator, w, h, f"ckpt {ckpt} ({loaded.model} generator)")
-    g = torch.Generator().manual_seed(int(seed))
-    example = torch.rand(1, 3, int(h), int(w), generator=g) * 2 - 1
-    checks = export_generator(loaded.generator, example, out_dir, formats, atol)
+    module, outputs = exported_module(loaded, channels, fluid_output)
+    example = example_input(channels, h, w, seed)
+    checks = export_generator(module.eval(), example, out_dir, formats, atol)
     meta_path = Path(out_dir) / "generator.export.json"
     meta = json.loads(meta_path.read_text())
     meta.update(checkpoint=str(ckpt), model=loaded.model, target=loaded.target,
-                generator=loaded.generator_config)
+                generator=loaded.generator_config, input_channels=channels, output_channels=outputs,
+                input_range=[-1.0, 1.0], fluid_only=fluid_only(loaded),
+                fluid_output=fluid_output if fluid_only(loaded) else None)
     write_atomic(meta_path, json.dumps(meta, indent=2))
     return checks
 
@@ -219,7 +285,8 @@ def main_from_config(cfg) -> list[ExportCheck]:
     c = OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
     if not c.get("ckpt") or c["ckpt"] == "???":
         raise v.ConfigError("ckpt is required: python -m fluidgan.export ckpt=path/to/last.ckpt")
-    checks = export_checkpoint(c["ckpt"], c["out"], c["resolution"], c["formats"], c["atol"])
+    checks = export_checkpoint(c["ckpt"], c["out"], c["resolution"], c["formats"], c["atol"],
+                               fluid_output=c.get("fluid_output", "composite"))
     for ch in checks:
         print(f"[fluidgan.export] {ch.format}: {ch.path}  max |exported - eager| = "
               f"{ch.max_abs_error:.3g} ({ch.evaluator})")

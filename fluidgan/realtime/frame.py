@@ -13,6 +13,7 @@ from torch import nn
 
 from fluidgan.models.networks import ResnetGenerator, UnetGenerator
 from fluidgan.render.impostor import ImpostorRenderer
+from fluidgan.render.mesh_view import MeshHits
 
 STAGES = ("impostor", "network", "shading")
 
@@ -123,9 +124,12 @@ class GraphedNetwork:
 class FrameBuffers:
     """Static device buffers of one frame shape: particle positions (N,3), the impostor renderer and
     its outputs as torch tensors (encoding (1,3,H,W), mask (H,W)), the camera's view->world rotation
-    (1,3,3) and primary rays (1,H,W,3), and, once captured, the CUDA graph and its output."""
+    (1,3,3) and primary rays (1,H,W,3), and, once captured, the CUDA graph and its output. With
+    `meshes` (a mesh-input network): the scene meshes' hits (`MeshHits`, filled before the frame
+    runs) and the mesh mask (H,W) bool the depth test writes."""
 
-    def __init__(self, num_particles: int, height: int, width: int, device: torch.device):
+    def __init__(self, num_particles: int, height: int, width: int, device: torch.device,
+                 meshes: bool = False):
         wp.init()  # idempotent; from_torch below needs the runtime
         self.wp_device = "cpu" if device.type == "cpu" else f"cuda:{device.index or 0}"
         self.positions = torch.zeros(num_particles, 3, dtype=torch.float32, device=device)
@@ -138,6 +142,9 @@ class FrameBuffers:
         self.rot = torch.zeros(1, 3, 3, dtype=torch.float32, device=device)
         self.rays = torch.zeros(1, height, width, 3, dtype=torch.float32, device=device)
         self.rays_key = None
+        self.mesh_hits = MeshHits(width, height, self.wp_device) if meshes else None
+        self.mesh_mask = torch.zeros(height, width, dtype=torch.bool, device=device)
+        self.mesh_mask_wp = wp.from_torch(self.mesh_mask, dtype=wp.bool)
         self.graph = None
         self.out: torch.Tensor | None = None
 

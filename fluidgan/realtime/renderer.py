@@ -1,5 +1,6 @@
-# RealtimeRenderer: particles + camera -> impostor (warp, into torch) -> generator -> shading (torch or
-# one fused warp kernel) -> (H,W,3) display on the device; one CUDA graph per frame shape on CUDA.
+# RealtimeRenderer: particles + camera (+ scene meshes) -> impostor (warp, into torch; meshes depth-tested
+# in) -> generator -> shading (torch or one fused warp kernel) -> (H,W,3) display on the device; one CUDA
+# graph per frame shape on CUDA.
 """The renderer of `fluidgan.realtime` (the package docstring describes the frame)."""
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import warp as wp
 from torch import nn
 
 from fluidgan import validate as v
-from fluidgan.chain import conditioning, environment_conditioning, fluid_only, load_any_generator
+from fluidgan.chain import conditioning, environment_conditioning, fluid_only, load_any_generator, mesh_input
 from fluidgan.checkpoints import load_generator
 from fluidgan.models.fast_resnet import COMPILE_MODES, FusedResnetGenerator, compile_generator
 from fluidgan.models.fluid import composite_output
@@ -38,6 +39,7 @@ from fluidgan.render.encoding import TARGETS
 from fluidgan.render.environment import Environment
 from fluidgan.render.environment_input import DEFAULT_IOR, environment_channels, environment_channels_for
 from fluidgan.render.environments import named_environment
+from fluidgan.render.mesh_view import overlay_launch
 from fluidgan.render.shading import (
     ShadingTensors,
     background_rays,
@@ -78,6 +80,12 @@ class RealtimeRenderer:
     data.background_input=true). environment_input: it takes 6 more channels, the environment along
     the impostor normals' reflected and refracted directions at index `ior`
     (`fluidgan.render.environment_input`; data.environment_input=true), after those.
+    mesh_input: the network takes the scene meshes in its input (data.input.meshes=true, issue 12
+    s.3): each frame's meshes (`render(..., meshes=)`) are ray-cast on the device (`MeshHits`) and
+    depth-tested into the impostor (a mesh in front replaces the fluid fragment with its own
+    normals/depth encoding), and the mesh mask is channel 4 (-1 / 1), before the background channels:
+    the input `fluidgan.data.pairs.render_scene_input` builds in training. The BVH of the frame's meshes
+    is built before the frame runs (host side, outside the CUDA graph, which holds the depth test).
     check_finite: render() raises on NaN/inf positions (one device sync per frame). chain_from: the
     renderer of a T1 normals network whose shaded output is this network's input (a chained T2
     model; its output is display sRGB, target "raytrace").
@@ -105,7 +113,8 @@ class RealtimeRenderer:
                  background_input: bool = False, chain_from: RealtimeRenderer | None = None,
                  exposure: float = 1.0, check_finite: bool = True, pad_mode: str = "replicate",
                  fluid_only: bool = False, environment_input: bool = False, ior: float = DEFAULT_IOR,
-                 shading_impl: str = "torch", network_impl: str = "reference", compile_mode: str = "default"):
+                 shading_impl: str = "torch", network_impl: str = "reference", compile_mode: str = "default",
+                 mesh_input: bool = False):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         if precision not in PRECISIONS:
@@ -134,9 +143,11 @@ class RealtimeRenderer:
                              f"its input: it needs target='raytrace' and background_input=True, got "
                              f"target={target!r}, background_input={self.background_input}")
         self.environment_input, self.ior = bool(environment_input), v.number(ior, "ior", gt=1.0)
-        if self.environment_input and chain_from is not None:
-            raise ValueError("environment_input reads impostor normals; a chained network's input is "
-                             "its T1 network's shaded image")
+        self.mesh_input = v.boolean(mesh_input, "mesh_input")
+        for name, on in (("environment_input", self.environment_input), ("mesh_input", self.mesh_input)):
+            if on and chain_from is not None:
+                raise ValueError(f"{name} reads or writes the impostor; a chained network's input is its "
+                                 "T1 network's shaded image")
         if isinstance(environment, str):
             environment = named_environment(environment)
         if environment is None and (target == "normals" or background_input or environment_input):
@@ -149,11 +160,11 @@ class RealtimeRenderer:
         self.frame_net = frame_network(net, self.network_impl, self.compile_mode)
         first = next((m for m in net.modules() if isinstance(m, nn.Conv2d)), None)
         self.in_channels = first.in_channels if first is not None else 3
-        expected = 3 + 3 * self.background_input + 6 * self.environment_input
+        expected = 3 + self.mesh_input + 3 * self.background_input + 6 * self.environment_input
         if first is not None and self.in_channels != expected:
-            raise ValueError(f"the generator takes {self.in_channels} input channels; background_input="
-                             f"{self.background_input} and environment_input={self.environment_input} "
-                             f"give {expected}")
+            raise ValueError(f"the generator takes {self.in_channels} input channels; mesh_input="
+                             f"{self.mesh_input}, background_input={self.background_input} and "
+                             f"environment_input={self.environment_input} give {expected}")
         self.size_multiple = network_multiple(net, self.in_channels)
         self.info = info or RendererInfo(target=target)
         self.info.parameters = sum(p.numel() for p in net.parameters())
@@ -204,7 +215,7 @@ class RealtimeRenderer:
         seed `seed`, default the renderer's), rendered on the device into the frame buffers:
         ((1,3,H,W) float32 encoding in [0,1] on the renderer's device, (1,1,H,W) bool mask)."""
         buf = self._prepare(positions_tensor(positions, self.device, self.check_finite), camera,
-                            support_radius, seed)
+                            support_radius, seed, () if self.mesh_input else None)  # the fluid alone
         with warp_stream(self.device):
             buf.impostor.launch(buf.positions_wp, buf.encoded_wp, buf.mask_wp)
         return buf.encoded.clone(), buf.mask.clone()[None, None]
@@ -239,13 +250,20 @@ class RealtimeRenderer:
             return out01
         return shade(out01, None, camera, environment=self.environment, settings=self.shading)
 
-    def network_input(self, image01: torch.Tensor, cameras) -> torch.Tensor:
+    def network_input(self, image01: torch.Tensor, cameras, mesh_mask: torch.Tensor | None = None) -> torch.Tensor:
         """The network's input from its [0,1] image (B,3,H,W): the impostor encoding (or, chained,
-        the T1 renderer's shaded output) mapped to [-1,1], plus the background channels and the
-        environment channels when the network takes them. cameras: a Camera or a list of B."""
+        the T1 renderer's shaded output) mapped to [-1,1], plus the mesh mask, the background channels
+        and the environment channels when the network takes them. cameras: a Camera or a list of B.
+        mesh_mask: (B,1,H,W) bool or {0,1}, the pixels where a mesh is the nearest surface (image01
+        then holds the meshes, `render_scene_input`); needed by, and only by, a mesh-input network."""
         x = to_network(image01)
         b, _, h, w = x.shape
         parts = [x]
+        check_meshes(self.mesh_input, mesh_mask, "network_input(mesh_mask=)")
+        if mesh_mask is not None:
+            if tuple(mesh_mask.shape) != (b, 1, h, w):
+                raise ValueError(f"mesh_mask must be ({b},1,{h},{w}), got {tuple(mesh_mask.shape)}")
+            parts.append(to_network(mesh_mask.to(x.device, x.dtype)))  # (B,1,H,W) in {-1, 1}
         if self.background_input:
             bg = environment_background(cameras, b, h, w, self.environment, self.exposure, x.device, x.dtype)
             parts.append(bg * 2.0 - 1.0)  # (B,3,H,W)
@@ -256,7 +274,7 @@ class RealtimeRenderer:
 
     @torch.no_grad()
     def render(self, positions, camera: Camera, support_radius: float | None = None,
-               seed: int | None = None, timings: dict | None = None) -> torch.Tensor:
+               seed: int | None = None, timings: dict | None = None, meshes=None) -> torch.Tensor:
         """Particles (N,3) float32 world metres + camera -> (H,W,3) float32 display sRGB in [0,1]
         on the renderer's device (a torch tensor). positions: a torch tensor or warp array on the
         renderer's device (used in place, no host copy; another device is refused) or numpy (copied
@@ -264,9 +282,12 @@ class RealtimeRenderer:
         seed of this frame (default the renderer's). On CUDA with cuda_graphs the frame replays a
         graph captured on the first frame of its shape (N, H, W); the result is a fresh tensor.
         timings: a dict to receive per-stage milliseconds ({impostor, network, shading, total});
-        the frame then runs eagerly with a clock between the stages (`StageClock`)."""
+        the frame then runs eagerly with a clock between the stages (`StageClock`; the mesh depth
+        test counts to the impostor stage, the BVH build happens before the clock starts).
+        meshes: the frame's scene meshes (fluidgan.sim.frame.MeshInstance or trimesh, world metres;
+        e.g. `frame.meshes`, [] for none) for a mesh-input network (`mesh_input`); refused otherwise."""
         pos = positions_tensor(positions, self.device, self.check_finite)
-        buf = self._prepare(pos, camera, support_radius, seed)
+        buf = self._prepare(pos, camera, support_radius, seed, meshes)
         if timings is not None:
             clock = StageClock(self.device)
             out = self._frame(buf, clock)
@@ -280,13 +301,28 @@ class RealtimeRenderer:
         return buf.out.clone()
 
     def render_numpy(self, positions, camera: Camera, support_radius: float | None = None,
-                     seed: int | None = None) -> np.ndarray:
+                     seed: int | None = None, meshes=None) -> np.ndarray:
         """`render`, returned as a (H,W,3) float32 numpy array on the host (one device->host copy)."""
-        return self.render(positions, camera, support_radius, seed).cpu().numpy()
+        return self.render(positions, camera, support_radius, seed, meshes=meshes).cpu().numpy()
 
-    def _prepare(self, pos: torch.Tensor, camera: Camera, support_radius, seed) -> FrameBuffers:
+    @torch.no_grad()
+    def scene_input(self, positions, camera: Camera, meshes=(), support_radius: float | None = None,
+                    seed: int | None = None):
+        """The impostor with `meshes` depth-tested in, as a mesh-input frame builds it on the device:
+        ((1,3,H,W) float32 encoding in [0,1], (1,1,H,W) bool visible-fluid mask, (1,1,H,W) bool mesh
+        mask) on the renderer's device (`render_scene_input`'s input, mask and mesh mask)."""
+        if not self.mesh_input:
+            raise ValueError("scene_input depth-tests meshes for a mesh-input network (mesh_input=True)")
+        buf = self._prepare(positions_tensor(positions, self.device, self.check_finite), camera,
+                            support_radius, seed, meshes)
+        self._impostor_stage(buf)
+        return buf.encoded.clone(), buf.mask.clone()[None, None], buf.mesh_mask.clone()[None, None]
+
+    def _prepare(self, pos: torch.Tensor, camera: Camera, support_radius, seed, meshes=None) -> FrameBuffers:
         """The frame's buffers for its shape, filled with this frame's inputs (device copies only:
-        positions; the camera's rotation (9 floats) and impostor settings (one struct))."""
+        positions; the camera's rotation (9 floats) and impostor settings (one struct); for a
+        mesh-input network the BVH of `meshes` and their primary-ray hits)."""
+        check_meshes(self.mesh_input, meshes, "render(meshes=)")
         r = support_radius if support_radius is not None else self.support_radius
         if r is None:
             raise ValueError("support_radius is needed (pass it to render() or the constructor)")
@@ -298,7 +334,7 @@ class RealtimeRenderer:
         key = (int(pos.shape[0]), h, w)
         buf = self._frames.get(key)
         if buf is None:
-            buf = self._frames[key] = FrameBuffers(*key, self.device)
+            buf = self._frames[key] = FrameBuffers(*key, self.device, meshes=self.mesh_input)
         for rr in (self, self.chain_from):
             if rr is not None and rr._consts is None:
                 rr._consts = ShadingTensors.build(rr.environment, rr.shading, self.device, torch.float32)
@@ -316,12 +352,21 @@ class RealtimeRenderer:
             imp = self.chain_from or self
             buf.impostor.set_view(camera, r, imp.iso_level, imp.discard_probability, seed,
                                   imp.impostor_hash)
+            if buf.mesh_hits is not None:
+                buf.mesh_hits.launch(meshes, camera)
         return buf
+
+    def _impostor_stage(self, buf: FrameBuffers) -> None:
+        """The impostor into buf.encoded / buf.mask, and for a mesh-input network the depth test of
+        the frame's mesh hits into them (and buf.mesh_mask)."""
+        with warp_stream(self.device):
+            buf.impostor.launch(buf.positions_wp, buf.encoded_wp, buf.mask_wp)
+            if buf.mesh_hits is not None:
+                overlay_launch(buf.mesh_hits, buf.impostor.depth, buf.encoded_wp, buf.mask_wp, buf.mesh_mask_wp)
 
     def _frame(self, buf: FrameBuffers, clock: StageClock | None = None) -> torch.Tensor:
         """One frame on the buffers' inputs, device work only (what the CUDA graph holds)."""
-        with warp_stream(self.device):
-            buf.impostor.launch(buf.positions_wp, buf.encoded_wp, buf.mask_wp)
+        self._impostor_stage(buf)
         if clock:
             clock.mark("impostor")
         img = buf.encoded  # (1,3,H,W) in [0,1]
@@ -332,6 +377,8 @@ class RealtimeRenderer:
     def _translate(self, img01: torch.Tensor, buf: FrameBuffers, clock: StageClock | None = None):
         """[0,1] input image (1,3,H,W) -> network -> [0,1] -> shading (normals) -> (1,3,H,W)."""
         x = to_network(img01)
+        if self.mesh_input:  # the mesh mask as channel 4, in {-1, 1}
+            x = torch.cat([x, to_network(buf.mesh_mask[None, None].to(x.dtype))], 1)  # (1,4,H,W)
         if self.background_input:
             bg = background_rays(buf.rot, buf.rays, self.environment, self._consts.image, self.exposure)
             x = torch.cat([x, bg * 2.0 - 1.0], 1)  # (1,6,H,W)
@@ -382,18 +429,19 @@ class RealtimeRenderer:
         return median_time(lambda: self.network_only(x), self.device, repeats, warmup)
 
     def time_render(self, positions, camera: Camera, support_radius: float | None = None,
-                    repeats: int = 10, warmup: int = 2) -> float:
-        """Median seconds of one end-to-end `render` (impostor + network + shading)."""
-        return median_time(lambda: self.render(positions, camera, support_radius), self.device,
+                    repeats: int = 10, warmup: int = 2, meshes=None) -> float:
+        """Median seconds of one end-to-end `render` (impostor (+ meshes) + network + shading)."""
+        return median_time(lambda: self.render(positions, camera, support_radius, meshes=meshes), self.device,
                             repeats, warmup)
 
 
 def conditioning_kwargs(loaded, kwargs: dict, device: str, precision: str) -> None:
-    """Set background_input / fluid_only / chain_from / environment_input, ior, exposure in `kwargs`
+    """Set background_input / mesh_input / fluid_only / chain_from / environment_input, ior, exposure in `kwargs`
     from a loaded generator's training config (and hyper-parameters); without an environment given, a
     network trained under one named environment renders under it (a set: the default environment)."""
     background, chain = conditioning(loaded)
     kwargs.setdefault("background_input", background)
+    kwargs.setdefault("mesh_input", mesh_input(loaded))
     kwargs.setdefault("fluid_only", fluid_only(loaded))
     env = environment_conditioning(loaded)
     for k in ("environment_input", "ior", "exposure"):
@@ -409,6 +457,17 @@ def conditioning_kwargs(loaded, kwargs: dict, device: str, precision: str) -> No
             shading=kwargs.get("shading"), shading_impl=kwargs.get("shading_impl", "torch"),
             network_impl=fusable_impl(kwargs.get("network_impl", "reference"), t1.generator),
             compile_mode=kwargs.get("compile_mode", "default"))
+
+
+def check_meshes(mesh_input: bool, meshes, where: str) -> None:
+    """A mesh-input network needs the frame's meshes (`where` names the argument); any other refuses them."""
+    if mesh_input and meshes is None:
+        raise ValueError(f"this network was trained with data.input.meshes=true: its input holds the scene "
+                         f"meshes depth-tested into the impostor and a mesh mask channel, so the frame needs "
+                         f"them: pass {where} (e.g. frame.meshes; [] for a frame without meshes)")
+    if not mesh_input and meshes is not None:
+        raise ValueError(f"{where} was given, but this network was not trained with meshes in its input "
+                         "(data.input.meshes=false): its input has no mesh channel; drop the argument")
 
 
 def fusable_impl(network_impl: str, net: nn.Module) -> str:

@@ -1,5 +1,6 @@
 # Scene meshes seen by a camera: exact ray-triangle first hits of the primary rays (warp BVH mesh) at
-# pixel centres, and the per-pixel depth test that lays them over a fluid surface image (issue 12 s.3).
+# pixel centres, and the per-pixel depth test that lays them over a fluid surface image (issue 12 s.3),
+# on the host (`render_meshes`, `overlay_meshes`) or into device buffers (`MeshHits`, `overlay_launch`).
 """Why rays and not pyrender: a rasteriser samples coverage and depth at the pixel centres, which is
 exactly the first hit of the primary ray through each centre, so the two give the same mesh image; the
 ray query returns float32 depth and the exact face normal (pyrender: a 24-bit depth buffer and normals
@@ -155,3 +156,104 @@ def overlay_meshes(fluid: SurfaceImage, solid: SurfaceImage) -> SceneImage:
     normal = np.where(front[..., None], solid.normal, fluid.normal).astype(np.float32)
     return SceneImage(depth=depth, normal=normal, mask=np.asarray(fluid.mask, bool) & ~front,
                       camera=fluid.camera, mesh_mask=front)
+
+
+@wp.kernel
+def primary_directions_kernel(width: int, height: int, tan_half_fov: wp.float64, aspect: wp.float64,
+                              basis: wp.mat33d, dirs: wp.array(dtype=wp.vec3)):
+    """`Camera.ray_directions` on the device, operation for operation in float64 (rounded once to
+    float32): pixel centre -> camera-space (x, y, -1) -> world (rows of `basis` are the camera axes)
+    -> unit. One thread per pixel, row-major."""
+    tid = wp.tid()
+    row = tid // width
+    col = tid - row * width
+    one, two, half = wp.float64(1.0), wp.float64(2.0), wp.float64(0.5)
+    j = (wp.float64(col) + half) / wp.float64(width) * two - one
+    i = one - (wp.float64(row) + half) / wp.float64(height) * two
+    x = j * tan_half_fov * aspect
+    y = i * tan_half_fov
+    d0 = x * basis[0, 0] + y * basis[1, 0] - basis[2, 0]
+    d1 = x * basis[0, 1] + y * basis[1, 1] - basis[2, 1]
+    d2 = x * basis[0, 2] + y * basis[1, 2] - basis[2, 2]
+    norm = wp.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    dirs[tid] = wp.vec3(float(d0 / norm), float(d1 / norm), float(d2 / norm))
+
+
+class MeshHits:
+    """Device buffers of the scene meshes' primary-ray hits for one image size (the real-time frame's
+    mesh stage, `fluidgan.realtime`): `launch(meshes, camera)` builds the BVH of this frame's meshes
+    (vertices moved to the eye's frame in float64 on the host, as `render_meshes` does), computes the
+    primary rays on the device (`primary_directions_kernel`) and writes depth (H*W,) float32 linear
+    depth (+inf on miss), normal (H*W,) vec3 camera-space and face (H*W,) int32 (-1 on miss), with no
+    host read. The hits equal `render_meshes` wherever the device's float64 directions round to the
+    host's float32 (tests/test_mesh_networks.py checks the bits)."""
+
+    def __init__(self, width: int, height: int, device: str = "cpu"):
+        self.width, self.height, self.device = int(width), int(height), str(device)
+        n = self.width * self.height
+        self.dirs = wp.empty(n, dtype=wp.vec3, device=device)
+        self.depth = wp.empty(n, dtype=float, device=device)
+        self.normal = wp.empty(n, dtype=wp.vec3, device=device)
+        self.face = wp.empty(n, dtype=wp.int32, device=device)
+        self.near_far = wp.zeros(2, dtype=wp.float64, device=device)  # the camera's, read by overlay_kernel
+        self._host_near_far = wp.zeros(2, dtype=wp.float64, device="cpu")
+        self.scene_meshes: SceneMeshes | None = None  # the last frame's BVH, alive while its kernels run
+
+    def launch(self, meshes, camera: Camera) -> None:
+        """Hits of `meshes` (MeshInstance or trimesh.Trimesh, world metres) seen by `camera`."""
+        if (camera.width, camera.height) != (self.width, self.height):
+            raise ValueError(f"camera is {camera.width}x{camera.height}, buffers are {self.width}x{self.height}")
+        sm = SceneMeshes(list(meshes), self.device, origin=np.asarray(camera.eye, np.float64))
+        self.scene_meshes = sm
+        self._host_near_far.numpy()[:] = (camera.near, camera.far)
+        wp.copy(self.near_far, self._host_near_far)
+        if sm.mesh is None:  # no triangle: every ray misses
+            self.depth.fill_(float("inf"))
+            self.normal.zero_()
+            self.face.fill_(-1)
+            return
+        basis = camera.basis().astype(np.float64)
+        n = self.width * self.height
+        wp.launch(primary_directions_kernel, dim=n, inputs=[self.width, self.height, float(camera.tan_half_fov),
+                                                             float(camera.aspect), wp.mat33d(*basis.ravel())],
+                  outputs=[self.dirs], device=self.device)
+        wp.launch(mesh_primary_kernel, dim=n, inputs=[sm.id, self.dirs, wp.mat33(*basis.astype(np.float32).ravel()),
+                                                       float(camera.near), float(camera.far)],
+                  outputs=[self.depth, self.normal, self.face], device=self.device)
+
+
+@wp.kernel
+def overlay_kernel(mesh_depth: wp.array(dtype=float), mesh_normal: wp.array(dtype=wp.vec3),
+                   fluid_depth: wp.array2d(dtype=float), near_far: wp.array(dtype=wp.float64),
+                   encoded: wp.array3d(dtype=float), fluid_mask: wp.array2d(dtype=wp.bool),
+                   mesh_mask: wp.array2d(dtype=wp.bool)):
+    """`overlay_meshes` + `SceneImage.encoded` in place, one thread per pixel: where a mesh hit is
+    strictly nearer than the visible fluid (or there is none) the pixel becomes the mesh's
+    normals/depth encoding (R, G in float32; B in float64, rounded once, as `encode_normals_depth`),
+    leaves the fluid mask and enters the mesh mask; elsewhere encoded and fluid mask stay."""
+    i, j = wp.tid()
+    k = i * fluid_depth.shape[1] + j
+    zf = float(wp.inf)
+    if fluid_mask[i, j]:
+        zf = fluid_depth[i, j]
+    zm = mesh_depth[k]
+    front = zm < zf
+    mesh_mask[i, j] = front
+    if front:
+        n = mesh_normal[k]
+        encoded[0, i, j] = (n[0] + 1.0) * 0.5
+        encoded[1, i, j] = (n[1] + 1.0) * 0.5
+        near, far = near_far[0], near_far[1]
+        encoded[2, i, j] = float(wp.float64(1.0) - (wp.float64(zm) - near) / (far - near))
+        fluid_mask[i, j] = False
+
+
+def overlay_launch(hits: MeshHits, fluid_depth: wp.array, encoded: wp.array, fluid_mask: wp.array,
+                   mesh_mask: wp.array) -> None:
+    """Depth-test `hits` (with the near/far of its last `launch`'s camera) into a fluid image held in
+    device buffers, in place (`overlay_kernel`): fluid_depth (H,W) float32 (any value where fluid_mask
+    is off), encoded (3,H,W) float32 [0,1], fluid_mask and mesh_mask (H,W) bool (e.g. warp views of
+    torch tensors). No host read and no per-frame launch argument: a CUDA graph can replay it."""
+    wp.launch(overlay_kernel, dim=(hits.height, hits.width),
+              inputs=[hits.depth, hits.normal, fluid_depth, hits.near_far],
+              outputs=[encoded, fluid_mask, mesh_mask], device=hits.device)
