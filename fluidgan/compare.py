@@ -475,8 +475,10 @@ def _display_images(run: _Run, name: str, first, frames, cams, ssf) -> tuple[dic
         ssf_enc, ssf_mask, seen = torch.where(mesh, inp, ssf_enc), ssf_mask | mesh, inp_mask | mesh
     with torch.no_grad():
         # clamp to [-1,1] before mapping, as the training modules' validation does
-        outs = [network_images(x, *_network_input(run, name, lab, x, inp, first, frames), cams)
-                for lab, x in zip(run.labels, run.rr)]
+        outs = []
+        for lab, x in zip(run.labels, run.rr):
+            image, mesh = _network_input(run, name, lab, x, inp, first, frames)
+            outs.append(network_images(x, image, cams, mesh))
     display = {"input": inp, "impostor": run.shader(inp, seen, cams),
                "screen_space": run.shader(ssf_enc, ssf_mask, cams)}
     for lab, lg, o in zip(run.labels, run.loaded, outs):
