@@ -85,18 +85,20 @@ class ModeRenderer:
         self.rr, self.support_radius = renderer, float(support_radius)
         self.timings: dict[str, float] = {}
 
-    def render(self, mode: str, positions, camera: Camera, seed: int) -> torch.Tensor:
+    def render(self, mode: str, positions, camera: Camera, seed: int, meshes=()) -> torch.Tensor:
+        """meshes: the frame's scene meshes, passed on to a mesh-input network (data.input.meshes)."""
+        meshes = meshes if self.rr.mesh_input else None
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if mode == "impostor":
             enc, _ = self.rr.impostor(positions, camera, self.support_radius, seed)
             return enc[0].permute(1, 2, 0)
         if mode == "network":
-            return self.rr.render(positions, camera, self.support_radius, seed, timings=self.timings)
+            return self.rr.render(positions, camera, self.support_radius, seed, timings=self.timings, meshes=meshes)
         if mode == "raycast":
             return self.exact(positions, camera)
         w = camera.width // 2  # split: left half network, right half the exact ray cast
-        net = self.rr.render(positions, camera, self.support_radius, seed, timings=self.timings)
+        net = self.rr.render(positions, camera, self.support_radius, seed, timings=self.timings, meshes=meshes)
         out = torch.cat([net[:, :w], self.exact(positions, camera)[:, w:]], 1)
         out[:, w - 1:w + 1 if camera.width > 2 else w] = 1.0  # a white divider of 2 px
         return out
@@ -142,7 +144,7 @@ def headless(cfg, console=print):
             modes = modes or ModeRenderer(rr, frame.support_radius)
             t0 = time.perf_counter()
             img = modes.render(str(cfg.view.mode), frame.positions, orbit.camera(),
-                               frame_seed(cfg.seed, frame.index))
+                               frame_seed(cfg.seed, frame.index), frame.meshes)
             video.write(img)
             total.append(time.perf_counter() - t0)
             orbit.orbit(float(cfg.view.orbit_deg_per_frame), 0.0)
@@ -190,7 +192,7 @@ class Viewer:
         """The current frame in the current mode as (H,W,3) uint8 (what the texture shows)."""
         t0 = time.perf_counter()
         img = self.modes.render(self.mode, self.frame.positions, self.orbit.camera(),
-                                frame_seed(self.cfg.seed, self.frame.index))
+                                frame_seed(self.cfg.seed, self.frame.index), self.frame.meshes)
         out = to_uint8(img)
         self.frame_ms = 1e3 * (time.perf_counter() - t0)
         return out

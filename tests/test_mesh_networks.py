@@ -27,6 +27,7 @@ from fluidgan.render.impostor import ImpostorRenderer, render_impostors
 from fluidgan.render.mesh_view import MeshHits, overlay_launch, overlay_meshes, render_meshes
 from fluidgan.render.shading import environment_background, shade
 from fluidgan.validate import ConfigError
+from fluidgan.view import ModeRenderer
 
 # a ~500-particle falling_body (box above a shallow pool), 2 frames: the held-out set's scene at 32 px
 SCENE = {"name": "falling_body", "domain": [[0, 0, 0], [0.4, 0.48, 0.4]], "spacing": 0.04,
@@ -142,6 +143,8 @@ def test_realtime_mesh_frame_equals_the_network_on_the_pair_builders_input(tmp_p
         ref = shade(ref, None, cam, environment=rr.environment) if target == "normals" else ref
         img = rr.render(frame.positions, cam, R, seed=seed, meshes=frame.meshes)
         np.testing.assert_allclose(img.numpy(), ref[0].permute(1, 2, 0).numpy(), rtol=0, atol=2e-5)
+    viewed = ModeRenderer(rr, R).render("network", frame.positions, cam, seed, frame.meshes)  # the viewer's frame
+    np.testing.assert_array_equal(viewed.numpy(), img.numpy())
     with pytest.raises(ValueError, match=r"data.input.meshes=true.*pass render\(meshes=\)"):
         rr.render(frames[0].positions, cam, R)
     plain = RealtimeRenderer(UnetGenerator(3, 3, num_downs=5, ngf=4), "normals", support_radius=R)
