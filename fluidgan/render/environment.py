@@ -21,11 +21,15 @@ from fluidgan.validate import integer, number, vector
 @wp.func
 def env_lookup(img: wp.array2d(dtype=wp.vec3), d: wp.vec3) -> wp.vec3:
     """Bilinear radiance of the equirect map `img` (H,W) in unit direction `d` (world space)."""
+    dy = wp.clamp(d[1], -1.0, 1.0)
+    return env_lookup_uv(img, 0.5 + wp.atan2(d[0], -d[2]) / (2.0 * wp.pi), wp.acos(dy) / wp.pi)
+
+
+@wp.func
+def env_lookup_uv(img: wp.array2d(dtype=wp.vec3), u: float, v: float) -> wp.vec3:
+    """Bilinear radiance of the equirect map `img` (H,W) at texture coordinates (u, v) (u wraps)."""
     h = img.shape[0]
     w = img.shape[1]
-    dy = wp.clamp(d[1], -1.0, 1.0)
-    u = 0.5 + wp.atan2(d[0], -d[2]) / (2.0 * wp.pi)
-    v = wp.acos(dy) / wp.pi
     x = u * float(w) - 0.5
     y = wp.clamp(v * float(h) - 0.5, 0.0, float(h - 1))
     x0f = wp.floor(x)

@@ -20,6 +20,7 @@ import contextlib
 import torch
 import warp as wp
 
+from fluidgan.render.environment import env_lookup_uv
 from fluidgan.render.shading import ShadingTensors
 
 INPUT_RANGES = {"unit": (0.0, 1.0), "network": (1.0, 0.5)}  # x01 = (x + offset) * scale
@@ -52,25 +53,9 @@ class ShadingParams:
 @wp.func
 def env_lookup_torch(img: wp.array2d(dtype=wp.vec3), d: wp.vec3) -> wp.vec3:
     """`Environment.lookup_torch`: bilinear equirect radiance, with torch's clamp of d.y to +-(1 - 1e-7)."""
-    h = img.shape[0]
-    w = img.shape[1]
     u = 0.5 + wp.atan2(d[0], -d[2]) / (2.0 * wp.pi)
     v = wp.acos(wp.clamp(d[1], -1.0 + 1.0e-7, 1.0 - 1.0e-7)) / wp.pi
-    x = u * float(w) - 0.5
-    y = wp.clamp(v * float(h) - 0.5, 0.0, float(h - 1))
-    x0f = wp.floor(x)
-    y0f = wp.floor(y)
-    fx = x - x0f
-    fy = y - y0f
-    x0 = int(x0f) % w
-    if x0 < 0:
-        x0 = x0 + w
-    x1 = (x0 + 1) % w
-    y0 = int(y0f)
-    y1 = wp.min(y0 + 1, h - 1)
-    top = img[y0, x0] * (1.0 - fx) + img[y0, x1] * fx
-    bot = img[y1, x0] * (1.0 - fx) + img[y1, x1] * fx
-    return top * (1.0 - fy) + bot * fy
+    return env_lookup_uv(img, u, v)
 
 
 @wp.func
