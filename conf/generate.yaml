@@ -13,6 +13,7 @@ cameras_per_frame: 2
 resolution: 512           # int or [width, height]
 input:
   discard_probability: 0.5
+  meshes: false           # true: scene meshes depth-tested into the impostor + mask (data.input.meshes)
 camera: {}                # keyword arguments of fluidgan.render.random_camera (distance, elevation_deg, ...)
 camera_path: false        # true: camera c of a sequence is one path (a slow orbit), see data.camera_path
 orbit_deg_per_frame: 0.0  # camera-path azimuth step per frame (degrees; 0: fixed camera)

@@ -4,7 +4,7 @@
 # camera-space normal/depth there, the mesh mask as a 4th input channel) and in the normals target (the
 # ray cast depth-tests the same meshes), scored on the held-out `falling_body` orbit.
 # The mesh-input cache has its own address: fill it first (or let prepare_data do it):
-#   python -m fluidgan.generate scene=falling_body resolution=256 'camera={distance: [0.9, 3.0]}' input.meshes=true device=cuda:0
+#   python -m fluidgan.generate scene=falling_body resolution=256 '+camera.distance=[0.9,3.0]' input.meshes=true device=cuda:0
 #   python -m fluidgan.train +experiment=t1_pix2pix_normals_solids
 # A smoke run of ~35 s on 2 CPU cores, not a result:
 # CPU-sized: python -m fluidgan.train +experiment=t1_pix2pix_normals_solids trainer=cpu data.device=cpu
