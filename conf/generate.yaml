@@ -16,6 +16,8 @@ input:
 camera: {}                # keyword arguments of fluidgan.render.random_camera (distance, elevation_deg, ...)
 camera_path: false        # true: camera c of a sequence is one path (a slow orbit), see data.camera_path
 orbit_deg_per_frame: 0.0  # camera-path azimuth step per frame (degrees; 0: fixed camera)
+background_meshes: false  # true (raytrace, mesh scenes): each sample also holds the scene without fluid, see
+                          # data.background_meshes; its own cache address
 testsets: []              # also cache held-out sets: [consecutive, zoom] (written by shard 0)
 testset_frames: null       # frames per held-out set; null: the scene's num_frames
 shard: 0

@@ -66,6 +66,7 @@ def check_config(cfg: dict) -> dict:
     for key in ("verify", "progress"):
         v.boolean(cfg.get(key, True), key)
     v.boolean(cfg.get("camera_path", False), "camera_path")
+    v.boolean(cfg.get("background_meshes", False), "background_meshes")
     if not isinstance(cfg.get("cache_dir"), str) or not cfg["cache_dir"]:
         raise v.ConfigError(f"cache_dir must be a directory path, got {cfg.get('cache_dir')!r}")
     cfg["testsets"] = v.choices(cfg.get("testsets") or [], "testsets", sorted(TESTSETS))
@@ -118,7 +119,8 @@ def run(cfg) -> dict[str, int]:
     cfg = check_config(plain(cfg))
     settings = PairSettings.from_config(cfg["target"], cfg["resolution"], cfg.get("input"),
                                         cfg.get("camera"), bool(cfg.get("camera_path", False)),
-                                        cfg.get("orbit_deg_per_frame", 0.0))
+                                        cfg.get("orbit_deg_per_frame", 0.0),
+                                        bool(cfg.get("background_meshes", False)))
     source = SceneSource(cfg["scene"], cfg["frames_per_sequence"],
                          frame_cache_dir=Path(cfg["cache_dir"]) / "frames", device=cfg["device"])
     gen = source.generator  # build it now: a bad scene parameter fails before anything is written
@@ -149,7 +151,8 @@ def _testsets(cfg: dict, renderers, num_frames: int) -> dict[str, int]:
     for name in cfg["testsets"]:
         pairs = make_testset(name, cfg["scene"], num_frames, cfg["resolution"], cfg["target"],
                              input=cfg.get("input"), renderers=renderers, device=cfg["device"],
-                             cache_dir=cfg["cache_dir"])
+                             cache_dir=cfg["cache_dir"],
+                             background_meshes=bool(cfg.get("background_meshes", False)))
         print(f"test set {name}: {len(pairs)} pairs cached")
         stats[f"testset_{name}"] = len(pairs)
     return stats

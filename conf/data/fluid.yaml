@@ -37,6 +37,9 @@ temporal_pairs: false     # true: training batches hold frames t and t+1 of one 
 environment_input: false  # true (raytrace targets): 6 more input channels, the sample's environment along the
                           # reflected and refracted impostor normals (fluidgan/render/environment_input.py);
                           # target.environment may then list a set: [procedural:0, exr:6, ...]
+background_meshes: false  # true (with background_input, raytrace, a scene with meshes): the background channels
+                          # are the scene without its fluid, meshes shaded by the tracer over the environment
+                          # (fluidgan/render/background.py), cached with each sample (its own cache address)
 testsets: [consecutive, zoom]
 testset_frames: null       # frames per held-out set; null: the scene's num_frames
 shuffle: true

@@ -141,7 +141,8 @@ def content_hash(pair: Pair) -> str:
     return h.hexdigest()
 
 
-_IMAGES = ("input", "target", "radiance")  # (H,W,3) float32, stored channel-first (3,H,W)
+# (H,W,3) float32, stored channel-first (3,H,W); radiance and background only when the pair has them
+_IMAGES = ("input", "target", "radiance", "background")
 _MASKS = ("mask", "input_mask")  # (H,W) bool
 _OPTIONAL_MASKS = ("mesh_mask",)  # (H,W) bool, stored only when the pair has it (PairSettings.mesh_input)
 _NPY_MAGIC = b"\x93NUMPY"
@@ -160,7 +161,7 @@ def encode_sample(pair: Pair, compresslevel: int = 0) -> bytes:
     """Serialize a Pair to deterministic bytes (same arrays and meta -> same bytes).
 
     Format 2 (`SAMPLE_FORMAT`): one .npy file holding a single record of a packed structured dtype:
-    input/target[/radiance] as (3,H,W) float32 (channel-first, as the network takes them), mask and
+    input/target[/radiance][/background] as (3,H,W) float32 (channel-first, as the network takes them), mask and
     input_mask as (H,W) bool, meta as canonical JSON bytes. numpy pads the header to 64 bytes, so a
     reader maps every field straight out of the file buffer (`decode_sample`, no copy, no parsing but
     the header). compresslevel 1..9 zlib-compresses those bytes (smaller, ~10x slower to read; then
@@ -227,7 +228,8 @@ def decode_sample(data) -> Pair:
     meta = json.loads(rec["meta"].tobytes().decode())
     img = {n: rec[n].transpose(1, 2, 0) if n in dtype.names else None for n in _IMAGES}
     opt = {n: rec[n] for n in _OPTIONAL_MASKS if n in dtype.names}
-    return Pair(img["input"], img["target"], rec["mask"], rec["input_mask"], meta, img["radiance"], **opt)
+    return Pair(img["input"], img["target"], rec["mask"], rec["input_mask"], meta, img["radiance"],
+                background=img["background"], **opt)
 
 
 def _replay(log: Path) -> tuple[list[dict], int]:

@@ -113,6 +113,11 @@ class FluidPairDataModule(L.LightningDataModule):
     |                     | sRGB mapped to [-1,1], `fluidgan.render.shading.environment_background`)|
     |                     | to A as channels 4-6: the ray-trace network then need not guess the     |
     |                     | background of a fixed environment; set the model's in_channels to 6     |
+    | background_meshes   | with background_input, on a scene with meshes: the background channels |
+    |                     | are the scene without its fluid, the meshes shaded by the ray tracer   |
+    |                     | over the environment (`fluidgan.render.background`), rendered with each |
+    |                     | pair and cached with it (its own cache address); what a fluid-only     |
+    |                     | network composites over on a mesh scene (raytrace targets)              |
     | environment_input   | append 6 channels (raytrace targets): the sample's environment along the |
     |                     | reflected and refracted directions of the impostor normals, display sRGB |
     |                     | mapped to [-1,1] (`fluidgan.render.environment_input`), after the        |
@@ -138,7 +143,8 @@ class FluidPairDataModule(L.LightningDataModule):
                  pin_memory: bool = False, renderers: Renderers | None = None, progress: bool = False,
                  compresslevel: int = 0, preload: bool = False, background_input: bool = False,
                  input_transform: Any = None, camera_path: bool = False, orbit_deg_per_frame: float = 0.0,
-                 temporal_pairs: bool = False, environment_input: bool = False):
+                 temporal_pairs: bool = False, environment_input: bool = False,
+                 background_meshes: bool = False):
         super().__init__()
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -161,7 +167,8 @@ class FluidPairDataModule(L.LightningDataModule):
                            ("generate_missing", generate_missing), ("pin_memory", pin_memory),
                            ("progress", progress), ("preload", preload),
                            ("background_input", background_input), ("camera_path", camera_path),
-                           ("temporal_pairs", temporal_pairs), ("environment_input", environment_input)):
+                           ("temporal_pairs", temporal_pairs), ("environment_input", environment_input),
+                           ("background_meshes", background_meshes)):
             v.boolean(flag, f"data.{name}")
         if temporal_pairs and not (camera_path and paired):
             raise v.ConfigError(f"data.temporal_pairs=true pairs frames t and t+1 of one camera path with "
@@ -176,8 +183,14 @@ class FluidPairDataModule(L.LightningDataModule):
         self.save_hyperparameters(ignore=["renderers"], logger=False)
         self._plain_hparams()
         self.scene, self.mode, self.paired, self.device = scene, mode, paired, device
+        if background_meshes and not background_input:
+            raise v.ConfigError("data.background_meshes=true makes the background channels the scene without "
+                                "its fluid (meshes and environment): it needs data.background_input=true")
+        if background_meshes and input_transform is not None:
+            raise v.ConfigError("data.background_meshes=true stores the background channels in A with each "
+                                "sample: it cannot follow data.input_transform (which rebuilds A)")
         self.settings = PairSettings.from_config(target, resolution, input, camera, camera_path,
-                                                 orbit_deg_per_frame)
+                                                 orbit_deg_per_frame, background_meshes)
         self.temporal_pairs = temporal_pairs
         self.batch_size, self.num_workers, self.pin_memory = batch_size, num_workers, pin_memory
         self.cache_dir = Path(cache_dir) if cache_dir is not None else None
@@ -287,7 +300,8 @@ class FluidPairDataModule(L.LightningDataModule):
 
     def condition(self, batch: dict) -> dict:
         """The network's view of a batch on its device: `input_transform` (e.g. the chained T1
-        pass), then the background channels appended to A (`background_input`). compare and the
+        pass), then the background channels appended to A (`background_input`; with
+        `background_meshes` the samples carry them as A's last channels already). compare and the
         real-time renderer apply the same steps to their inputs. A temporal batch's frame t+1
         (A_next, B_next, ...) gets the same steps as its frame t."""
         if "A" + NEXT in batch:
@@ -297,7 +311,7 @@ class FluidPairDataModule(L.LightningDataModule):
     def _condition(self, batch: dict) -> dict:
         if self.input_transform is not None:
             batch = self.input_transform(batch)
-        if self.background_input:
+        if self.background_input and not self.settings.mesh_background:  # (mesh background: in A already)
             A = batch["A"]
             cams = [Camera.from_dict(m["A"]["camera"]) for m in batch["meta"]]
             bg = environment_background(cams, A.shape[0], A.shape[2], A.shape[3],
@@ -350,7 +364,7 @@ class FluidPairDataModule(L.LightningDataModule):
         for name in self.testsets:
             pairs = make_testset(name, self.scene, self.testset_frames,
                                  [self.settings.width, self.settings.height], self.target_cfg,
-                                 input=self.input_cfg,
+                                 input=self.input_cfg, background_meshes=self.settings.mesh_background,
                                  renderers=self.renderers, device=self.device, cache_dir=self.cache_dir)
             loaders.append(DataLoader(_PairList(pairs), batch_size=self.batch_size, shuffle=False,
                                       collate_fn=collate_pairs))

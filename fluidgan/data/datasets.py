@@ -42,7 +42,8 @@ def unpaired_partners(keys: list[Key], seed: int = 0) -> dict[Key, Key]:
 
 def to_tensors(a: Pair, b: Pair | None = None) -> dict[str, Any]:
     """One dataset item: A = input of `a`, B = target of `b` (or of `a` when paired), both (3,H,W)
-    float32 in [-1,1] (A (4,H,W) when `a` has a mesh_mask: the mask as channel 4, -1 / 1); mask (1,H,W)
+    float32 in [-1,1] (A (4,H,W) when `a` has a mesh_mask: the mask as channel 4, -1 / 1; then, when `a`
+    has a background (PairSettings.mesh_background), its 3 channels in [-1,1] last); mask (1,H,W)
     float target coverage of B's pair; mask_A (1,H,W) input coverage; meta {"A": meta of a, "B": meta of b}."""
     b = a if b is None else b
     # a cached image is a (H,W,3) view of stored (3,H,W) planes: the transpose is contiguous, no copy
@@ -51,6 +52,8 @@ def to_tensors(a: Pair, b: Pair | None = None) -> dict[str, Any]:
     A = img(a.input)
     if a.mesh_mask is not None:  # PairSettings.mesh_input: the mesh mask is channel 4 of A, in {-1, 1}
         A = torch.cat([A, msk(a.mesh_mask).mul(2.0).sub_(1.0)])  # (4,H,W)
+    if a.background is not None:  # PairSettings.mesh_background: A's last 3 channels, the scene without fluid
+        A = torch.cat([A, img(a.background)])  # (C+3,H,W)
     return {"A": A, "B": img(b.target), "mask": msk(b.mask), "mask_A": msk(a.input_mask),
             "meta": {"A": a.meta, "B": b.meta}}
 
@@ -136,13 +139,13 @@ def _sample_tensors(store: torch.Tensor, n: int) -> tuple[dict[str, torch.Tensor
     `store`, all of them views of `store` (one storage to send from a worker): A/B = input/target
     planes mapped in place to [-1,1] (x*2-1, as `to_tensors`), masks converted to float32 into the
     space after byte n (else new tensors). Returns (tensors, meta), or None for a compressed sample or one
-    with a mesh_mask."""
+    with a mesh_mask or a background."""
     buf = store[:n]
     layout = sample_layout(buf.numpy())
     if layout is None:
         return None
     off, dtype = layout
-    if "mesh_mask" in dtype.names:  # A gains the mask as a 4th plane: built by to_tensors (one copy)
+    if "mesh_mask" in dtype.names or "background" in dtype.names:  # A gains planes: built by to_tensors
         return None
     tail = -(-n // 64) * 64  # float masks go here, 64-byte aligned
     out = {}
@@ -282,7 +285,7 @@ class CachedPairs(Dataset):
             got = _sample_tensors(held[0], len(data))
             if got is not None:
                 return got
-            t = to_tensors(decode_sample(data))  # compressed or with a mesh mask (already checked)
+            t = to_tensors(decode_sample(data))  # compressed, with a mesh mask or background (checked)
             return t, t["meta"]["A"]
         t = to_tensors(self._read(key))  # a repair (or a short read with verify off: raises)
         return t, t["meta"]["A"]

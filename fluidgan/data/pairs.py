@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from fluidgan.render.background import raytrace_background
 from fluidgan.render.camera import BYTES_PER_PIXEL, Camera, orbit_camera, random_camera
 from fluidgan.render.encoding import TARGETS
 from fluidgan.render.environments import check_name as check_environment_name
@@ -129,6 +130,11 @@ class PairSettings:
     fluid left visible. Normals target: the ray cast depth-tests the same meshes (mesh pixels encoded
     likewise, `mask` the visible fluid). A raytrace target always shows the meshes. The field enters
     the cache address only when on.
+    mesh_background (config `data.background_meshes`; raytrace targets): each pair also holds the
+    scene without its fluid, the meshes shaded as the tracer shades them over the environment
+    (`fluidgan.render.background.raytrace_background`), the background of a fluid-only network on a
+    mesh scene (issue 12 s.1). Every frame must have meshes. The field enters the cache address only
+    when on.
     """
 
     target: str = "normals"
@@ -146,6 +152,7 @@ class PairSettings:
     camera_path: bool = False
     orbit_deg_per_frame: float = 0.0
     mesh_input: bool = False
+    mesh_background: bool = False
 
     def __post_init__(self):
         put = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
@@ -164,6 +171,11 @@ class PairSettings:
             _check_option(k, v)
         boolean(self.camera_path, "data.camera_path")
         boolean(self.mesh_input, "data.input.meshes")
+        boolean(self.mesh_background, "data.background_meshes")
+        if self.mesh_background and self.target != "raytrace":
+            raise ConfigError(f"data.background_meshes=true renders the scene meshes as the ray tracer shades "
+                              f"them (the background of a fluid-only raytrace network): it needs "
+                              f"target=raytrace, got {self.target!r}")
         put("orbit_deg_per_frame", number(self.orbit_deg_per_frame, "data.orbit_deg_per_frame (degrees)"))
         if not self.camera_path and self.orbit_deg_per_frame != 0.0:
             raise ValueError(f"data.orbit_deg_per_frame={self.orbit_deg_per_frame} moves a camera path: "
@@ -178,9 +190,10 @@ class PairSettings:
     @classmethod
     def from_config(cls, target: Any = "normals", resolution: Any = 64, input: dict | None = None,
                     camera: dict | None = None, camera_path: bool = False,
-                    orbit_deg_per_frame: float = 0.0) -> PairSettings:
+                    orbit_deg_per_frame: float = 0.0, background_meshes: bool = False) -> PairSettings:
         """Build from the Hydra groups: `target` is a name or a conf/target/*.yaml mapping (key `kind`),
-        `resolution` an int (square) or [width, height], `input` holds impostor settings."""
+        `resolution` an int (square) or [width, height], `input` holds impostor settings;
+        background_meshes is `mesh_background` (data.background_meshes)."""
         target, resolution, input, camera = (plain(x) for x in (target, resolution, input, camera))
         if not isinstance(target, (str, dict)):
             raise ValueError(f"target must be a name {TARGETS} or a conf/target mapping, got {target!r}")
@@ -204,7 +217,7 @@ class PairSettings:
                              f"'meshes'")
         cam = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in dict(camera or {}).items()}
         return cls(target=kind, width=w, height=h, camera=cam, options=options, camera_path=camera_path,
-                   orbit_deg_per_frame=orbit_deg_per_frame, **inp, **t)
+                   orbit_deg_per_frame=orbit_deg_per_frame, mesh_background=background_meshes, **inp, **t)
 
     @property
     def environments(self) -> tuple[str, ...]:
@@ -220,6 +233,8 @@ class PairSettings:
             del d["camera_path"], d["orbit_deg_per_frame"]
         if not self.mesh_input:  # caches without meshes in the input keep their addresses
             del d["mesh_input"]
+        if not self.mesh_background:  # caches without a mesh background keep their addresses
+            del d["mesh_background"]
         d["format"] = PAIR_FORMAT_VERSION
         return json.loads(canonical_json(d))
 
@@ -249,7 +264,9 @@ class Pair:
     mask: (H,W) bool target coverage. input_mask: (H,W) bool impostor coverage. radiance: (H,W,3)
     float32 linear HDR of a raytrace target, or None. meta: JSON-able dict that rebuilds the pair.
     mesh_mask: (H,W) bool pixels of the input where a scene mesh is the nearest surface (PairSettings.
-    mesh_input), or None."""
+    mesh_input), or None. background: (H,W,3) float32 display sRGB in [0,1] of the scene without its
+    fluid (PairSettings.mesh_background), or None; the target equals mask * target + (1 - mask) *
+    background."""
 
     input: np.ndarray
     target: np.ndarray
@@ -258,12 +275,15 @@ class Pair:
     meta: dict
     radiance: np.ndarray | None = None
     mesh_mask: np.ndarray | None = None
+    background: np.ndarray | None = None
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {"input": self.input, "target": self.target, "mask": self.mask,
                "input_mask": self.input_mask}
         if self.radiance is not None:
             out["radiance"] = self.radiance
+        if self.background is not None:
+            out["background"] = self.background
         if self.mesh_mask is not None:
             out["mesh_mask"] = self.mesh_mask
         return out
@@ -293,9 +313,10 @@ def _checked_image(name: str, img, shape, where: str, lo=0.0, hi=1.0) -> np.ndar
 
 
 class Renderers:
-    """The three renderers a pair needs; the default calls fluidgan.render (imported from the
+    """The renderers a pair needs; the default calls fluidgan.render (imported from the
     submodules: the package attribute `raycast` is shadowed by the submodule of the same name). Tests and other backends
-    pass an object with the same three methods (returning objects with the same fields)."""
+    pass an object with the same methods (returning objects with the same fields; `meshes` and
+    `background` fall back to these when a backend lacks them)."""
 
     def impostors(self, positions, camera, support_radius, iso_level, discard_probability, hash, seed,
                   device):
@@ -318,6 +339,12 @@ class Renderers:
         return raytrace(positions, camera, support_radius=support_radius, iso_level=iso_level,
                         method=method, environment=named_environment(environment), max_depth=max_depth,
                         meshes=meshes, device=device, **options)
+
+    def background(self, positions, camera, support_radius, environment, meshes, device, **options):
+        """The scene of `raytrace` without its fluid (`raytrace_background`), the same options."""
+        _check_options(raytrace, options, "raytrace")
+        return raytrace_background(positions, camera, support_radius, named_environment(environment),
+                                   meshes=meshes, device=device, **options)
 
 
 _FIXED = {"positions", "camera", "support_radius", "iso_level", "method", "device", "environment",
@@ -386,6 +413,25 @@ def render_target(frame: Frame, camera: Camera, settings: PairSettings,
     return display, np.asarray(img.mask, bool), radiance
 
 
+def render_background(frame: Frame, camera: Camera, settings: PairSettings,
+                      renderers: Renderers | None = None, device: str = "cpu",
+                      environment: str | None = None) -> np.ndarray:
+    """(H,W,3) float32 display sRGB in [0,1] of `frame` seen by `camera` without its fluid: the scene
+    meshes shaded by the tracer over `environment` (settings.mesh_background; `raytrace_background`
+    with the target's options). A frame without meshes is refused: its background is the environment
+    alone, which data.background_input already gives without a cache entry."""
+    if not frame.meshes:
+        raise ConfigError(f"data.background_meshes=true renders the scene meshes into the background, but "
+                          f"frame {frame.index} of {frame.scene!r} (seed {frame.seed}) has none: use a "
+                          f"scene with meshes (falling_body, stirred_tank) or data.background_meshes=false")
+    r = renderers or Renderers()
+    fn = r.background if hasattr(r, "background") else Renderers().background  # a backend without it
+    env = environment if environment is not None else settings.environments[0]
+    img = fn(frame.positions, camera, frame.support_radius, env, frame.meshes, device, **settings.options)
+    where = f"mesh background of {frame.scene!r} seed {frame.seed} frame {frame.index}"
+    return _checked_image("background", img.display, (camera.height, camera.width, 3), where)
+
+
 def sample_environment(settings: PairSettings, sequence_seed: int, frame_number: int, camera_index: int,
                        path: bool | None = None) -> str:
     """The environment sample (sequence_seed, frame_number, camera_index) renders under: with one
@@ -442,6 +488,7 @@ def make_pair(frame: Frame, sequence_seed: int, frame_number: int, camera_index:
                              path=True if camera is not None else None)
     inp, inp_mask, mesh_mask = render_scene_input(frame, cam, settings, imp_seed, renderers, device)
     tgt, mask, radiance = render_target(frame, cam, settings, renderers, device, env)
+    bg = render_background(frame, cam, settings, renderers, device, env) if settings.mesh_background else None
     meta = sample_meta(frame, sequence_seed, frame_number, camera_index, cam, imp_seed, settings,
                        cache_hash, env)
-    return Pair(inp, tgt, mask, inp_mask, meta, radiance, mesh_mask)
+    return Pair(inp, tgt, mask, inp_mask, meta, radiance, mesh_mask, bg)

@@ -45,15 +45,16 @@ def heldout_sequence_seed(name: str, seed: int = 0) -> int:
 def make_testset(name: str, scene: Any, num_frames: int = 16, resolution: Any = 64,
                  target: Any = "normals", seed: int = 0, input: dict | None = None,
                  renderers: Renderers | None = None, device: str = "cpu",
-                 cache_dir: str | Path | None = None) -> list[Pair]:
+                 cache_dir: str | Path | None = None, background_meshes: bool = False) -> list[Pair]:
     """`num_frames` consecutive frames of one held-out sequence, frame k seen by camera k of the named
     path: "consecutive" orbits once around the domain, "zoom" moves in and back out, "falling_body" orbits
     the falling_body scene (`scene_of_testset`; a mesh scene held out for solids in the fluid: with
     input={"meshes": True} its meshes enter the input and a normals target). Returns Pairs
     (input/target (H,W,3) float32 [0,1]). With `cache_dir`, samples are kept in a PairCache addressed
     by the scene, pair settings and test-set name/length/seed, and read back (checksummed) next time.
+    background_meshes: the pairs also hold the scene without its fluid (PairSettings.mesh_background).
     """
-    settings = PairSettings.from_config(target, resolution, input)
+    settings = PairSettings.from_config(target, resolution, input, background_meshes=background_meshes)
     scene = scene_of_testset(name, scene)
     seq = heldout_sequence_seed(name, seed)
     extra = {"testset": {"name": name, "num_frames": int(num_frames), "seed": int(seed)}}
