@@ -60,6 +60,30 @@ def mesh_input(loaded) -> bool:
     return bool(config_value(cfg, "data", "input", "meshes") or False)
 
 
+def background_meshes(loaded) -> bool:
+    """Whether a LoadedGenerator's background channels are the scene without its fluid, meshes
+    included (data.background_meshes, `fluidgan.render.background`), not the environment alone."""
+    cfg = loaded.config if isinstance(loaded.config, dict) else {}
+    return bool(config_value(cfg, "data", "background_meshes") or False)
+
+
+# keys of a conf/target mapping that are no `raytrace` keyword argument (or are passed on their own)
+_NOT_TRACE_OPTIONS = {"kind", "iso_level", "method", "max_depth", "environment", "keep_radiance", "options",
+                      "exposure"}
+
+
+def trace_options(loaded) -> dict:
+    """The ray-traced target's further `raytrace` keyword arguments of a LoadedGenerator's training
+    config (light_direction, light_color, ambient, ior, ...; `PairSettings.options`), without
+    exposure (`environment_conditioning`): what its mesh background pass is rendered with."""
+    cfg = loaded.config if isinstance(loaded.config, dict) else {}
+    target = config_value(cfg, "data", "target") or config_value(cfg, "target")
+    t = target if isinstance(target, dict) else {}
+    out = {k: val for k, val in t.items() if k not in _NOT_TRACE_OPTIONS}
+    out.update({k: val for k, val in (t.get("options") or {}).items() if k != "exposure"})
+    return out
+
+
 def input_channels(loaded) -> list[str]:
     """Names of a LoadedGenerator's input channels in the order training builds them (`to_tensors`,
     then `FluidPairDataModule.condition`): the impostor encoding (nx, ny, depth; a chained network:

@@ -24,7 +24,10 @@ the fluid mask of the reference (the ray-traced target's primary-hit coverage), 
 over the mask's pixels, FLIP the mean over the mask's pixels of the per-pixel FLIP map of the whole
 image (`fluidgan.metrics.psnr_masked`, `masked_map_mean`); frames without fluid are left out of the
 means (NaN when no frame has fluid). A fluid-only checkpoint (model.fluid_only) is scored on its
-composite over the environment background, as it renders.
+composite over the environment background, as it renders; one trained with
+``data.background_meshes=true`` over the scene without its fluid (meshes included,
+`fluidgan.render.background`): the raytrace test sets are then rendered with that background (their
+own cache address), and a test set whose frames have no meshes is refused.
 
 Latency per frame (median, ms) is measured on the first frame of each test set at the test-set
 resolution on ``device``: ``net_ms`` the network alone, ``e2e_ms`` particles to final image.
@@ -69,7 +72,7 @@ from omegaconf import OmegaConf
 from fluidgan import metrics
 from fluidgan import validate as v
 from fluidgan.baselines import ScreenSpaceFilter
-from fluidgan.chain import conditioning, fluid_only, mesh_input
+from fluidgan.chain import background_meshes, conditioning, fluid_only, mesh_input
 from fluidgan.checkpoints import CheckpointError, LoadedGenerator
 from fluidgan.data.pairs import Pair, PairSettings, Renderers, render_input, render_target
 from fluidgan.data.source import SceneSource
@@ -312,6 +315,7 @@ class _Run:
     animation: bool
     animation_format: str = "gif"
     meshes: bool = False    # test sets with the scene meshes in the input (`run_meshes`)
+    background_meshes: bool = False  # raytrace test sets hold the scene without fluid (a checkpoint needs it)
 
 
 def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequence[str] = ("consecutive", "zoom"),
@@ -400,7 +404,9 @@ def _setup(ckpts, scene, out, num_frames, resolution, width, height, device, pre
     if with_meshes:  # absent otherwise: the test sets keep their cache addresses
         imp["meshes"] = True
     env_name, env = run_environment(environment, loaded)
-    settings = {k: PairSettings.from_config(_test_target(k, loaded, env_name), resolution, imp) for k in kinds}
+    mesh_bg = any(background_meshes(lg) for lg in loaded)
+    settings = {k: PairSettings.from_config(_test_target(k, loaded, env_name), resolution, imp,
+                                            background_meshes=mesh_bg and k == "raytrace") for k in kinds}
     fcfg = dict(filter or {}) if not isinstance(filter, ScreenSpaceFilter) else asdict(filter)
     shader = Shader(env, shading)  # its environment is shared with the real-time renderers
     dev = torch.device(device)
@@ -408,7 +414,8 @@ def _setup(ckpts, scene, out, num_frames, resolution, width, height, device, pre
                            shading) for lg in loaded]
     return _Run(loaded, labels, chained, kinds, settings, imp, fcfg, shader, env_name, rr, renderers,
                 _renderers(renderers), dev, scene, num_frames, resolution, seed, device, cache_dir, out,
-                include_reference, with_flip, latency_repeats, grid_frames, animation, meshes=with_meshes)
+                include_reference, with_flip, latency_repeats, grid_frames, animation, meshes=with_meshes,
+                background_meshes=mesh_bg)
 
 
 def _score_testset(run: _Run, name: str, rows: list, per_frame: dict) -> dict:
@@ -416,7 +423,8 @@ def _score_testset(run: _Run, name: str, rows: list, per_frame: dict) -> dict:
     write its plots, grid and animation; returns its latency table."""
     pairs = {k: make_testset(name, run.scene, run.num_frames, run.resolution,
                              _test_target(k, run.loaded, run.environment), run.seed, run.imp, run.renderers, run.device,
-                             run.cache_dir) for k in run.kinds}
+                             run.cache_dir, background_meshes=run.background_meshes and k == "raytrace")
+             for k in run.kinds}
     first = pairs[run.kinds[0]]
     for k in run.kinds[1:]:  # the impostor input does not depend on the target
         if not all(np.array_equal(a.input, b.input) for a, b in zip(first, pairs[k])):
@@ -426,7 +434,9 @@ def _score_testset(run: _Run, name: str, rows: list, per_frame: dict) -> dict:
                          device=run.device).sequence(heldout_sequence_seed(name, run.seed))
     R = float(frames[0].support_radius)
     ssf = ScreenSpaceFilter(**{**run.fcfg, "sigma_depth": run.fcfg.get("sigma_depth") or 0.5 * R})
-    display, outs, ssf_enc = _display_images(run, name, first, frames, cams, ssf)
+    background = (_stack([p.background for p in pairs["raytrace"]], run.dev) if run.background_meshes
+                  else None)  # (T,3,H,W) the scene without fluid, for mesh-background checkpoints
+    display, outs, ssf_enc = _display_images(run, name, first, frames, cams, ssf, background)
     spaces = _spaces(run, pairs, display, outs, ssf_enc, cams)
     lat = _latency_baselines(frames[0], cams[0], int(first[0].meta["impostor_seed"]), run.settings, run.r,
                              run.device, run.shader, ssf, run.latency_repeats)
@@ -434,7 +444,7 @@ def _score_testset(run: _Run, name: str, rows: list, per_frame: dict) -> dict:
     for lab, x in zip(run.labels, run.rr):
         lat[lab] = {"net_ms": 1e3 * x.time_network(H, W, repeats=run.latency_repeats, warmup=1),
                     "e2e_ms": 1e3 * x.time_render(frames[0].positions, cams[0], R, repeats=run.latency_repeats,
-                                                  warmup=1, meshes=frames[0].meshes if x.mesh_input else None)}
+                                                  warmup=1, meshes=frames[0].meshes if x.needs_meshes else None)}
     if run.include_reference:  # the reference renderer in its own space's table, with its time
         for space, method in (("normals", "raycast"), ("shaded", "raycast_shaded"), ("raytrace", "raytrace")):
             if space in spaces:
@@ -457,9 +467,11 @@ def _score_testset(run: _Run, name: str, rows: list, per_frame: dict) -> dict:
     return lat
 
 
-def _display_images(run: _Run, name: str, first, frames, cams, ssf) -> tuple[dict, list, torch.Tensor]:
+def _display_images(run: _Run, name: str, first, frames, cams, ssf,
+                    background: torch.Tensor | None = None) -> tuple[dict, list, torch.Tensor]:
     """Every method's displayable images (T,3,H,W) in [0,1] by column name, and the networks' raw
-    outputs in their own space, and the screen-space filter's encoded normals (T,3,H,W)."""
+    outputs in their own space, and the screen-space filter's encoded normals (T,3,H,W).
+    background: the raytrace test pairs' scene without fluid (T,3,H,W), for mesh-background networks."""
     dev = run.dev
     inp = _stack([p.input for p in first], dev)                        # (T,3,H,W) [0,1]
     inp_mask = _stack([p.input_mask for p in first], dev).bool()       # (T,1,H,W) visible fluid
@@ -478,7 +490,7 @@ def _display_images(run: _Run, name: str, first, frames, cams, ssf) -> tuple[dic
         outs = []
         for lab, x in zip(run.labels, run.rr):
             image, mesh = _network_input(run, name, lab, x, inp, first, frames)
-            outs.append(network_images(x, image, cams, mesh))
+            outs.append(network_images(x, image, cams, mesh, background if x.background_meshes else None))
     display = {"input": inp, "impostor": run.shader(inp, seen, cams),
                "screen_space": run.shader(ssf_enc, ssf_mask, cams)}
     for lab, lg, o in zip(run.labels, run.loaded, outs):

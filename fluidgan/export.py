@@ -22,7 +22,12 @@ network (model.fluid_only) is exported, by default (``fluid_output=composite``),
 the generator followed by the composite ``alpha * fluid + (1 - alpha) * background`` over its
 input's background channels (`fluidgan.models.fluid`), i.e. the image it renders, 3 channels;
 ``fluid_output=raw`` exports the bare generator, whose 4 channels are fluid sRGB and coverage
-(alpha = (c3 + 1) / 2). ``output_channels`` in the json says which.
+(alpha = (c3 + 1) / 2). ``output_channels`` in the json says which. The background channels come
+from outside the module; ``background`` in the json says what they must hold: ``environment`` (the
+environment along each primary ray, `fluidgan.render.shading.environment_background`) or, for a
+network trained with data.background_meshes=true, ``scene_without_fluid`` (the scene meshes shaded by
+the tracer over the environment, `fluidgan.render.background.raytrace_background`, with the
+``trace_options`` the json lists); null without background channels.
 """
 from __future__ import annotations
 
@@ -37,7 +42,7 @@ import torch
 from omegaconf import OmegaConf
 
 from fluidgan import validate as v
-from fluidgan.chain import fluid_only, input_channels
+from fluidgan.chain import background_meshes, conditioning, fluid_only, input_channels, trace_options
 from fluidgan.checkpoints import CheckpointError
 from fluidgan.logs import configure as configure_logs
 from fluidgan.models.fluid import composite_output
@@ -274,9 +279,20 @@ def export_checkpoint(ckpt: str | os.PathLike, out_dir: str | os.PathLike, resol
     meta.update(checkpoint=str(ckpt), model=loaded.model, target=loaded.target,
                 generator=loaded.generator_config, input_channels=channels, output_channels=outputs,
                 input_range=[-1.0, 1.0], fluid_only=fluid_only(loaded),
-                fluid_output=fluid_output if fluid_only(loaded) else None)
+                fluid_output=fluid_output if fluid_only(loaded) else None,
+                background=_background_kind(loaded))
+    if background_meshes(loaded):
+        meta["trace_options"] = trace_options(loaded)
     write_atomic(meta_path, json.dumps(meta, indent=2))
     return checks
+
+
+def _background_kind(loaded) -> str | None:
+    """What the exported module's background channels must hold (module docstring): "environment",
+    "scene_without_fluid" (data.background_meshes) or None (no background channels)."""
+    if not conditioning(loaded)[0]:
+        return None
+    return "scene_without_fluid" if background_meshes(loaded) else "environment"
 
 
 def main_from_config(cfg) -> list[ExportCheck]:

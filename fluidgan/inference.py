@@ -38,9 +38,10 @@ def network_renderer(lg: LoadedGenerator, device: str, precision: str, cuda: boo
 
 
 def network_images(x: RealtimeRenderer, inp: torch.Tensor, cams: Sequence[Camera],
-                   mesh_mask: torch.Tensor | None = None) -> torch.Tensor:
+                   mesh_mask: torch.Tensor | None = None, background: torch.Tensor | None = None) -> torch.Tensor:
     """A checkpoint's output images (T,3,H,W) in [0,1] for impostors `inp` (T,3,H,W) in [0,1]
-    (mesh_mask (T,1,H,W): a mesh-input network's mesh mask, `inp` then holding the meshes):
+    (mesh_mask (T,1,H,W): a mesh-input network's mesh mask, `inp` then holding the meshes;
+    background (T,3,H,W) [0,1]: a mesh-background network's scene without fluid, the pairs' `background`):
     clamped to [-1,1] before the mapping, as the training modules' validation does; a chained
     network first gets its T1 network's shaded output (clamped to [0,1], as in training); a fluid-only
     network's output is the composite over the environment background (`RealtimeRenderer.composite`)."""
@@ -48,6 +49,6 @@ def network_images(x: RealtimeRenderer, inp: torch.Tensor, cams: Sequence[Camera
         t1 = x.chain_from
         normals = from_network(t1.network_only(t1.network_input(inp, cams)).clamp_(-1.0, 1.0))
         inp = t1.postprocess(normals, list(cams)).clamp_(0.0, 1.0)
-    net_in = x.network_input(inp, list(cams), mesh_mask)
+    net_in = x.network_input(inp, list(cams), mesh_mask, background)
     # a fluid-only network's fluid + coverage composited over its input's background (identity otherwise)
     return from_network(x.composite(x.network_only(net_in).clamp_(-1.0, 1.0), net_in))

@@ -76,6 +76,11 @@ def validate_config(cfg: DictConfig) -> None:
             f"float32_matmul_precision must be highest | high | medium, got {cfg.float32_matmul_precision!r}")
     extra = set(cfg.loss.keys()) - LOSS_KEYS
     _expect(not extra, f"unknown keys {sorted(extra)} in the loss group; expected {sorted(LOSS_KEYS)}")
+    inp = cfg.data.get("input") or {}
+    _expect(not (cfg.model.get("fluid_only") and inp.get("meshes") and not cfg.data.get("background_meshes")),
+            "model.fluid_only=true composites the network's fluid over its background channels; with the "
+            "scene meshes in the input (data.input.meshes=true) those must show the meshes too: set "
+            "data.background_meshes=true (the scene without its fluid, fluidgan/render/background.py)")
     res, gen = cfg.data.get("resolution"), cfg.model.get("generator", {})
     if isinstance(res, int) and "num_downs" in gen:
         _expect(res % (2 ** gen.num_downs) == 0,

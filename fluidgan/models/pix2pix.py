@@ -66,7 +66,8 @@ class Pix2PixModule(GANModule):
     target: "normals" | "raytrace" (what B holds; the image-grid callback shades normals targets).
     fluid_only: the generator predicts the fluid only (`fluidgan.models.fluid`): out_channels 4
     (fluid display sRGB + coverage alpha), composited over the background channels of A
-    (data.background_input=true, in_channels 6) as G(A) = alpha * fluid + (1 - alpha) * background;
+    (data.background_input=true, in_channels 6; 7 with the mesh mask of data.input.meshes, the
+    background then the scene without fluid, data.background_meshes) as G(A) = alpha * fluid + (1 - alpha) * background;
     `translate` returns the composite, so validation, image grids, compare and the real-time
     renderer see the final image. The L1 term becomes the mean over the target's fluid pixels
     (batch "mask") of |fluid - B| (no gradient into the fluid channels outside the mask), plus
@@ -123,15 +124,16 @@ class Pix2PixModule(GANModule):
             raise ValueError(f"lambda_coverage must be >= 0, got {lambda_coverage}")
         if not fluid_only:
             return
-        need = {"model.out_channels": (out_channels, fluid.OUTPUT_CHANNELS),
-                "model.in_channels": (in_channels, 3 + fluid.BACKGROUND_CHANNELS),
-                "model.target": (target, "raytrace")}
-        bad = {k: got for k, (got, want) in need.items() if got != want}
+        # in: the impostor (3), with data.input.meshes the mesh mask (1), the background (3, last)
+        need = {"model.out_channels": (out_channels, (fluid.OUTPUT_CHANNELS,)),
+                "model.in_channels": (in_channels, (3 + fluid.BACKGROUND_CHANNELS, 4 + fluid.BACKGROUND_CHANNELS)),
+                "model.target": (target, ("raytrace",))}
+        bad = {k: got for k, (got, want) in need.items() if got not in want}
         if bad:
             raise ValueError(f"model.fluid_only=true predicts fluid radiance + coverage of a ray-traced "
                              f"target over the background channels of the input: it needs "
-                             f"{ {k: want for k, (_, want) in need.items()} } (and data.background_input"
-                             f"=true), got {bad}")
+                             f"{ {k: ' or '.join(map(str, want)) for k, (_, want) in need.items()} } (and "
+                             f"data.background_input=true; in_channels 7 with data.input.meshes), got {bad}")
 
     def generator_parameters(self):
         return list(self.generator.parameters())

@@ -126,10 +126,11 @@ class FrameBuffers:
     its outputs as torch tensors (encoding (1,3,H,W), mask (H,W)), the camera's view->world rotation
     (1,3,3) and primary rays (1,H,W,3), and, once captured, the CUDA graph and its output. With
     `meshes` (a mesh-input network): the scene meshes' hits (`MeshHits`, filled before the frame
-    runs) and the mesh mask (H,W) bool the depth test writes."""
+    runs) and the mesh mask (H,W) bool the depth test writes. With `background` (a mesh-background
+    network): the scene without its fluid, (1,3,H,W) display in [0,1], filled before the frame runs."""
 
     def __init__(self, num_particles: int, height: int, width: int, device: torch.device,
-                 meshes: bool = False):
+                 meshes: bool = False, background: bool = False):
         wp.init()  # idempotent; from_torch below needs the runtime
         self.wp_device = "cpu" if device.type == "cpu" else f"cuda:{device.index or 0}"
         self.positions = torch.zeros(num_particles, 3, dtype=torch.float32, device=device)
@@ -145,6 +146,7 @@ class FrameBuffers:
         self.mesh_hits = MeshHits(width, height, self.wp_device) if meshes else None
         self.mesh_mask = torch.zeros(height, width, dtype=torch.bool, device=device)
         self.mesh_mask_wp = wp.from_torch(self.mesh_mask, dtype=wp.bool)
+        self.background = torch.zeros(1, 3, height, width, dtype=torch.float32, device=device) if background else None
         self.graph = None
         self.out: torch.Tensor | None = None
 

@@ -13,7 +13,15 @@ import warp as wp
 from torch import nn
 
 from fluidgan import validate as v
-from fluidgan.chain import conditioning, environment_conditioning, fluid_only, load_any_generator, mesh_input
+from fluidgan.chain import (
+    background_meshes,
+    conditioning,
+    environment_conditioning,
+    fluid_only,
+    load_any_generator,
+    mesh_input,
+    trace_options,
+)
 from fluidgan.checkpoints import load_generator
 from fluidgan.models.fast_resnet import COMPILE_MODES, FusedResnetGenerator, compile_generator
 from fluidgan.models.fluid import composite_output
@@ -34,6 +42,7 @@ from fluidgan.realtime.frame import (
     to_network,
     warp_stream,
 )
+from fluidgan.render.background import raytrace_background
 from fluidgan.render.camera import Camera
 from fluidgan.render.encoding import TARGETS
 from fluidgan.render.environment import Environment
@@ -95,6 +104,12 @@ class RealtimeRenderer:
     fluid_only: the network outputs fluid display sRGB + coverage (4 channels; model.fluid_only) and
     the frame is alpha * fluid + (1 - alpha) * background, the background being its input's
     environment channels (needs background_input and a raytrace target; `composite`).
+    background_meshes: the background channels are the scene without its fluid, the frame's meshes
+    shaded by the tracer over the environment (a model trained with data.background_meshes=true;
+    `fluidgan.render.background.raytrace_background` with `trace_options`, the target's lighting,
+    re-centred on the camera's eye); `render(..., meshes=)` then needs the frame's meshes. The pass
+    runs before the frame (host side, outside the CUDA graph, like the mesh BVH) and its display is
+    copied into the frame's buffer.
     cuda_graphs: capture the whole frame as one CUDA graph per (N, H, W) on CUDA; None (default): on
     CUDA yes, on CPU no; True on a CPU device is ignored with a warning (graphs hold CUDA work only).
     shading_impl: "torch" (`shade_rays`, the training reference; default) or "fused" (one warp kernel,
@@ -114,7 +129,7 @@ class RealtimeRenderer:
                  exposure: float = 1.0, check_finite: bool = True, pad_mode: str = "replicate",
                  fluid_only: bool = False, environment_input: bool = False, ior: float = DEFAULT_IOR,
                  shading_impl: str = "torch", network_impl: str = "reference", compile_mode: str = "default",
-                 mesh_input: bool = False):
+                 mesh_input: bool = False, background_meshes: bool = False, trace_options: dict | None = None):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         if precision not in PRECISIONS:
@@ -142,6 +157,12 @@ class RealtimeRenderer:
             raise ValueError(f"fluid_only composites the network's fluid over the background channels of "
                              f"its input: it needs target='raytrace' and background_input=True, got "
                              f"target={target!r}, background_input={self.background_input}")
+        self.background_meshes = v.boolean(background_meshes, "background_meshes")
+        if self.background_meshes and (not self.background_input or chain_from is not None):
+            raise ValueError("background_meshes renders the scene meshes into the background channels: it "
+                             f"needs background_input=True and no chain_from, got background_input="
+                             f"{self.background_input}, chain_from={chain_from is not None}")
+        self.trace_options = dict(trace_options or {})
         self.environment_input, self.ior = bool(environment_input), v.number(ior, "ior", gt=1.0)
         self.mesh_input = v.boolean(mesh_input, "mesh_input")
         for name, on in (("environment_input", self.environment_input), ("mesh_input", self.mesh_input)):
@@ -215,7 +236,7 @@ class RealtimeRenderer:
         seed `seed`, default the renderer's), rendered on the device into the frame buffers:
         ((1,3,H,W) float32 encoding in [0,1] on the renderer's device, (1,1,H,W) bool mask)."""
         buf = self._prepare(positions_tensor(positions, self.device, self.check_finite), camera,
-                            support_radius, seed, () if self.mesh_input else None)  # the fluid alone
+                            support_radius, seed, () if self.needs_meshes else None)  # the fluid alone
         with warp_stream(self.device):
             buf.impostor.launch(buf.positions_wp, buf.encoded_wp, buf.mask_wp)
         return buf.encoded.clone(), buf.mask.clone()[None, None]
@@ -250,12 +271,20 @@ class RealtimeRenderer:
             return out01
         return shade(out01, None, camera, environment=self.environment, settings=self.shading)
 
-    def network_input(self, image01: torch.Tensor, cameras, mesh_mask: torch.Tensor | None = None) -> torch.Tensor:
+    @property
+    def needs_meshes(self) -> bool:
+        """Whether a frame needs its scene meshes (mesh input or mesh background)."""
+        return self.mesh_input or self.background_meshes
+
+    def network_input(self, image01: torch.Tensor, cameras, mesh_mask: torch.Tensor | None = None,
+                      background: torch.Tensor | None = None) -> torch.Tensor:
         """The network's input from its [0,1] image (B,3,H,W): the impostor encoding (or, chained,
         the T1 renderer's shaded output) mapped to [-1,1], plus the mesh mask, the background channels
         and the environment channels when the network takes them. cameras: a Camera or a list of B.
         mesh_mask: (B,1,H,W) bool or {0,1}, the pixels where a mesh is the nearest surface (image01
-        then holds the meshes, `render_scene_input`); needed by, and only by, a mesh-input network."""
+        then holds the meshes, `render_scene_input`); needed by, and only by, a mesh-input network.
+        background: (B,3,H,W) display in [0,1], the scene without its fluid (`raytrace_background`, a
+        pair's `background`); needed by, and only by, a mesh-background network (`background_meshes`)."""
         x = to_network(image01)
         b, _, h, w = x.shape
         parts = [x]
@@ -264,7 +293,15 @@ class RealtimeRenderer:
             if tuple(mesh_mask.shape) != (b, 1, h, w):
                 raise ValueError(f"mesh_mask must be ({b},1,{h},{w}), got {tuple(mesh_mask.shape)}")
             parts.append(to_network(mesh_mask.to(x.device, x.dtype)))  # (B,1,H,W) in {-1, 1}
-        if self.background_input:
+        if self.background_meshes != (background is not None):
+            raise ValueError(f"network_input(background=) is the scene without its fluid of a network trained "
+                             f"with data.background_meshes=true (this one: {self.background_meshes}); got "
+                             f"{'none' if background is None else 'one'}")
+        if background is not None:
+            if tuple(background.shape) != (b, 3, h, w):
+                raise ValueError(f"background must be ({b},3,{h},{w}), got {tuple(background.shape)}")
+            parts.append(to_network(background.to(x.device, x.dtype)))  # (B,3,H,W)
+        elif self.background_input:
             bg = environment_background(cameras, b, h, w, self.environment, self.exposure, x.device, x.dtype)
             parts.append(bg * 2.0 - 1.0)  # (B,3,H,W)
         if self.environment_input:
@@ -322,7 +359,7 @@ class RealtimeRenderer:
         """The frame's buffers for its shape, filled with this frame's inputs (device copies only:
         positions; the camera's rotation (9 floats) and impostor settings (one struct); for a
         mesh-input network the BVH of `meshes` and their primary-ray hits)."""
-        check_meshes(self.mesh_input, meshes, "render(meshes=)")
+        check_meshes(self.mesh_input, meshes, "render(meshes=)", self.background_meshes)
         r = support_radius if support_radius is not None else self.support_radius
         if r is None:
             raise ValueError("support_radius is needed (pass it to render() or the constructor)")
@@ -334,7 +371,8 @@ class RealtimeRenderer:
         key = (int(pos.shape[0]), h, w)
         buf = self._frames.get(key)
         if buf is None:
-            buf = self._frames[key] = FrameBuffers(*key, self.device, meshes=self.mesh_input)
+            buf = self._frames[key] = FrameBuffers(*key, self.device, meshes=self.mesh_input,
+                                                   background=self.background_meshes)
         for rr in (self, self.chain_from):
             if rr is not None and rr._consts is None:
                 rr._consts = ShadingTensors.build(rr.environment, rr.shading, self.device, torch.float32)
@@ -354,7 +392,18 @@ class RealtimeRenderer:
                                   imp.impostor_hash)
             if buf.mesh_hits is not None:
                 buf.mesh_hits.launch(meshes, camera)
+        if buf.background is not None:
+            buf.background.copy_(self.mesh_background(meshes, camera, r))
         return buf
+
+    def mesh_background(self, meshes, camera: Camera, support_radius: float) -> torch.Tensor:
+        """The scene without its fluid (`raytrace_background` of `meshes` under the renderer's environment,
+        exposure and `trace_options`, re-centred on the camera's eye): (1,3,H,W) display in [0,1] on the
+        renderer's device (traced on its warp device, then one host round trip)."""
+        wp_device = "cpu" if self.device.type == "cpu" else f"cuda:{self.device.index or 0}"
+        img = raytrace_background(None, camera, support_radius, self.environment, meshes=list(meshes),
+                                  device=wp_device, exposure=self.exposure, **self.trace_options)
+        return torch.from_numpy(img.display).permute(2, 0, 1)[None].to(self.device)
 
     def _impostor_stage(self, buf: FrameBuffers) -> None:
         """The impostor into buf.encoded / buf.mask, and for a mesh-input network the depth test of
@@ -379,7 +428,9 @@ class RealtimeRenderer:
         x = to_network(img01)
         if self.mesh_input:  # the mesh mask as channel 4, in {-1, 1}
             x = torch.cat([x, to_network(buf.mesh_mask[None, None].to(x.dtype))], 1)  # (1,4,H,W)
-        if self.background_input:
+        if self.background_meshes:  # the scene without its fluid, traced before the frame
+            x = torch.cat([x, buf.background * 2.0 - 1.0], 1)
+        elif self.background_input:
             bg = background_rays(buf.rot, buf.rays, self.environment, self._consts.image, self.exposure)
             x = torch.cat([x, bg * 2.0 - 1.0], 1)  # (1,6,H,W)
         x_in = x  # fluid_only composites over these background channels (never with environment_input)
@@ -443,6 +494,9 @@ def conditioning_kwargs(loaded, kwargs: dict, device: str, precision: str) -> No
     kwargs.setdefault("background_input", background)
     kwargs.setdefault("mesh_input", mesh_input(loaded))
     kwargs.setdefault("fluid_only", fluid_only(loaded))
+    kwargs.setdefault("background_meshes", background_meshes(loaded))
+    if kwargs["background_meshes"]:
+        kwargs.setdefault("trace_options", trace_options(loaded))
     env = environment_conditioning(loaded)
     for k in ("environment_input", "ior", "exposure"):
         kwargs.setdefault(k, env[k])
@@ -459,8 +513,14 @@ def conditioning_kwargs(loaded, kwargs: dict, device: str, precision: str) -> No
             compile_mode=kwargs.get("compile_mode", "default"))
 
 
-def check_meshes(mesh_input: bool, meshes, where: str) -> None:
-    """A mesh-input network needs the frame's meshes (`where` names the argument); any other refuses them."""
+def check_meshes(mesh_input: bool, meshes, where: str, background_meshes: bool = False) -> None:
+    """A mesh-input or mesh-background network needs the frame's meshes (`where` names the argument);
+    any other refuses them."""
+    if background_meshes and not mesh_input and meshes is None:
+        raise ValueError(f"this network was trained with data.background_meshes=true: its background channels "
+                         f"are the scene without its fluid, meshes included, so the frame needs them: pass "
+                         f"{where} (e.g. frame.meshes; [] for a frame without meshes)")
+    mesh_input = mesh_input or background_meshes
     if mesh_input and meshes is None:
         raise ValueError(f"this network was trained with data.input.meshes=true: its input holds the scene "
                          f"meshes depth-tested into the impostor and a mesh mask channel, so the frame needs "
