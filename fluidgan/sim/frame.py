@@ -87,6 +87,7 @@ class Frame:
         meta = dict(spacing=self.spacing, support_radius=self.support_radius, time=self.time,
                     index=self.index, domain=[list(map(float, b)) for b in self.domain],
                     scene=self.scene, seed=self.seed, mesh_names=[m.name for m in self.meshes],
+                    mesh_colors=[[float(c) for c in m.color] for m in self.meshes],
                     stats={k: (float(v) if isinstance(v, (int, float, np.floating, np.integer)) else v)
                            for k, v in self.stats.items()})
         arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
@@ -103,8 +104,10 @@ class Frame:
         try:
             with np.load(path) as z:
                 meta = json.loads(bytes(z["meta"]).decode())
+                # the Lambert albedo the tracer shades a mesh with (files written before it: the default)
+                colors = meta.get("mesh_colors") or [MeshInstance.color] * len(meta.get("mesh_names", []))
                 meshes = [MeshInstance(name, z[f"mesh{k}_vertices"], z[f"mesh{k}_faces"],
-                                       z[f"mesh{k}_transform"])
+                                       z[f"mesh{k}_transform"], color=tuple(colors[k]))
                           for k, name in enumerate(meta.get("mesh_names", []))]
                 return cls(positions=z["positions"], spacing=meta["spacing"],
                            support_radius=meta["support_radius"], time=meta["time"], index=meta["index"],
