@@ -183,12 +183,7 @@ class FluidPairDataModule(L.LightningDataModule):
         self.save_hyperparameters(ignore=["renderers"], logger=False)
         self._plain_hparams()
         self.scene, self.mode, self.paired, self.device = scene, mode, paired, device
-        if background_meshes and not background_input:
-            raise v.ConfigError("data.background_meshes=true makes the background channels the scene without "
-                                "its fluid (meshes and environment): it needs data.background_input=true")
-        if background_meshes and input_transform is not None:
-            raise v.ConfigError("data.background_meshes=true stores the background channels in A with each "
-                                "sample: it cannot follow data.input_transform (which rebuilds A)")
+        self._check_background_meshes(background_meshes, background_input, input_transform)
         self.settings = PairSettings.from_config(target, resolution, input, camera, camera_path,
                                                  orbit_deg_per_frame, background_meshes)
         self.temporal_pairs = temporal_pairs
@@ -227,6 +222,17 @@ class FluidPairDataModule(L.LightningDataModule):
             val = scene_config(val) if k == "scene" and hasattr(val, "frames") else to_plain(val)
             self.hparams[k] = (val if find_unplain(val) is None
                                else f"<{type(val).__module__}.{type(val).__qualname__}>")
+
+    @staticmethod
+    def _check_background_meshes(background_meshes: bool, background_input: bool, input_transform) -> None:
+        """background_meshes replaces the background channels (background_input) and is stored in A with
+        each sample, which an input_transform would rebuild."""
+        if background_meshes and not background_input:
+            raise v.ConfigError("data.background_meshes=true makes the background channels the scene without "
+                                "its fluid (meshes and environment): it needs data.background_input=true")
+        if background_meshes and input_transform is not None:
+            raise v.ConfigError("data.background_meshes=true stores the background channels in A with each "
+                                "sample: it cannot follow data.input_transform (which rebuilds A)")
 
     def _check_environment_input(self) -> None:
         """environment_input computes its channels from the impostor and the target's environment:
