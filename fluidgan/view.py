@@ -86,8 +86,9 @@ class ModeRenderer:
         self.timings: dict[str, float] = {}
 
     def render(self, mode: str, positions, camera: Camera, seed: int, meshes=()) -> torch.Tensor:
-        """meshes: the frame's scene meshes, passed on to a mesh-input network (data.input.meshes)."""
-        meshes = meshes if self.rr.mesh_input else None
+        """meshes: the frame's scene meshes, passed on to a mesh-input or mesh-background network
+        (data.input.meshes, data.background_meshes)."""
+        meshes = meshes if self.rr.needs_meshes else None
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if mode == "impostor":
