@@ -113,6 +113,11 @@ class FluidPairDataModule(L.LightningDataModule):
     |                     | sRGB mapped to [-1,1], `fluidgan.render.shading.environment_background`)|
     |                     | to A as channels 4-6: the ray-trace network then need not guess the     |
     |                     | background of a fixed environment; set the model's in_channels to 6     |
+    | background_meshes   | with background_input, on a scene with meshes: the background channels |
+    |                     | are the scene without its fluid, the meshes shaded by the ray tracer   |
+    |                     | over the environment (`fluidgan.render.background`), rendered with each |
+    |                     | pair and cached with it (its own cache address); what a fluid-only     |
+    |                     | network composites over on a mesh scene (raytrace targets)              |
     | environment_input   | append 6 channels (raytrace targets): the sample's environment along the |
     |                     | reflected and refracted directions of the impostor normals, display sRGB |
     |                     | mapped to [-1,1] (`fluidgan.render.environment_input`), after the        |
@@ -138,7 +143,8 @@ class FluidPairDataModule(L.LightningDataModule):
                  pin_memory: bool = False, renderers: Renderers | None = None, progress: bool = False,
                  compresslevel: int = 0, preload: bool = False, background_input: bool = False,
                  input_transform: Any = None, camera_path: bool = False, orbit_deg_per_frame: float = 0.0,
-                 temporal_pairs: bool = False, environment_input: bool = False):
+                 temporal_pairs: bool = False, environment_input: bool = False,
+                 background_meshes: bool = False):
         super().__init__()
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -161,7 +167,8 @@ class FluidPairDataModule(L.LightningDataModule):
                            ("generate_missing", generate_missing), ("pin_memory", pin_memory),
                            ("progress", progress), ("preload", preload),
                            ("background_input", background_input), ("camera_path", camera_path),
-                           ("temporal_pairs", temporal_pairs), ("environment_input", environment_input)):
+                           ("temporal_pairs", temporal_pairs), ("environment_input", environment_input),
+                           ("background_meshes", background_meshes)):
             v.boolean(flag, f"data.{name}")
         if temporal_pairs and not (camera_path and paired):
             raise v.ConfigError(f"data.temporal_pairs=true pairs frames t and t+1 of one camera path with "
@@ -176,8 +183,9 @@ class FluidPairDataModule(L.LightningDataModule):
         self.save_hyperparameters(ignore=["renderers"], logger=False)
         self._plain_hparams()
         self.scene, self.mode, self.paired, self.device = scene, mode, paired, device
+        self._check_background_meshes(background_meshes, background_input, input_transform)
         self.settings = PairSettings.from_config(target, resolution, input, camera, camera_path,
-                                                 orbit_deg_per_frame)
+                                                 orbit_deg_per_frame, background_meshes)
         self.temporal_pairs = temporal_pairs
         self.batch_size, self.num_workers, self.pin_memory = batch_size, num_workers, pin_memory
         self.cache_dir = Path(cache_dir) if cache_dir is not None else None
@@ -214,6 +222,17 @@ class FluidPairDataModule(L.LightningDataModule):
             val = scene_config(val) if k == "scene" and hasattr(val, "frames") else to_plain(val)
             self.hparams[k] = (val if find_unplain(val) is None
                                else f"<{type(val).__module__}.{type(val).__qualname__}>")
+
+    @staticmethod
+    def _check_background_meshes(background_meshes: bool, background_input: bool, input_transform) -> None:
+        """background_meshes replaces the background channels (background_input) and is stored in A with
+        each sample, which an input_transform would rebuild."""
+        if background_meshes and not background_input:
+            raise v.ConfigError("data.background_meshes=true makes the background channels the scene without "
+                                "its fluid (meshes and environment): it needs data.background_input=true")
+        if background_meshes and input_transform is not None:
+            raise v.ConfigError("data.background_meshes=true stores the background channels in A with each "
+                                "sample: it cannot follow data.input_transform (which rebuilds A)")
 
     def _check_environment_input(self) -> None:
         """environment_input computes its channels from the impostor and the target's environment:
@@ -287,7 +306,8 @@ class FluidPairDataModule(L.LightningDataModule):
 
     def condition(self, batch: dict) -> dict:
         """The network's view of a batch on its device: `input_transform` (e.g. the chained T1
-        pass), then the background channels appended to A (`background_input`). compare and the
+        pass), then the background channels appended to A (`background_input`; with
+        `background_meshes` the samples carry them as A's last channels already). compare and the
         real-time renderer apply the same steps to their inputs. A temporal batch's frame t+1
         (A_next, B_next, ...) gets the same steps as its frame t."""
         if "A" + NEXT in batch:
@@ -297,7 +317,7 @@ class FluidPairDataModule(L.LightningDataModule):
     def _condition(self, batch: dict) -> dict:
         if self.input_transform is not None:
             batch = self.input_transform(batch)
-        if self.background_input:
+        if self.background_input and not self.settings.mesh_background:  # (mesh background: in A already)
             A = batch["A"]
             cams = [Camera.from_dict(m["A"]["camera"]) for m in batch["meta"]]
             bg = environment_background(cams, A.shape[0], A.shape[2], A.shape[3],
@@ -350,7 +370,7 @@ class FluidPairDataModule(L.LightningDataModule):
         for name in self.testsets:
             pairs = make_testset(name, self.scene, self.testset_frames,
                                  [self.settings.width, self.settings.height], self.target_cfg,
-                                 input=self.input_cfg,
+                                 input=self.input_cfg, background_meshes=self.settings.mesh_background,
                                  renderers=self.renderers, device=self.device, cache_dir=self.cache_dir)
             loaders.append(DataLoader(_PairList(pairs), batch_size=self.batch_size, shuffle=False,
                                       collate_fn=collate_pairs))
