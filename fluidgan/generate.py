@@ -112,15 +112,20 @@ def format_plan(p: dict, cache_path, shard: int, num_shards: int) -> str:
             f"(rates of experiments/data_*; samples already cached are skipped)")
 
 
+def pair_settings(cfg: dict) -> PairSettings:
+    """The PairSettings of a checked generate config (what its cache is addressed by, with the scene)."""
+    return PairSettings.from_config(cfg["target"], cfg["resolution"], cfg.get("input"),
+                                    cfg.get("camera"), bool(cfg.get("camera_path", False)),
+                                    cfg.get("orbit_deg_per_frame", 0.0),
+                                    bool(cfg.get("background_meshes", False)))
+
+
 def run(cfg) -> dict[str, int]:
     """The generate app without Hydra's main (cfg: mapping shaped like conf/generate.yaml). Checks
     the whole config, builds the scene generator (its parameters checked) and the cache, and prints
     the plan before any simulation."""
     cfg = check_config(plain(cfg))
-    settings = PairSettings.from_config(cfg["target"], cfg["resolution"], cfg.get("input"),
-                                        cfg.get("camera"), bool(cfg.get("camera_path", False)),
-                                        cfg.get("orbit_deg_per_frame", 0.0),
-                                        bool(cfg.get("background_meshes", False)))
+    settings = pair_settings(cfg)
     source = SceneSource(cfg["scene"], cfg["frames_per_sequence"],
                          frame_cache_dir=Path(cfg["cache_dir"]) / "frames", device=cfg["device"])
     gen = source.generator  # build it now: a bad scene parameter fails before anything is written

@@ -11,9 +11,9 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.utils import instantiate
 
 from fluidgan.data.cache import PairCache
-from fluidgan.data.pairs import PairSettings, plain
+from fluidgan.data.pairs import plain
 from fluidgan.data.source import cache_config
-from fluidgan.generate import check_config
+from fluidgan.generate import check_config, pair_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
@@ -47,9 +47,7 @@ def _generate_address(overrides: list[str], cache_dir: Path) -> str:
     with initialize_config_dir(str(CONF), version_base="1.3"):
         cfg = compose("generate", overrides=overrides + [f"cache_dir={cache_dir}", "device=cpu"])
     cfg = check_config(plain(cfg))
-    settings = PairSettings.from_config(cfg["target"], cfg["resolution"], cfg.get("input"), cfg.get("camera"),
-                                        bool(cfg.get("camera_path", False)), cfg.get("orbit_deg_per_frame", 0.0))
-    return PairCache(cache_dir, cache_config(cfg["scene"], settings)).hash
+    return PairCache(cache_dir, cache_config(cfg["scene"], pair_settings(cfg))).hash
 
 
 def _training_address(experiment: str, cache_dir: Path) -> str:

@@ -7,7 +7,7 @@
 # predicts the fluid's display sRGB and coverage only; G(A) = alpha * fluid + (1 - alpha) * background,
 # L1 over the target's fluid pixels (the fluid seen in front of the meshes) + coverage BCE. compare and
 # RealtimeRenderer render the mesh background per frame for this checkpoint (render(..., meshes=frame.meshes)).
-#   python -m fluidgan.generate scene=falling_body target=raytrace resolution=256 'camera={distance: [0.9, 3.0]}' input.meshes=true background_meshes=true device=cuda:0
+#   python -m fluidgan.generate scene=falling_body target=raytrace resolution=256 '+camera.distance=[0.9,3.0]' input.meshes=true background_meshes=true device=cuda:0
 #   python -m fluidgan.train +experiment=t3_pix2pix_raytrace_solids_fluid
 #   python -m fluidgan.compare ckpts=[<this run>/checkpoints/last.ckpt] testsets=[falling_body] resolution=256 device=cuda:0
 # CPU-sized: python -m fluidgan.train +experiment=t3_pix2pix_raytrace_solids_fluid trainer=cpu data.device=cpu
