@@ -22,6 +22,8 @@ data:
   num_workers: 0
   progress: false
   testsets: []
+  camera:                 # the distances this run was tuned and recorded with (experiments/train_quickstart);
+    distance: [1.2, 2.5]  # random_camera's default became 1.8-3.0 in 0b3cfe9 (fluid ~0.7x the pixels at 64x64)
   scene:
     spacing: 0.05
     num_frames: 12
