@@ -1,6 +1,8 @@
-# The "fill the cache first" commands in conf/ comments (issue 13 s.3: every documented command works as
+# Cache addresses of documented commands and of camera defaults. The "fill the cache first" commands in
+# conf/ comments (issue 13 s.3: every documented command works as
 # written): each `python -m fluidgan.generate ...` line of an experiment or data config composes as
 # written and fills exactly the cache that the training it documents reads (the same cache address).
+import inspect
 import re
 import shlex
 from pathlib import Path
@@ -11,9 +13,10 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.utils import instantiate
 
 from fluidgan.data.cache import PairCache
-from fluidgan.data.pairs import plain
+from fluidgan.data.pairs import CAMERA_DEFAULTS_ADDRESSED, PairSettings, camera_defaults_moved, plain
 from fluidgan.data.source import cache_config
 from fluidgan.generate import check_config, pair_settings
+from fluidgan.render.camera import random_camera
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
@@ -77,3 +80,20 @@ def test_documented_generate_command_fills_the_trainings_cache(tmp_path, rel, op
     want = _training_address(experiment, tmp_path)
     assert got == want, (f"conf/{rel}: `{GENERATE} {' '.join(overrides)}` fills cache {got}, but "
                          f"+experiment={experiment} reads {want}")
+
+
+# --- a moved random_camera default moves the addresses that rely on it -----------------------------------
+def test_random_camera_defaults_are_the_addressed_ones():
+    """Today's defaults are the ones the addresses assume (so no address carries camera_defaults)."""
+    assert camera_defaults_moved({}) == {}
+    assert set(CAMERA_DEFAULTS_ADDRESSED) == set(inspect.signature(random_camera).parameters) - {
+        "bounds", "seed", "width", "height"}
+
+
+def test_a_moved_camera_default_changes_the_address_of_caches_relying_on_it(monkeypatch):
+    unset = PairSettings.from_config("normals", 32).to_dict()
+    pinned = PairSettings.from_config("normals", 32, camera={"distance": [0.9, 3.0]}).to_dict()
+    monkeypatch.setitem(CAMERA_DEFAULTS_ADDRESSED, "distance", (1.2, 2.5))  # as if the default had moved
+    moved = PairSettings.from_config("normals", 32).to_dict()
+    assert moved != unset and moved["camera_defaults"] == {"distance": [1.8, 3.0]}
+    assert PairSettings.from_config("normals", 32, camera={"distance": [0.9, 3.0]}).to_dict() == pinned

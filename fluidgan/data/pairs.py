@@ -76,6 +76,28 @@ def plain(cfg: Any) -> Any:
     return cfg
 
 
+# random_camera's defaults as the cache addresses assume them. A sample's camera depends on every default a
+# config leaves unset, but an address holds only the options set; so a default that moves (as distance
+# did in 0b3cfe9, from (1.2, 2.5) to (1.8, 3.0), under unchanged addresses) enters the address of every
+# cache relying on it (`camera_defaults_moved`), and old caches are not reused with other cameras.
+CAMERA_DEFAULTS_ADDRESSED = {"fov_y": 45.0, "distance": (1.8, 3.0), "elevation_deg": (10.0, 50.0),
+                             "target_jitter": 0.15, "near": 0.05, "far": None}
+
+
+def camera_defaults_moved(camera: dict) -> dict:
+    """random_camera's current defaults that differ from CAMERA_DEFAULTS_ADDRESSED and that `camera`
+    (the options a config sets) does not override: {name: current default} (lists for tuples)."""
+    params = inspect.signature(random_camera).parameters
+    moved = {}
+    for name, p in params.items():
+        if name in ("bounds", "seed", "width", "height") or name in camera:
+            continue
+        now = p.default
+        if name not in CAMERA_DEFAULTS_ADDRESSED or now != CAMERA_DEFAULTS_ADDRESSED[name]:
+            moved[name] = list(now) if isinstance(now, tuple) else now
+    return moved
+
+
 def sample_key(sequence_seed: int, frame: int, camera: int) -> str:
     """Stable name of one sample: sequence seed, frame index, camera index within the frame."""
     for name, v in (("sequence_seed", sequence_seed), ("frame", frame), ("camera", camera)):
@@ -229,6 +251,9 @@ class PairSettings:
         files = {n: environment_identity(n) for n in self.environments if n.startswith("file:")}
         if files:  # file maps are addressed by their content too (absent otherwise: old addresses)
             d["environment_files"] = files
+        moved = camera_defaults_moved(self.camera)
+        if moved:  # a random_camera default changed since the addresses were made (absent otherwise)
+            d["camera_defaults"] = moved
         if not self.camera_path:  # the address of a per-sample-camera cache predates camera paths
             del d["camera_path"], d["orbit_deg_per_frame"]
         if not self.mesh_input:  # caches without meshes in the input keep their addresses
