@@ -33,6 +33,7 @@ from fluidgan.render.environments import (
 )
 from fluidgan.render.fresnel import refract_np
 from fluidgan.render.shading import environment_background
+from fluidgan.render.sky import bake_sky
 from fluidgan.validate import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,6 +42,13 @@ ROOT = Path(__file__).resolve().parents[1]
 BRANCH_POINT = {"t3_pix2pix_raytrace": "2192ce074e1c606c", "t1_pix2pix_normals": "0cc8f36f5d91a0ce",
                 "t3_camera_path": "94f88d46e549ea25", "raytrace_32": "4d38b2f8e8c543a0",
                 "testset_zoom": "46f4a61667536833", "default_image_sha256": "e1e6f693472ab6aa"}
+# The sharp default environment (issue 13 s.3: 4096x2048, 4x4 sub-samples a texel) changed the map
+# named "default", so ray-traced addresses name its version ("environment_versions") and move on
+# purpose (old targets, rendered under the blocky 512x256 map, are not reused); the normals target's
+# address does not (it uses no environment). These are addresses() on this code.
+SHARP_DEFAULT = {**BRANCH_POINT, "t3_pix2pix_raytrace": "f7d4e28d6bce9491", "t3_camera_path": "2bcf8afa4fc0c2ba",
+                 "raytrace_32": "36e5b25771a7f498", "testset_zoom": "cffa2ecd58f96085",
+                 "default_image_sha256": "c0aa61f1e85200dd"}
 SET = ["procedural:0", "procedural:1", "exr:6"]
 FAKE_SCENE = {"_target_": "test_data_fakes.FakeScene", "num_particles": 80, "num_frames": 3}
 
@@ -160,7 +168,12 @@ def test_sky_family_holds_the_default_sky():
     s = np.array([0.4, 0.75, -0.5]) / np.linalg.norm([0.4, 0.75, -0.5])
     default = ProceduralSky(math.degrees(math.atan2(s[0], -s[2])), math.degrees(math.asin(s[1])), 60.0, 2.5,
                             (0.18, 0.36, 0.85), (0.75, 0.85, 1.0), (0.22, 0.2, 0.18), 2.0, 0.25)
-    np.testing.assert_allclose(sky_image(default), Environment.default().image, rtol=1e-5, atol=1e-5)
+    # the default map is this sky baked at 4096x2048 with 4x4 sub-samples; point-sampled at 512x256
+    # it is the map before issue 13 s.3
+    np.testing.assert_allclose(sky_image(default), Environment.default(512, 256, samples=1).image,
+                               rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(bake_sky(default, 256, 128, samples=4), Environment.default(256, 128).image,
+                               rtol=1e-5, atol=1e-5)
 
 
 @pytest.mark.parametrize("bad", ["procedural:-1", "procedural:01", "sky", "exr:", "file:/no/such.exr", 3])
@@ -206,7 +219,10 @@ def test_sample_environment_is_deterministic_and_covers_the_set():
 
 
 def test_single_environment_caches_keep_their_addresses(tmp_path):
-    assert addresses(str(ROOT / "conf")) == BRANCH_POINT
+    now = addresses(str(ROOT / "conf"))
+    assert now == SHARP_DEFAULT
+    assert now["t1_pix2pix_normals"] == BRANCH_POINT["t1_pix2pix_normals"]
+    assert all(now[k] != BRANCH_POINT[k] for k in SHARP_DEFAULT if SHARP_DEFAULT[k] != BRANCH_POINT[k])
     one = PairSettings.from_config({"kind": "raytrace", "environment": ["default"]}, 32).to_dict()
     assert one == PairSettings.from_config({"kind": "raytrace"}, 32).to_dict()
     multi = PairSettings.from_config({"kind": "raytrace", "environment": SET}, 32).to_dict()

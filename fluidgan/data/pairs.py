@@ -14,6 +14,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from fluidgan.render.camera import BYTES_PER_PIXEL, Camera, orbit_camera, random_camera
 from fluidgan.render.encoding import TARGETS
+from fluidgan.render.environments import VERSIONS as ENVIRONMENT_VERSIONS
 from fluidgan.render.environments import check_name as check_environment_name
 from fluidgan.render.environments import identity as environment_identity
 from fluidgan.render.environments import named_environment
@@ -216,6 +217,9 @@ class PairSettings:
         files = {n: environment_identity(n) for n in self.environments if n.startswith("file:")}
         if files:  # file maps are addressed by their content too (absent otherwise: old addresses)
             d["environment_files"] = files
+        versions = {n: environment_identity(n) for n in self.environments if n in ENVIRONMENT_VERSIONS}
+        if versions and self.target == "raytrace":  # a map changed under its name (issue 13 s.3: the
+            d["environment_versions"] = versions     # sharp default); normals targets use no map
         if not self.camera_path:  # the address of a per-sample-camera cache predates camera paths
             del d["camera_path"], d["orbit_deg_per_frame"]
         if not self.mesh_input:  # caches without meshes in the input keep their addresses

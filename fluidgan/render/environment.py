@@ -1,7 +1,8 @@
 # Equirectangular environment maps: read through OpenImageIO (EXR, HDR, PNG) or a procedural default
-# (sky gradient, sun, ground), with the same bilinear lookup in numpy, warp and torch.
+# (sky gradient, sun, checkered ground; fluidgan.render.sky), with one bilinear lookup in numpy, warp, torch.
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass
@@ -10,12 +11,18 @@ import numpy as np
 import warp as wp
 
 from fluidgan.render.image_io import ImageReadError, read_image
+from fluidgan.render.sky import ProceduralSky, bake_sky
 from fluidgan.validate import integer, number, vector
 
 # Direction -> equirect texture coordinates (row 0 = +y, up):
 #   u = 0.5 + atan2(d.x, -d.z) / (2 pi)   (u = 0.5 looks along -z, the default camera view)
 #   v = acos(d.y) / pi
 # pixel x = u W - 0.5 (wraps), y = v H - 0.5 (clamped).
+
+# Version of `Environment.default()`'s map (cache addresses of ray-traced targets name it, see
+# fluidgan.render.environments.VERSIONS): 1 = 512x256 point-sampled (before issue 13 s.3, blocky at
+# 512^2), 2 = 4096x2048 with 4x4 sub-samples a texel.
+DEFAULT_VERSION = 2
 
 
 @wp.func
@@ -67,18 +74,26 @@ class Environment:
             raise ValueError(f"environment {self.name!r} contains NaN or inf radiance")
         self.image = np.ascontiguousarray(img[..., :3])
         self._warp_cache: dict = {}
+        self._torch_cache: dict = {}
 
     # --- construction ---------------------------------------------------------------------
     @classmethod
-    def default(cls, width: int = 512, height: int = 256,
+    def default(cls, width: int = 4096, height: int = 2048, samples: int = 4,
                 sun_direction=(0.4, 0.75, -0.5), sun_radiance: float = 60.0,
                 sun_angular_radius_deg: float = 2.5,
                 zenith=(0.18, 0.36, 0.85), horizon=(0.75, 0.85, 1.0),
                 ground=(0.22, 0.2, 0.18)) -> Environment:
         """Procedural sky: zenith-to-horizon gradient above, a darker ground below (with a soft
-        horizon band), and a sun disk of `sun_radiance` (HDR) around `sun_direction`."""
+        horizon band) checkered on the plane y = -1 (cells of 0.5, 1 -/+ 0.25 times the ground), and
+        a sun disk of `sun_radiance` (HDR) around `sun_direction`. Baked at width x height texels,
+        each the mean of samples x samples sub-samples (`fluidgan.render.sky.bake_sky`): at the
+        default 4096x2048 a texel (0.088 deg) is the pixel of a 512^2 render at fov_y = 45, so the
+        checker is sharp there (~100 MB float32; built in ~1 s, once per process and arguments: the
+        same Environment comes back, with its warp and torch copies; do not modify its image).
+        The version of this map is `DEFAULT_VERSION` (in ray-traced cache addresses)."""
         width = integer(width, "Environment.default width", ge=2)
         height = integer(height, "Environment.default height", ge=2)
+        samples = integer(samples, "Environment.default samples", ge=1)
         sun_direction = vector(sun_direction, "Environment.default sun_direction")
         if not any(sun_direction):
             raise ValueError("Environment.default sun_direction must be non-zero, got (0, 0, 0)")
@@ -87,25 +102,11 @@ class Environment:
                                         gt=0.0, lt=90.0)
         zenith, horizon, ground = (vector(c, f"Environment.default {n}", ge=0.0)
                                    for c, n in ((zenith, "zenith"), (horizon, "horizon"), (ground, "ground")))
-        dirs = equirect_directions(width, height)  # (H,W,3)
-        y = dirs[..., 1:2]
-        t = np.clip(y, 0.0, 1.0) ** 0.5
-        sky = (1 - t) * np.asarray(horizon) + t * np.asarray(zenith)
-        g = np.clip(-y * 8.0, 0.0, 1.0)  # soft band below the horizon
-        img = np.where(y >= 0, sky, (1 - g) * np.asarray(horizon) * 0.6 + g * np.asarray(ground))
-        # ground checker (gives refraction/reflection something to distort)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            gx = np.where(y < -1e-3, dirs[..., 0:1] / -y, 0.0)
-            gz = np.where(y < -1e-3, dirs[..., 2:3] / -y, 0.0)
-        checker = ((np.floor(gx * 2.0) + np.floor(gz * 2.0)) % 2.0) * 0.5 + 0.75
-        img = np.where(y < -1e-3, img * checker, img)
-        s = np.asarray(sun_direction, np.float64)
-        s /= np.linalg.norm(s)
-        cosang = dirs @ s
-        cos_r = math.cos(math.radians(sun_angular_radius_deg))
-        sun = np.clip((cosang - cos_r) / (1.0 - cos_r) * 4.0, 0.0, 1.0)[..., None]
-        img = img + sun * sun_radiance
-        return cls(img.astype(np.float32), name="default")
+        s = np.asarray(sun_direction, np.float64) / np.linalg.norm(sun_direction)
+        sky = ProceduralSky(math.degrees(math.atan2(s[0], -s[2])), math.degrees(math.asin(s[1])),
+                            sun_radiance, sun_angular_radius_deg, zenith, horizon, ground,
+                            checker_scale=2.0, checker_contrast=0.25)
+        return _default_environment(sky, width, height, samples)
 
     @classmethod
     def from_file(cls, path) -> Environment:
@@ -152,17 +153,28 @@ class Environment:
         x1 = (x0 + 1) % w
         y0 = y0.astype(np.int64)
         y1 = np.minimum(y0 + 1, h - 1)
-        im = self.image.astype(np.float64)
-        top = im[y0, x0] * (1 - fx) + im[y0, x1] * fx
-        bot = im[y1, x0] * (1 - fx) + im[y1, x1] * fx
+        im = lambda r, c: self.image[r, c].astype(np.float64)  # noqa: E731 (gather, then widen)
+        top = im(y0, x0) * (1 - fx) + im(y0, x1) * fx
+        bot = im(y1, x0) * (1 - fx) + im(y1, x1) * fx
         return (top * (1 - fy) + bot * fy).astype(np.float32)
 
-    def lookup_torch(self, dirs, image=None):
-        """Differentiable bilinear radiance for torch unit directions (...,3) on their device."""
+    def to_torch(self, device="cpu", dtype=None):
+        """The map as an (H,W,3) torch tensor on `device` (default dtype float32), cached per device
+        and dtype (copied to the device once; on the CPU in float32 it shares `image`'s memory)."""
         import torch  # lazy: torch (~1 s); fluidgan.render is warp + numpy, only torch callers get here
 
-        im = image if image is not None else torch.as_tensor(self.image, device=dirs.device,
-                                                             dtype=dirs.dtype)
+        dtype = dtype or torch.float32
+        key = (str(torch.device(device)), dtype)
+        if key not in self._torch_cache:
+            self._torch_cache[key] = torch.as_tensor(self.image, device=device, dtype=dtype)
+        return self._torch_cache[key]
+
+    def lookup_torch(self, dirs, image=None):
+        """Differentiable bilinear radiance for torch unit directions (...,3) on their device.
+        image: the map as an (H,W,3) tensor (None: `to_torch` on dirs' device and dtype)."""
+        import torch
+
+        im = image if image is not None else self.to_torch(dirs.device, dirs.dtype)
         h, w, _ = im.shape
         u = 0.5 + torch.atan2(dirs[..., 0], -dirs[..., 2]) / (2 * math.pi)
         v = torch.acos(dirs[..., 1].clamp(-1 + 1e-7, 1 - 1e-7)) / math.pi
@@ -179,6 +191,11 @@ class Environment:
         top = im[y0i, x0i] * (1 - fx) + im[y0i, x1i] * fx
         bot = im[y1i, x0i] * (1 - fx) + im[y1i, x1i] * fx
         return top * (1 - fy) + bot * fy
+
+
+@functools.lru_cache(maxsize=4)
+def _default_environment(sky: ProceduralSky, width: int, height: int, samples: int) -> Environment:
+    return Environment(bake_sky(sky, width, height, samples), name="default")
 
 
 def equirect_directions(width: int, height: int) -> np.ndarray:

@@ -52,13 +52,14 @@ def environment_channels(encoded01: torch.Tensor, rot: torch.Tensor, v_cam: torc
 
     encoded01: (B,3,H,W) impostor encoding in [0,1]; rot (B,3,3) view->world and v_cam (B,H,W,3) unit
     camera-space primary rays (`fluidgan.render.shading.camera_rays`); image: environment.image as a
-    (He,We,3) tensor on the device (None: copied here). Device-only work (CUDA-graph capturable)."""
+    (He,We,3) tensor on the device (None: `environment.to_torch`, copied once). Device-only work
+    (CUDA-graph capturable)."""
     if encoded01.ndim != 4 or encoded01.shape[1] != 3:
         raise ValueError(f"encoded01 must be (B,3,H,W), got {tuple(encoded01.shape)}")
     if not ior > 1.0:
         raise ValueError(f"ior must be > 1 (air into the fluid), got {ior}")
     dt = encoded01.dtype
-    img = image if image is not None else torch.as_tensor(environment.image, device=encoded01.device, dtype=dt)
+    img = image if image is not None else environment.to_torch(encoded01.device, dt)
     n_cam, _ = decode(encoded01, 0.0, 1.0)                                   # (B,3,H,W)
     n = torch.einsum("bij,bjhw->bhwi", rot.to(dt), n_cam)                    # (B,H,W,3) world
     v = torch.einsum("bij,bhwj->bhwi", rot.to(dt), v_cam.to(dt))            # (B,H,W,3) world
@@ -87,7 +88,7 @@ def environment_channels_for(encoded01: torch.Tensor, cameras, environments: Env
         idx = torch.tensor([i for i, e in enumerate(envs) if e is env], device=encoded01.device)
         key = (id(env), str(encoded01.device), encoded01.dtype)
         if key not in images:  # the entry holds the environment too, so its id is not reused
-            images[key] = (env, torch.as_tensor(env.image, device=encoded01.device, dtype=encoded01.dtype))
+            images[key] = (env, env.to_torch(encoded01.device, encoded01.dtype))
         out[idx] = environment_channels(encoded01[idx], rot[idx], v_cam[idx], env, images[key][1], ior,
                                         exposure)
     return out

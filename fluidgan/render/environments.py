@@ -6,10 +6,12 @@ compare app's `environment=`, `RealtimeRenderer(environment=...)`) resolves it h
 ==================  ======================================================================
 name                environment
 ==================  ======================================================================
-``default``         `Environment.default()` (unchanged; caches that name it keep their address)
+``default``         `Environment.default()`: 4096x2048, 4x4 sub-samples a texel (sharp at
+                    512^2); a ray-traced cache address names its version (`identity`)
 ``procedural:<k>``  sky k (integer k >= 0): sun direction, size and radiance, zenith / horizon /
                     ground colours, ground checker scale and contrast, 0-2 coloured light
-                    bands, all drawn from k (`procedural_sky`); 512x256, deterministic
+                    bands, all drawn from k (`procedural_sky`); 512x256 point-sampled (the
+                    maps of issue 12 bit for bit, so their caches keep their addresses)
 ``exr:<k>``         sky k written to a half-float EXR through OpenImageIO and read back with
                     `Environment.from_file` (so file maps are exercised; half rounding makes it
                     a map of its own, ~1e-3 relative from ``procedural:<k>``)
@@ -24,16 +26,15 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import math
 import os
 import re
 import tempfile
-from dataclasses import dataclass
 
 import numpy as np
 
-from fluidgan.render.environment import Environment, equirect_directions
+from fluidgan.render.environment import DEFAULT_VERSION, Environment
 from fluidgan.render.image_io import write_image
+from fluidgan.render.sky import ProceduralSky, bake_sky
 from fluidgan.validate import ConfigError
 
 # The multi-environment experiment's sets (conf/experiment/t3_pix2pix_raytrace_multienv.yaml lists
@@ -59,37 +60,23 @@ def check_name(name, what: str = "environment") -> str:
     raise ConfigError(f"{what}={name!r} is not an environment name; expected {FORMS}")
 
 
+# Names whose map changed under the same name, with the version a ray-traced cache address records
+# (`identity`, PairSettings.to_dict), so targets rendered under an older map are not reused. Names
+# absent here are at their first version and addressed by the name alone (their old addresses).
+VERSIONS = {"default": DEFAULT_VERSION}
+
+
 def identity(name: str) -> str:
-    """What a cache address records for environment `name`: the name, and for a file: map also the
-    first 16 hex digits of its sha256 (so an edited file does not reuse old targets)."""
+    """What a cache address records for environment `name`: the name; "<name>@v<version>" for a name
+    of `VERSIONS`; for a file: map the name and the first 16 hex digits of its sha256 (so an edited
+    file does not reuse old targets)."""
     check_name(name)
+    if name in VERSIONS:
+        return f"{name}@v{VERSIONS[name]}"
     if not name.startswith("file:"):
         return name
     with open(name[5:], "rb") as f:
         return f"{name}@{hashlib.sha256(f.read()).hexdigest()[:16]}"
-
-
-@dataclass(frozen=True)
-class ProceduralSky:
-    """Parameters of one procedural sky (linear radiance, directions in world space, +y up).
-
-    sun_azimuth_deg: atan2(x, -z) of the sun; sun_elevation_deg above the horizon; sun_radiance (HDR)
-    and sun_angular_radius_deg of its disk. zenith, horizon, ground: RGB radiance. checker_scale:
-    ground checker cells per unit of the ground plane y = -1 (the default sky: 2); checker_contrast:
-    cells are 1 -/+ contrast times the ground (default 0.25). bands: (elevation_deg, width_deg,
-    azimuth_deg, (r, g, b)) coloured light bands, a Gaussian ring in elevation whose radiance falls
-    off with azimuth as ((1 + cos(phi - azimuth)) / 2)^2."""
-
-    sun_azimuth_deg: float
-    sun_elevation_deg: float
-    sun_radiance: float
-    sun_angular_radius_deg: float
-    zenith: tuple
-    horizon: tuple
-    ground: tuple
-    checker_scale: float
-    checker_contrast: float
-    bands: tuple = ()
 
 
 def procedural_sky(k: int) -> ProceduralSky:
@@ -108,31 +95,9 @@ def procedural_sky(k: int) -> ProceduralSky:
 
 
 def sky_image(sky: ProceduralSky, width: int = 512, height: int = 256) -> np.ndarray:
-    """(H,W,3) float32 linear radiance of `sky`: the default sky's construction (gradient above the
-    horizon, soft band and checkered ground below, sun disk) with `sky`'s parameters plus its bands."""
-    dirs = equirect_directions(width, height)  # (H,W,3) float64
-    y = dirs[..., 1:2]
-    t = np.clip(y, 0.0, 1.0) ** 0.5
-    horizon, zenith, ground = (np.asarray(c, np.float64) for c in (sky.horizon, sky.zenith, sky.ground))
-    img = (1 - t) * horizon + t * zenith
-    g = np.clip(-y * 8.0, 0.0, 1.0)  # soft band below the horizon
-    img = np.where(y >= 0, img, (1 - g) * horizon * 0.6 + g * ground)
-    below = y < -1e-3
-    with np.errstate(divide="ignore", invalid="ignore"):
-        gx = np.where(below, dirs[..., 0:1] / -y, 0.0)
-        gz = np.where(below, dirs[..., 2:3] / -y, 0.0)
-    parity = (np.floor(gx * sky.checker_scale) + np.floor(gz * sky.checker_scale)) % 2.0
-    img = np.where(below, img * (1.0 + sky.checker_contrast * (2.0 * parity - 1.0)), img)
-    elevation = np.degrees(np.arcsin(np.clip(y, -1.0, 1.0)))
-    azimuth = np.arctan2(dirs[..., 0:1], -dirs[..., 2:3])
-    for e0, w, a0, color in sky.bands:
-        lobe = (0.5 + 0.5 * np.cos(azimuth - math.radians(a0))) ** 2
-        img = img + np.exp(-(((elevation - e0) / w) ** 2)) * lobe * np.asarray(color)
-    az, el = math.radians(sky.sun_azimuth_deg), math.radians(sky.sun_elevation_deg)
-    s = np.array([math.cos(el) * math.sin(az), math.sin(el), -math.cos(el) * math.cos(az)])
-    cos_r = math.cos(math.radians(sky.sun_angular_radius_deg))
-    sun = np.clip((dirs @ s - cos_r) / (1.0 - cos_r) * 4.0, 0.0, 1.0)[..., None]
-    return (img + sun * sky.sun_radiance).astype(np.float32)
+    """(H,W,3) float32 linear radiance of `sky` point-sampled at the texel centres
+    (`fluidgan.render.sky.bake_sky` with samples=1): the ``procedural:<k>`` maps, 512x256."""
+    return bake_sky(sky, width, height, samples=1)
 
 
 def _through_exr(image: np.ndarray, name: str) -> Environment:

@@ -107,8 +107,7 @@ def environment_background(camera, batch: int, height: int, width: int,
     camera: a Camera or a list of `batch` Cameras. Returns (B,3,H,W) display in [0,1] on `device`."""
     env = environment or Environment.default()
     rot, v_cam = _camera_tensors(camera, batch, height, width, device, dtype)
-    img = torch.as_tensor(env.image, device=device, dtype=dtype)
-    return background_rays(rot, v_cam, env, img, exposure)
+    return background_rays(rot, v_cam, env, env.to_torch(device, dtype), exposure)
 
 
 def background_rays(rot: torch.Tensor, v_cam: torch.Tensor, environment: Environment,
@@ -142,7 +141,7 @@ class ShadingTensors:
         env = environment or Environment.default()
         t = lambda v: torch.tensor(v, device=device, dtype=dtype)  # noqa: E731
         light = t(s.light_direction)
-        return cls(torch.as_tensor(env.image, device=device, dtype=dtype), t(s.transmission_tint),
+        return cls(env.to_torch(device, dtype), t(s.transmission_tint),
                    light / light.norm(), t(s.light_radiance), t(s.base_color), s, env)
 
 
