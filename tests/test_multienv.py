@@ -154,7 +154,7 @@ def test_environments_are_deterministic_per_name_and_distinct():
     named_environment.cache_clear()
     for n in names:  # rebuilt from the name alone: bit for bit
         assert np.array_equal(named_environment(n).image, first[n]), n
-    imgs = [first[n] for n in names] + [Environment.default().image]
+    imgs = [first[n] for n in names] + [Environment.default(512, 256).image]  # the default sky at their size
     diffs = [np.abs(a - b).mean() for i, a in enumerate(imgs) for b in imgs[i + 1:]]
     assert min(diffs) > 0.03
     # exr:<k> came through the half-float file: sky k within half rounding, but not bit-equal
