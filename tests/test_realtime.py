@@ -33,13 +33,15 @@ def _reference(gen, pos, cam, target, seed=0):
     return y[0].permute(1, 2, 0)
 
 
-@pytest.mark.parametrize("channels_last,tol", [(False, 0.0), (True, 1e-5)])
+@pytest.mark.parametrize("channels_last,tol", [(False, 0.0), (True, 3e-5)])
 @pytest.mark.parametrize("target", ["raytrace", "normals"])
 @pytest.mark.parametrize("kind", ["resnet", "unet"])
 def test_matches_training_path_fp32(target, kind, channels_last, tol):
     # NCHW runs the very same kernels as training: bit-identical; NHWC picks
     # other convolution kernels whose float32 sums round differently, and the specular lobe
-    # (exponent 200) of the shading amplifies that round-off a few times
+    # (exponent 200) of the shading amplifies that round-off a few times; so do the reflected
+    # checker edges of the sharp default environment (8x steeper than the 512x256 map's: the
+    # resnet-normals case went from 2.7e-6 to 1.3e-5, hence 3e-5 and not 1e-5)
     torch.manual_seed(0)
     gen = (ResnetGenerator(ngf=4, n_blocks=1) if kind == "resnet" else
            UnetGenerator(num_downs=5, ngf=4))

@@ -20,7 +20,10 @@ from fluidgan.render.shading import ShadingSettings, ShadingTensors, camera_rays
 from fluidgan.render.shading_fused import FusedShading
 
 R = 0.08
-SHADING_BOUND = 2e-5   # fused kernel vs torch shade, display or radiance (measured 5.2e-6)
+# fused kernel vs torch shade, display or radiance: measured 2.7e-5 under the sharp 4096x2048 default
+# environment (5.2e-6 under the 512x256 map): the float32 texture coordinates of warp and torch differ
+# by a few ulps, ~5e-4 texel at 4096 texels, times the checker's one-texel edges
+SHADING_BOUND = 6e-5
 RESNET_BOUND = 1e-5    # fused ResNet in float32 vs the trained network in float64 (measured 1.0e-6)
 
 
