@@ -46,7 +46,7 @@ MANIFEST_KEYS = (
     "in_channels", "out_channels", "model", "target", "experiment", "config", "resolution",
     "impostor", "git_revision", "training_git_revision", "source_checkpoint", "metrics", "check")
 CHECK_DEFAULTS = {"testset": "consecutive", "num_frames": 1, "frame": 0, "resolution": 32, "seed": 0,
-                  "renderers": None}
+                  "renderers": None, "environment": None}
 
 
 class PretrainedError(ValueError):
@@ -179,7 +179,10 @@ def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
     runs in fp32 on CPU, its output clamped to [-1,1] and mapped to [0,1] (as compare does); a
     normals network is scored after the compare app's shading pass against the shaded ray-cast
     target, a raytrace network against the ray-traced display image. settings["renderers"]: an
-    optional Hydra mapping of alternative renderers (tests); None means fluidgan.render."""
+    optional Hydra mapping of alternative renderers (tests); None means fluidgan.render.
+    settings["environment"]: the environment name the figure was measured under (shading, ray-traced
+    target, background channels), e.g. "default@v1" for weights measured before the sharp default;
+    None: the training target's (ray-traced) and the default (shading)."""
     # lazy: torch, warp and the render/metrics modules on them (~1.5 s); the listing CLI skips them
     import torch
     from hydra.utils import instantiate
@@ -189,6 +192,7 @@ def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
     from fluidgan.data.testsets import make_testset
     from fluidgan.inference import Shader, network_images, network_renderer
     from fluidgan.render.camera import Camera
+    from fluidgan.render.environments import named_environment
 
     s = {**CHECK_DEFAULTS, **dict(settings)}
     if "scene" not in s:
@@ -200,6 +204,8 @@ def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
     t = config_value(loaded.config, "data", "target") or (
         loaded.config.get("target") if isinstance(loaded.config, dict) else None)
     target = dict(t) if isinstance(t, dict) and t.get("kind") == kind else {"kind": kind}
+    if s["environment"] is not None and kind == "raytrace":  # the map the figure was measured under
+        target["environment"] = s["environment"]
     imp = {"discard_probability": loaded.discard_probability, "impostor_hash": loaded.impostor_hash}
     renderers = instantiate(s["renderers"]) if s["renderers"] else None
     pair = make_testset(s["testset"], s["scene"], int(s["num_frames"]), s["resolution"], target,
@@ -208,7 +214,7 @@ def check_frame_psnr(loaded, settings: Mapping[str, Any]) -> float:
     chw = lambda a: torch.from_numpy(a.astype("float32")).permute(2, 0, 1)[None]  # noqa: E731
     x = chw(pair.input)                                                     # (1,3,H,W) [0,1]
     loaded.generator.to("cpu").float().eval()
-    shader = Shader()
+    shader = Shader(named_environment(s["environment"]) if s["environment"] is not None else None)
     rr = network_renderer(loaded, "cpu", "fp32", False, loaded.discard_probability, shader.environment, None)
     with torch.no_grad():  # the input conditioning (background channels, chained T1) as in compare
         out = network_images(rr, x, [cam])                                 # (1,3,H,W) [0,1]

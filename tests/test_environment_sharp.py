@@ -1,11 +1,15 @@
 # The sharp default environment (issue 13 s.3): baked texels against a float64 re-computation of the
 # analytic sky, lookup parity, the checker's edge width at 512^2, and the cache addresses it changes.
+import hashlib
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 import warp as wp
+from multienv_reference import SCENE, _experiment, _hash
+from test_multienv import BRANCH_POINT
 
 from fluidgan.data.cache import CacheConfigMismatch, PairCache, config_hash
 from fluidgan.data.pairs import PairSettings
@@ -158,3 +162,23 @@ def test_raytrace_addresses_name_the_default_version_and_normals_keep_theirs(tmp
     assert fresh.path != stale.path
     with pytest.raises(CacheConfigMismatch, match="environment_versions"):
         PairCache(stale.path, {"scene": {"name": "s"}, "pairs": d})
+
+
+# --- the old map stays nameable: default@v1 ---------------------------------------------------------
+def test_default_v1_is_the_old_default_under_its_old_addresses():
+    """`default@v1` is the 512x256 point-sampled default sky of before, bit for bit (its digest at the
+    branch point dd7bafb), and its ray-traced caches keep the addresses they had then, so figures made
+    under it (the shipped weights' checks, experiments/results_cpu) reproduce and reuse their caches."""
+    img = np.ascontiguousarray(named_environment("default@v1").image)
+    assert img.shape == (256, 512, 3)
+    assert hashlib.sha256(img.tobytes()).hexdigest()[:16] == BRANCH_POINT["default_image_sha256"]
+    raytrace = {"kind": "raytrace", "environment": "default@v1", "ior": 1.33, "max_depth": 4}
+    assert _hash(SCENE, PairSettings.from_config(raytrace, 32, {"discard_probability": 0.4})) == \
+        BRANCH_POINT["raytrace_32"]
+    assert _hash(SCENE, PairSettings.from_config(raytrace, 32), testset={"name": "zoom", "num_frames": 2,
+                                                                          "seed": 0}) == BRANCH_POINT["testset_zoom"]
+    conf = str(Path(__file__).resolve().parents[1] / "conf")
+    assert _experiment(conf, "t3_pix2pix_raytrace", ["data.target.environment=default@v1"]) == \
+        BRANCH_POINT["t3_pix2pix_raytrace"]
+    sharp = PairSettings.from_config({**raytrace, "environment": "default"}, 32, {"discard_probability": 0.4})
+    assert _hash(SCENE, sharp) != BRANCH_POINT["raytrace_32"]

@@ -14,6 +14,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from fluidgan.render.camera import BYTES_PER_PIXEL, Camera, orbit_camera, random_camera
 from fluidgan.render.encoding import TARGETS
+from fluidgan.render.environments import ADDRESSED_AS as ENVIRONMENT_ADDRESSED_AS
 from fluidgan.render.environments import VERSIONS as ENVIRONMENT_VERSIONS
 from fluidgan.render.environments import check_name as check_environment_name
 from fluidgan.render.environments import identity as environment_identity
@@ -214,6 +215,10 @@ class PairSettings:
 
     def to_dict(self) -> dict:
         d = asdict(self)
+        if isinstance(d["environment"], str):  # a legacy map keeps the address it had (default@v1)
+            d["environment"] = ENVIRONMENT_ADDRESSED_AS.get(d["environment"], d["environment"])
+        else:
+            d["environment"] = [ENVIRONMENT_ADDRESSED_AS.get(n, n) for n in d["environment"]]
         files = {n: environment_identity(n) for n in self.environments if n.startswith("file:")}
         if files:  # file maps are addressed by their content too (absent otherwise: old addresses)
             d["environment_files"] = files

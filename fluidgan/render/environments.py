@@ -8,6 +8,9 @@ name                environment
 ==================  ======================================================================
 ``default``         `Environment.default()`: 4096x2048, 4x4 sub-samples a texel (sharp at
                     512^2); a ray-traced cache address names its version (`identity`)
+``default@v1``      the default sky as it was before (512x256, point-sampled): figures made
+                    before the sharp default reproduce under it; its caches keep their old
+                    addresses (a ray-traced address names it "default", as it did then)
 ``procedural:<k>``  sky k (integer k >= 0): sun direction, size and radiance, zenith / horizon /
                     ground colours, ground checker scale and contrast, 0-2 coloured light
                     bands, all drawn from k (`procedural_sky`); 512x256 point-sampled (the
@@ -43,7 +46,11 @@ TRAINING_ENVIRONMENTS = tuple(f"procedural:{k}" for k in range(6)) + ("exr:6", "
 HELD_OUT_ENVIRONMENTS = ("procedural:100", "exr:101")
 
 _NAME = re.compile(r"^(procedural|exr):(0|[1-9][0-9]{0,8})$")
-FORMS = "'default', 'procedural:<k>', 'exr:<k>' (k an integer >= 0) or 'file:<path>'"
+FORMS = "'default', 'default@v1', 'procedural:<k>', 'exr:<k>' (k an integer >= 0) or 'file:<path>'"
+# Earlier versions of a map, kept nameable so figures made under them reproduce: name -> the keyword
+# arguments of Environment.default that build it, and the name its caches were addressed by then.
+LEGACY = {"default@v1": {"width": 512, "height": 256, "samples": 1}}
+ADDRESSED_AS = {"default@v1": "default"}
 
 
 def check_name(name, what: str = "environment") -> str:
@@ -51,7 +58,7 @@ def check_name(name, what: str = "environment") -> str:
     `what`; a file: name must point at an existing file."""
     if not isinstance(name, str):
         raise ConfigError(f"{what} must be an environment name ({FORMS}), got {name!r}")
-    if name == "default" or _NAME.match(name):
+    if name == "default" or name in LEGACY or _NAME.match(name):
         return name
     if name.startswith("file:") and len(name) > 5:
         if not os.path.isfile(name[5:]):
@@ -117,6 +124,8 @@ def named_environment(name: str) -> Environment:
     check_name(name)
     if name == "default":
         return Environment.default()
+    if name in LEGACY:  # e.g. default@v1: the 512x256 point-sampled default sky before the sharp one
+        return Environment.default(**LEGACY[name])
     if name.startswith("file:"):
         env = Environment.from_file(name[5:])
         env.name = name
