@@ -91,7 +91,8 @@ def test_background_pass_equals_float64_numpy():
     box.apply_translation((lo + hi) / 2)
     cam = Camera.look_at(eye=(1.3, 0.9, 1.4), target=(0.45, 0.2, 0.35), up=(0, 1, 0), fov_y=22.0, width=12,
                          height=10, near=0.05, far=10.0)
-    env = Environment.default()
+    env = Environment.default(width=512, height=256, samples=1)  # default@v1: a smooth map, so float32
+    # vs float64 ray directions differ by round-off only (the sharp default is 8x steeper at checker edges)
     light, color, ambient, exposure = np.array([-0.3, 0.8, 0.5]), np.array([1.0, 0.8, 0.6]), 0.7, 1.3
     got = raytrace_background(None, cam, 0.05, env, meshes=[box], light_direction=light, light_color=color,
                               ambient=ambient, exposure=exposure)
