@@ -15,6 +15,8 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from fluidgan.render.background import raytrace_background
 from fluidgan.render.camera import BYTES_PER_PIXEL, Camera, orbit_camera, random_camera
 from fluidgan.render.encoding import TARGETS
+from fluidgan.render.environments import ADDRESSED_AS as ENVIRONMENT_ADDRESSED_AS
+from fluidgan.render.environments import VERSIONS as ENVIRONMENT_VERSIONS
 from fluidgan.render.environments import check_name as check_environment_name
 from fluidgan.render.environments import identity as environment_identity
 from fluidgan.render.environments import named_environment
@@ -248,9 +250,16 @@ class PairSettings:
 
     def to_dict(self) -> dict:
         d = asdict(self)
+        if isinstance(d["environment"], str):  # a legacy map keeps the address it had (default@v1)
+            d["environment"] = ENVIRONMENT_ADDRESSED_AS.get(d["environment"], d["environment"])
+        else:
+            d["environment"] = [ENVIRONMENT_ADDRESSED_AS.get(n, n) for n in d["environment"]]
         files = {n: environment_identity(n) for n in self.environments if n.startswith("file:")}
         if files:  # file maps are addressed by their content too (absent otherwise: old addresses)
             d["environment_files"] = files
+        versions = {n: environment_identity(n) for n in self.environments if n in ENVIRONMENT_VERSIONS}
+        if versions and self.target == "raytrace":  # a map changed under its name (issue 13 s.3: the
+            d["environment_versions"] = versions     # sharp default); normals targets use no map
         moved = camera_defaults_moved(self.camera)
         if moved:  # a random_camera default changed since the addresses were made (absent otherwise)
             d["camera_defaults"] = moved
