@@ -1,5 +1,7 @@
 """Markdown rows from compare results.csv files: python table.py <results.csv> [label=ckptname ...]"""
-import csv, sys
+import csv
+import sys
+
 path = sys.argv[1]
 names = dict(a.split("=", 1) for a in sys.argv[2:])
 rows = list(csv.DictReader(open(path)))
