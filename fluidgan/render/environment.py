@@ -172,7 +172,7 @@ class Environment:
     def lookup_torch(self, dirs, image=None):
         """Differentiable bilinear radiance for torch unit directions (...,3) on their device.
         image: the map as an (H,W,3) tensor (None: `to_torch` on dirs' device and dtype)."""
-        import torch
+        import torch  # lazy: torch (~1 s); fluidgan.render is warp + numpy, only torch callers get here
 
         im = image if image is not None else self.to_torch(dirs.device, dirs.dtype)
         h, w, _ = im.shape
