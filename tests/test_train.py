@@ -51,7 +51,7 @@ def tiny(experiment: str | None, data: list[str] = SYNTHETIC) -> list[str]:
         o += ["model.generator.n_blocks=2"]
     if experiment in FAST:  # samples rendered on the fly on the CPU, not preloaded on a GPU
         o += ["++data.preload=false", "++data.device=cpu"]
-    if experiment and experiment.endswith("_solids"):  # falling_body's rest gap: >= 2 of FLUID_TINY's spacings
+    if experiment and "_solids" in experiment:  # falling_body's rest gap: >= 2 of FLUID_TINY's spacings
         o += ["data.scene.clearance=0.16"]
     return o
 
