@@ -9,7 +9,7 @@ import numpy as np
 from datagen.simulated import SimulatedScene, as_range, positive
 from fluidgan.data.generator import records_config
 from fluidgan.sim.settings import SolverSettings
-from fluidgan.validate import choice, number
+from fluidgan.validate import boolean, check_memory, choice, number
 
 GRAVITY = 9.81  # m/s^2 along -y (DESIGN.md "Units and frames")
 SHAPES = ("box", "sphere")
@@ -104,6 +104,7 @@ class FallingBody(SimulatedScene):
     """
 
     name = "falling_body"
+    has_meshes = True  # every frame has its rigid body (fluidgan.train.check_fluid_background)
 
     @records_config
     def __init__(self, domain=((0.0, 0.0, 0.0), (0.8, 0.8, 0.8)), spacing: float = 0.04, fps: float = 30.0,
@@ -124,8 +125,11 @@ class FallingBody(SimulatedScene):
         self.drag_coefficient = number(drag_coefficient, "drag_coefficient", ge=0)
         self.added_mass = number(added_mass, "added_mass", ge=0)
         self.clearance = number(clearance, "clearance (m)", ge=0)
-        self.yaw = bool(yaw)
+        self.yaw = boolean(yaw, "yaw")  # bool("no") would be True
         self.keyframe_rate = number(keyframe_rate, "keyframe_rate (1/s)", gt=0)
+        # the path's keyframes (time, translation, rotation: 8 float64) and its 1 ms RK4 samples (2)
+        check_memory(int(self.duration * (self.keyframe_rate * 8 + 1e3 * 2) + 16) * 8,
+                     f"falling_body: {self.duration * self.keyframe_rate:.3g} keyframes", "lower keyframe_rate")
         if 0 < self.clearance < 2 * self.spacing:
             raise ValueError(f"clearance {clearance} m is under two particle spacings ({2 * self.spacing} m): "
                              f"fluid squeezed between body and floor starts over-dense and jets out; "

@@ -50,6 +50,7 @@ class SimulatedScene:
     """
 
     name = "simulated"
+    has_meshes = False  # a subclass whose scenes have meshes says True
 
     def __init__(self, domain, spacing: float, fps: float, num_frames: int, warmup: float = 0.0,
                  support_radius: float | None = None, settings: Mapping[str, Any] | None = None):

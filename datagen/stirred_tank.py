@@ -44,6 +44,7 @@ class StirredTank(SimulatedScene):
     """
 
     name = "stirred_tank"
+    has_meshes = True  # every frame has its rigid body (fluidgan.train.check_fluid_background)
 
     @records_config
     def __init__(self, domain=((0.0, 0.0, 0.0), (0.8, 0.6, 0.8)), spacing: float = 0.04,

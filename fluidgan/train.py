@@ -81,11 +81,57 @@ def validate_config(cfg: DictConfig) -> None:
             "model.fluid_only=true composites the network's fluid over its background channels; with the "
             "scene meshes in the input (data.input.meshes=true) those must show the meshes too: set "
             "data.background_meshes=true (the scene without its fluid, fluidgan/render/background.py)")
+    check_channels(cfg.data, cfg.model)
+    temporal = {k: cfg.model.get(k) for k in ("lambda_temporal", "lambda_l1_next")}
+    _expect(cfg.data.get("temporal_pairs") is True or not any(
+            isinstance(w, (int, float)) and w > 0 for w in temporal.values()),
+            f"model.lambda_temporal / lambda_l1_next > 0 (got {temporal}) train on consecutive frames of one "
+            f"camera path: set data.temporal_pairs=true and data.camera_path=true (or the weights to 0)")
     res, gen = cfg.data.get("resolution"), cfg.model.get("generator", {})
     if isinstance(res, int) and "num_downs" in gen:
         _expect(res % (2 ** gen.num_downs) == 0,
                 f"data.resolution {res} is not divisible by 2**model.generator.num_downs = "
                 f"{2 ** gen.num_downs}; use num_downs = log2(resolution) (unet_128/256/512) or resize")
+
+
+def check_channels(data: DictConfig, model: DictConfig) -> None:
+    """model.in_channels / out_channels against the channels the data gives A and B (a mismatch
+    otherwise fails in the generator's first forward pass, after the data was simulated): A is the
+    impostor (3; a chained T2 input: the T1 network's shaded sRGB, 3), + the mesh mask
+    (data.input.meshes), + 3 background (data.background_input), + 6 environment
+    (data.environment_input), in `fluidgan.chain.input_channels`' order; B 3, a fluid-only output 4
+    (model.fluid_only). A data.input_transform other than ChainedInput may change A: not checked."""
+    transform = data.get("input_transform")
+    if transform is not None and not str(transform.get("_target_", "")).endswith("ChainedInput"):
+        return
+    flags = {"data.input.meshes": bool((data.get("input") or {}).get("meshes") or False),
+             "data.background_input": bool(data.get("background_input") or False),
+             "data.environment_input": bool(data.get("environment_input") or False)}
+    want_in = 3 + flags["data.input.meshes"] + 3 * flags["data.background_input"] + \
+        6 * flags["data.environment_input"]
+    want_out = 4 if model.get("fluid_only") else 3
+    for key, want, why in (("in_channels", want_in, f"3 (impostor) + 1 / 3 / 6 for {flags}"),
+                           ("out_channels", want_out, "4 with model.fluid_only=true (fluid + coverage), else 3")):
+        got = model.get(key)
+        _expect(got is None or got == want, f"model.{key}={got!r} does not match the data: it gives {want} "
+                                            f"channels ({why}); set model.{key}={want}")
+
+
+def check_fluid_background(model, datamodule) -> None:
+    """Refuse a fluid-only network (model.fluid_only) on a scene with meshes (its generator's
+    `has_meshes`) whose background channels are the environment alone: the ray-traced target shows the
+    meshes outside the fluid mask, so the composite would paint the environment there and training
+    would fit a background that is not the target's. data.background_meshes=true gives the right one."""
+    settings = getattr(datamodule, "settings", None)
+    source = getattr(datamodule, "source", None)
+    if not getattr(model, "hparams", {}).get("fluid_only") or getattr(settings, "mesh_background", True):
+        return
+    scene = getattr(source, "generator", None)
+    _expect(not getattr(scene, "has_meshes", False),
+            f"model.fluid_only=true composites the network's fluid over its background channels, but the "
+            f"scene {getattr(scene, 'name', type(scene).__name__)!r} has meshes, which the ray-traced target "
+            f"shows and an environment background does not: set data.background_meshes=true (the scene "
+            f"without its fluid, fluidgan/render/background.py)")
 
 
 def check_network_resolution(model, resolution) -> None:
@@ -178,6 +224,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
             cfg.paths.output_dir = str(run_dir)
     output_dir = Path(cfg.paths.output_dir)
     datamodule = hydra.utils.instantiate(cfg.data, _convert_="all")
+    check_fluid_background(model, datamodule)
     callbacks = [hydra.utils.instantiate(c, _convert_="all") for c in (cfg.get("callbacks") or {}).values()
                  if c is not None]
     run_config = {k: OmegaConf.to_container(v, resolve=True) if OmegaConf.is_config(v) else v

@@ -30,12 +30,15 @@ from fluidgan.validate import resolution as check_resolution
 
 # target options that take numbers: a string for one is refused with its key (floats must be finite)
 _NUMERIC_OPTIONS = {"ior", "absorption", "exposure", "step"}
+_POSITIVE_OPTIONS = {"ior", "exposure"}  # fluidgan.render.raytrace: a refractive index, an exposure factor
 
 
 def _check_option(key: str, value) -> None:
     if isinstance(value, (list, tuple)):
         for i, x in enumerate(value):
             _check_option(f"{key}[{i}]", x)
+    elif key in _POSITIVE_OPTIONS:  # the tracer refuses these only when the first target renders
+        number(value, f"target.{key}", gt=0.0)
     elif isinstance(value, float) or (isinstance(value, str) and key.split("[")[0] in _NUMERIC_OPTIONS):
         number(value, f"target.{key}")
 
@@ -50,6 +53,13 @@ def _environment_set(value, target: str) -> str | tuple[str, ...]:
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
         raise ConfigError(f"target.environment lists {dup} more than once; list each environment once")
+    addressed = {}  # a legacy map is addressed by its old name (default@v1 as "default"): one per set
+    for n in names:
+        addressed.setdefault(ENVIRONMENT_ADDRESSED_AS.get(n, n), []).append(n)
+    alike = next((ns for ns in addressed.values() if len(ns) > 1), None)
+    if alike:
+        raise ConfigError(f"target.environment lists {alike}, whose targets a cache addresses alike (as "
+                          f"{ENVIRONMENT_ADDRESSED_AS.get(alike[-1], alike[-1])!r}); list only one of them")
     if len(names) == 1:
         return names[0]
     if target != "raytrace":

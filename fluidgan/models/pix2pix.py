@@ -14,6 +14,7 @@ from torch import nn
 from fluidgan.models import fluid
 from fluidgan.models.common import DEFAULT_LOSS_BOUND, GANModule, check_init_args, maybe_compile
 from fluidgan.models.losses import gradient_penalty, temporal_change_loss
+from fluidgan.validate import number
 
 
 class Pix2PixModule(GANModule):
@@ -102,6 +103,9 @@ class Pix2PixModule(GANModule):
                            gradient_clip_val=gradient_clip_val, channels_last=channels_last,
                            val_flip=val_flip, val_examples=val_examples, fused_adam=fused_adam,
                            finite_check_every=finite_check_every, loss_bound=loss_bound)
+        for name, weight in (("lambda_l1", lambda_l1), ("lambda_temporal", lambda_temporal),
+                             ("lambda_l1_next", lambda_l1_next), ("lambda_coverage", lambda_coverage)):
+            number(weight, f"model.{name}")  # NaN / inf weights would train on garbage silently
         if lambda_l1 < 0 or lambda_temporal < 0 or lambda_l1_next < 0:
             raise ValueError(f"lambda_l1, lambda_temporal and lambda_l1_next must be >= 0, got {lambda_l1}, "
                              f"{lambda_temporal}, {lambda_l1_next}")

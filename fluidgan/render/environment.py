@@ -72,6 +72,9 @@ class Environment:
             raise ValueError(f"environment image must be (H,W,3) with H,W >= 2, got {img.shape}")
         if not np.all(np.isfinite(img[..., :3])):
             raise ValueError(f"environment {self.name!r} contains NaN or inf radiance")
+        if img[..., :3].min() < 0:  # radiance is >= 0: a negative texel shades and tone-maps as garbage
+            raise ValueError(f"environment {self.name!r} contains negative radiance (min "
+                             f"{float(img[..., :3].min())!r}); an environment map holds radiance >= 0")
         self.image = np.ascontiguousarray(img[..., :3])
         self._warp_cache: dict = {}
         self._torch_cache: dict = {}
@@ -125,9 +128,19 @@ class Environment:
             img = _srgb_to_linear(img / np.iinfo(stored.dtype).max).astype(np.float32)
         if img.ndim == 2:
             img = img[..., None]
+        if img.shape[2] not in (1, 3, 4):  # e.g. grey + alpha: no channel of it is red, green, blue
+            raise ValueError(f"environment map {path!r} has {img.shape[2]} channels; expected 1 (grey), 3 "
+                             f"(RGB) or 4 (RGB + opaque alpha)")
+        if img.shape[2] == 4 and not np.all(stored[..., 3] == (np.iinfo(stored.dtype).max if np.issubdtype(
+                stored.dtype, np.integer) else 1.0)):
+            raise ValueError(f"environment map {path!r} has a transparent alpha channel; an environment "
+                             f"has no transparency: save it as RGB (or with alpha 1 everywhere)")
         if img.shape[2] == 1:
             img = np.repeat(img, 3, axis=2)
-        return cls(img[..., :3], name=os.path.basename(path))
+        try:
+            return cls(img[..., :3], name=os.path.basename(path))
+        except ValueError as e:  # too small, NaN / negative radiance: name the file
+            raise ValueError(f"environment map {path!r}: {e}") from e
 
     # --- lookups --------------------------------------------------------------------------
     def to_warp(self, device="cpu") -> wp.array:
