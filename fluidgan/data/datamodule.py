@@ -245,6 +245,10 @@ class FluidPairDataModule(L.LightningDataModule):
         if self.input_transform is not None:
             raise v.ConfigError("data.environment_input=true reads the impostor normals of A: it cannot "
                                 "follow data.input_transform (A is then no impostor)")
+        ior = self.settings.options.get("ior", DEFAULT_IOR)
+        if not ior > 1.0:  # else each batch fails in environment_channels, after the data was made
+            raise v.ConfigError(f"data.environment_input=true refracts from air into the fluid: it needs "
+                                f"target.ior > 1, got {ior!r}")
 
     @staticmethod
     def _batch_transform(input_transform: Any):

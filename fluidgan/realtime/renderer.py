@@ -145,7 +145,8 @@ class RealtimeRenderer:
         self.compile_mode = v.choice(compile_mode, "compile_mode", COMPILE_MODES, error=ValueError)
         self.support_radius, self.iso_level = support_radius, iso_level
         self.discard_probability, self.seed, self.impostor_hash = discard_probability, seed, impostor_hash
-        self.background_input, self.chain_from, self.exposure = bool(background_input), chain_from, exposure
+        self.background_input, self.chain_from = v.boolean(background_input, "background_input"), chain_from
+        self.exposure = v.number(exposure, "exposure", gt=0.0)  # the tone-mapped inputs' exposure factor
         self.check_finite = bool(check_finite)
         if pad_mode not in PAD_MODES:
             raise ValueError(f"pad_mode must be one of {PAD_MODES}, got {pad_mode!r}")
@@ -163,7 +164,8 @@ class RealtimeRenderer:
                              f"needs background_input=True and no chain_from, got background_input="
                              f"{self.background_input}, chain_from={chain_from is not None}")
         self.trace_options = dict(trace_options or {})
-        self.environment_input, self.ior = bool(environment_input), v.number(ior, "ior", gt=1.0)
+        self.environment_input = v.boolean(environment_input, "environment_input")
+        self.ior = v.number(ior, "ior", gt=1.0)
         self.mesh_input = v.boolean(mesh_input, "mesh_input")
         for name, on in (("environment_input", self.environment_input), ("mesh_input", self.mesh_input)):
             if on and chain_from is not None:
@@ -171,6 +173,9 @@ class RealtimeRenderer:
                                  "T1 network's shaded image")
         if isinstance(environment, str):
             environment = named_environment(environment)
+        elif environment is not None and not isinstance(environment, Environment):
+            raise v.ConfigError(f"environment must be an Environment or an environment name "
+                                f"(fluidgan.render.environments), got {environment!r}")
         if environment is None and (target == "normals" or background_input or environment_input):
             environment = Environment.default()  # built once, not per frame
         self.environment, self.shading = environment, shading

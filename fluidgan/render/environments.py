@@ -61,6 +61,8 @@ def check_name(name, what: str = "environment") -> str:
     if name == "default" or name in LEGACY or _NAME.match(name):
         return name
     if name.startswith("file:") and len(name) > 5:
+        if os.path.isdir(name[5:]):
+            raise ConfigError(f"{what}={name!r}: {name[5:]!r} is a directory; name an equirect map file in it")
         if not os.path.isfile(name[5:]):
             raise ConfigError(f"{what}={name!r}: environment map not found: {name[5:]!r}")
         return name
