@@ -74,6 +74,7 @@ from fluidgan import validate as v
 from fluidgan.baselines import ScreenSpaceFilter
 from fluidgan.chain import background_meshes, conditioning, fluid_only, mesh_input
 from fluidgan.checkpoints import CheckpointError, LoadedGenerator
+from fluidgan.data.generator import build_scene
 from fluidgan.data.pairs import Pair, PairSettings, Renderers, render_input, render_target
 from fluidgan.data.source import SceneSource
 from fluidgan.data.testsets import TESTSETS, heldout_sequence_seed, make_testset, scene_of_testset
@@ -203,6 +204,20 @@ def _labels(loaded: Sequence[LoadedGenerator]) -> list[str]:
 
 
 _Shader, _renderer, _network_images = Shader, network_renderer, network_images  # older names
+
+
+def check_mesh_scenes(scene, testsets: Sequence[str]) -> None:
+    """Refuse, before a frame is simulated, a test set whose scene declares it has no meshes (its
+    generator's has_meshes is False) for a mesh-background checkpoint (data.background_meshes), whose
+    background channels are the scene meshes (each test frame would be refused when rendered)."""
+    for name in testsets:
+        generator = build_scene(scene_of_testset(name, scene))
+        if getattr(generator, "has_meshes", None) is False:
+            raise v.ConfigError(f"a checkpoint was trained with data.background_meshes=true (its background "
+                                f"channels are the scene meshes), but test set {name!r} renders "
+                                f"{getattr(generator, 'name', type(generator).__name__)!r}, a scene without "
+                                f"meshes: use a scene with meshes (falling_body, stirred_tank) or "
+                                f"testsets=[falling_body]")
 
 
 def run_meshes(meshes: bool | None, ckpts: Sequence[str], loaded: Sequence[LoadedGenerator]) -> bool:
@@ -365,6 +380,8 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
                  grid_frames, renderers, Path(cache_dir) if cache_dir is not None else out / "cache",
                  environment, shading, animation, meshes)
     run.animation_format = animation_format
+    if run.background_meshes:
+        check_mesh_scenes(scene, testsets)
     rows, per_frame, latency = [], {}, {}
     with Progress(len(testsets), "compare: test sets", enabled=progress) as bar:
         for name in testsets:

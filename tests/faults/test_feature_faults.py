@@ -5,6 +5,7 @@ import math
 import sys
 from pathlib import Path
 
+import lightning as L
 import numpy as np
 import pytest
 import torch
@@ -12,9 +13,10 @@ import torch
 TESTS = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(TESTS))
 
-from lightning_helpers import compose_cfg, pix2pix  # noqa: E402
+from lightning_helpers import compose_cfg, pix2pix, trainer  # noqa: E402
 from test_data_fakes import FakeScene  # noqa: E402
 
+from fluidgan.compare import compare  # noqa: E402
 from fluidgan.data.datamodule import FluidPairDataModule  # noqa: E402
 from fluidgan.data.pairs import PairSettings  # noqa: E402
 from fluidgan.realtime import RealtimeRenderer  # noqa: E402
@@ -170,3 +172,32 @@ def test_realtime_renderer_refuses_bad_settings(kw, culprit):
     channels = 6 if kw.get("background_input") is True else 3
     with pytest.raises(ConfigError, match=culprit):
         RealtimeRenderer(torch.nn.Conv2d(channels, 3, 1), "raytrace", cuda_graphs=False, **kw)
+
+
+# --- compare --------------------------------------------------------------------------------------------
+class _StoreConfig(L.Callback):
+    """Puts a mesh-background fluid-only run config into the checkpoint, as the training app does."""
+
+    def on_save_checkpoint(self, trainer, pl_module, checkpoint):
+        gen = {"_target_": "fluidgan.models.networks.UnetGenerator", "_partial_": True, "num_downs": 5,
+               "ngf": 8, "use_dropout": False}
+        checkpoint["fluidgan_config"] = {
+            "model": {"_target_": "fluidgan.models.pix2pix.Pix2PixModule", "generator": gen,
+                      "target": "raytrace", "in_channels": 6, "out_channels": 4, "fluid_only": True},
+            "data": {"background_input": True, "background_meshes": True, "target": {"kind": "raytrace"},
+                     "input": {"discard_probability": 0.5}}}
+
+
+def test_compare_mesh_background_checkpoint_on_a_mesh_free_scene_is_refused_before_simulating(tmp_path):
+    # today: refused only once the first test frame was simulated, naming data.background_meshes
+    module = pix2pix(in_channels=6, out_channels=4, target="raytrace", fluid_only=True)
+    tr = trainer(max_epochs=0, callbacks=[_StoreConfig()])  # no step: the weights do not matter here
+    tr.fit(module, torch.utils.data.DataLoader([{"A": torch.zeros(6, 32, 32), "B": torch.zeros(3, 32, 32)}]))
+    tr.save_checkpoint(tmp_path / "ckpt" / "mesh_bg.ckpt")
+    before = tree(tmp_path / "ckpt")
+    with pytest.raises(ConfigError, match=r"trained with data.background_meshes=true .* test set 'zoom' renders "
+                                          r"'dam_break', a scene without meshes"):
+        compare([str(tmp_path / "ckpt" / "mesh_bg.ckpt")], "dam_break", tmp_path / "out", testsets=["zoom"],
+                num_frames=1, resolution=32, cache_dir=tmp_path / "cache", progress=False)
+    assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()
+    assert tree(tmp_path / "ckpt") == before
