@@ -210,7 +210,8 @@ def test_experiment_trains_and_compare_scores_it_over_the_mesh_background(traine
         img = ((alpha * out[:, :3] + (1 - alpha) * bg.double() + 1) / 2)[0].permute(1, 2, 0).numpy()
         got = doc["per_frame"]["falling_body/raytrace"][label]["psnr_fluid"][t]
         assert got == pytest.approx(_psnr_fluid64(img, p.target, p.mask), rel=1e-5), t
-    with pytest.raises(ConfigError, match="has none"):  # the zoom path of a dam break: no meshes
+    # the zoom path of a dam break: no meshes (refused before a frame is simulated, compare.check_mesh_scenes)
+    with pytest.raises(ConfigError, match="'dam_break', a scene without meshes"):
         compare([ckpt], {"name": "dam_break", "spacing": 0.1, "num_frames": 2}, tmp / "cmp2",
                 **{**kw, "testsets": ["zoom"]})
 
