@@ -220,6 +220,21 @@ def check_mesh_scenes(scene, testsets: Sequence[str]) -> None:
                                 f"testsets=[falling_body]")
 
 
+def check_fluid_only_scenes(scene, testsets: Sequence[str], labels, loaded) -> None:
+    """Refuse, before a frame is simulated, a fluid-only checkpoint whose background channels are the
+    environment alone (no data.background_meshes) on a test set whose scene has meshes: it would
+    composite the sky where the reference shows the meshes (training refuses the same combination)."""
+    plain = [lab for lab, lg in zip(labels, loaded) if fluid_only(lg) and not background_meshes(lg)]
+    for name in testsets if plain else ():
+        generator = build_scene(scene_of_testset(name, scene))
+        if getattr(generator, "has_meshes", None) is True:
+            raise v.ConfigError(f"{plain[0]} is a fluid-only network composited over the environment alone, "
+                                f"but test set {name!r} renders "
+                                f"{getattr(generator, 'name', type(generator).__name__)!r}, a scene with "
+                                f"meshes: its frames would show sky where the meshes are; score it on a "
+                                f"scene without meshes, or train with data.background_meshes=true")
+
+
 def run_meshes(meshes: bool | None, ckpts: Sequence[str], loaded: Sequence[LoadedGenerator]) -> bool:
     """Whether the run's test sets are rendered with the scene meshes in the input (data.input.meshes):
     `meshes` as given (None: whether any checkpoint was trained with them); a mesh-input checkpoint
@@ -382,6 +397,7 @@ def compare(ckpts: Sequence[str], scene: Any, out: str | Path, testsets: Sequenc
     run.animation_format = animation_format
     if run.background_meshes:
         check_mesh_scenes(scene, testsets)
+    check_fluid_only_scenes(scene, testsets, run.labels, run.loaded)
     rows, per_frame, latency = [], {}, {}
     with Progress(len(testsets), "compare: test sets", enabled=progress) as bar:
         for name in testsets:

@@ -176,7 +176,11 @@ def test_realtime_renderer_refuses_bad_settings(kw, culprit):
 
 # --- compare --------------------------------------------------------------------------------------------
 class _StoreConfig(L.Callback):
-    """Puts a mesh-background fluid-only run config into the checkpoint, as the training app does."""
+    """Puts a mesh-background fluid-only run config into the checkpoint, as the training app does
+    (background_meshes=False: the environment-background one)."""
+
+    def __init__(self, background_meshes: bool = True):
+        self.background_meshes = background_meshes
 
     def on_save_checkpoint(self, trainer, pl_module, checkpoint):
         gen = {"_target_": "fluidgan.models.networks.UnetGenerator", "_partial_": True, "num_downs": 5,
@@ -184,7 +188,8 @@ class _StoreConfig(L.Callback):
         checkpoint["fluidgan_config"] = {
             "model": {"_target_": "fluidgan.models.pix2pix.Pix2PixModule", "generator": gen,
                       "target": "raytrace", "in_channels": 6, "out_channels": 4, "fluid_only": True},
-            "data": {"background_input": True, "background_meshes": True, "target": {"kind": "raytrace"},
+            "data": {"background_input": True, "background_meshes": self.background_meshes,
+                     "target": {"kind": "raytrace"},
                      "input": {"discard_probability": 0.5}}}
 
 
@@ -199,5 +204,21 @@ def test_compare_mesh_background_checkpoint_on_a_mesh_free_scene_is_refused_befo
                                           r"'dam_break', a scene without meshes"):
         compare([str(tmp_path / "ckpt" / "mesh_bg.ckpt")], "dam_break", tmp_path / "out", testsets=["zoom"],
                 num_frames=1, resolution=32, cache_dir=tmp_path / "cache", progress=False)
+    assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()
+    assert tree(tmp_path / "ckpt") == before
+
+
+def test_compare_plain_background_fluid_only_checkpoint_on_a_mesh_scene_is_refused_before_simulating(tmp_path):
+    # before: scored, compositing the sky where the reference shows the falling body (silently wrong)
+    module = pix2pix(in_channels=6, out_channels=4, target="raytrace", fluid_only=True)
+    tr = trainer(max_epochs=0, callbacks=[_StoreConfig(background_meshes=False)])
+    tr.fit(module, torch.utils.data.DataLoader([{"A": torch.zeros(6, 32, 32), "B": torch.zeros(3, 32, 32)}]))
+    tr.save_checkpoint(tmp_path / "ckpt" / "env_bg.ckpt")
+    before = tree(tmp_path / "ckpt")
+    with pytest.raises(ConfigError, match=r"fluid-only network composited over the environment alone, but test "
+                                          r"set 'falling_body' renders 'falling_body', a scene with meshes"):
+        compare([str(tmp_path / "ckpt" / "env_bg.ckpt")], "falling_body", tmp_path / "out",
+                testsets=["falling_body"], num_frames=1, resolution=32, cache_dir=tmp_path / "cache",
+                progress=False)
     assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()
     assert tree(tmp_path / "ckpt") == before
