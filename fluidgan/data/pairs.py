@@ -60,6 +60,12 @@ def _environment_set(value, target: str) -> str | tuple[str, ...]:
     if alike:
         raise ConfigError(f"target.environment lists {alike}, whose targets a cache addresses alike (as "
                           f"{ENVIRONMENT_ADDRESSED_AS.get(alike[-1], alike[-1])!r}); list only one of them")
+    files = {}  # one map file under two spellings (file:a.exr, file:./a.exr) or two copies of one file
+    for n in (n for n in names if n.startswith("file:")):
+        files.setdefault(environment_identity(n).rsplit("@", 1)[1], []).append(n)
+    same = next((ns for ns in files.values() if len(ns) > 1), None)
+    if same:
+        raise ConfigError(f"target.environment lists {same}, files with the same content (one map); list it once")
     if len(names) == 1:
         return names[0]
     if target != "raytrace":

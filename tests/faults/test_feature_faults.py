@@ -43,6 +43,19 @@ def test_environment_set_with_names_addressed_alike_is_refused():
         PairSettings.from_config({"kind": "raytrace", "environment": ["default", "procedural:1", "default@v1"]}, 16)
 
 
+def test_environment_set_with_one_file_under_two_spellings_is_refused(tmp_path, monkeypatch):
+    # before: accepted as two environments (the same map drawn twice as often as the others)
+    write_image(tmp_path / "sky.exr", np.full((8, 16, 3), 0.5, np.float32))
+    write_image(tmp_path / "copy.exr", np.full((8, 16, 3), 0.5, np.float32))
+    write_image(tmp_path / "other.exr", np.full((8, 16, 3), 0.25, np.float32))
+    monkeypatch.chdir(tmp_path)
+    for pair in (["file:sky.exr", "file:./sky.exr"], ["file:sky.exr", "file:copy.exr"]):
+        with pytest.raises(ConfigError, match=r"files with the same content \(one map\); list it once"):
+            PairSettings.from_config({"kind": "raytrace", "environment": [*pair, "procedural:1"]}, 16)
+    two = PairSettings.from_config({"kind": "raytrace", "environment": ["file:sky.exr", "file:other.exr"]}, 16)
+    assert two.environments == ("file:sky.exr", "file:other.exr")
+
+
 def test_file_environment_that_is_a_directory_says_so(tmp_path):
     with pytest.raises(ConfigError, match=rf"environment='file:{tmp_path}': '{tmp_path}' is a directory"):
         check_name(f"file:{tmp_path}")
