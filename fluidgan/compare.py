@@ -206,18 +206,26 @@ def _labels(loaded: Sequence[LoadedGenerator]) -> list[str]:
 _Shader, _renderer, _network_images = Shader, network_renderer, network_images  # older names
 
 
+def _test_scenes_with_meshes(scene, testsets: Sequence[str], has: bool):
+    """(test set, scene name) of the first test set whose scene declares has_meshes == `has` (its
+    generator's class attribute; None: undeclared, never matched), or None; built, not simulated."""
+    for name in testsets:
+        generator = build_scene(scene_of_testset(name, scene))
+        if getattr(generator, "has_meshes", None) is has:
+            return name, getattr(generator, "name", type(generator).__name__)
+    return None
+
+
 def check_mesh_scenes(scene, testsets: Sequence[str]) -> None:
     """Refuse, before a frame is simulated, a test set whose scene declares it has no meshes (its
     generator's has_meshes is False) for a mesh-background checkpoint (data.background_meshes), whose
     background channels are the scene meshes (each test frame would be refused when rendered)."""
-    for name in testsets:
-        generator = build_scene(scene_of_testset(name, scene))
-        if getattr(generator, "has_meshes", None) is False:
-            raise v.ConfigError(f"a checkpoint was trained with data.background_meshes=true (its background "
-                                f"channels are the scene meshes), but test set {name!r} renders "
-                                f"{getattr(generator, 'name', type(generator).__name__)!r}, a scene without "
-                                f"meshes: use a scene with meshes (falling_body, stirred_tank) or "
-                                f"testsets=[falling_body]")
+    found = _test_scenes_with_meshes(scene, testsets, False)
+    if found:
+        raise v.ConfigError(f"a checkpoint was trained with data.background_meshes=true (its background "
+                            f"channels are the scene meshes), but test set {found[0]!r} renders {found[1]!r}, "
+                            f"a scene without meshes: use a scene with meshes (falling_body, stirred_tank) "
+                            f"or testsets=[falling_body]")
 
 
 def check_fluid_only_scenes(scene, testsets: Sequence[str], labels, loaded) -> None:
@@ -225,14 +233,12 @@ def check_fluid_only_scenes(scene, testsets: Sequence[str], labels, loaded) -> N
     environment alone (no data.background_meshes) on a test set whose scene has meshes: it would
     composite the sky where the reference shows the meshes (training refuses the same combination)."""
     plain = [lab for lab, lg in zip(labels, loaded) if fluid_only(lg) and not background_meshes(lg)]
-    for name in testsets if plain else ():
-        generator = build_scene(scene_of_testset(name, scene))
-        if getattr(generator, "has_meshes", None) is True:
-            raise v.ConfigError(f"{plain[0]} is a fluid-only network composited over the environment alone, "
-                                f"but test set {name!r} renders "
-                                f"{getattr(generator, 'name', type(generator).__name__)!r}, a scene with "
-                                f"meshes: its frames would show sky where the meshes are; score it on a "
-                                f"scene without meshes, or train with data.background_meshes=true")
+    found = _test_scenes_with_meshes(scene, testsets, True) if plain else None
+    if found:
+        raise v.ConfigError(f"{plain[0]} is a fluid-only network composited over the environment alone, but "
+                            f"test set {found[0]!r} renders {found[1]!r}, a scene with meshes: its frames "
+                            f"would show sky where the meshes are; score it on a scene without meshes, or "
+                            f"train with data.background_meshes=true")
 
 
 def run_meshes(meshes: bool | None, ckpts: Sequence[str], loaded: Sequence[LoadedGenerator]) -> bool:

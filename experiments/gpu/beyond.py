@@ -16,14 +16,13 @@ Stages (logs in <out>/logs/, progress in <out>/status.txt, "DONE" last):
 """
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from results import ROOT, best_ckpt, launch, log_status, wait_all  # noqa: E402 (the sibling script)
+from results import ROOT, base_parser, best_ckpt, launch, log_status, wait_all  # noqa: E402 (the sibling script)
 
 SIZES = {  # resolution, sequences (train+val), val, frames/seq, cameras, budget s, frames/test set, extra
     "full": dict(res=256, seqs=13, val=1, frames=None, cams=2, budget=300, test_frames=30, extra=[],
@@ -82,11 +81,7 @@ def generate_chains(s: dict, cache: Path, dev: str, shards: int) -> list[str]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--size", choices=sorted(SIZES), default="full")
-    ap.add_argument("--device", default="cuda:0")
-    ap.add_argument("--shards", type=int, default=6)
+    ap = base_parser(__doc__, SIZES)
     ap.add_argument("--budget", type=float, default=None, help="training seconds (size default)")
     ap.add_argument("--sequences", type=int, default=None, help="training + validation sequences")
     ap.add_argument("--skip", default="", help="comma-separated stages to skip (generate)")

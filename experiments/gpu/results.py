@@ -87,12 +87,18 @@ def best_ckpt(run: Path) -> str | None:
     return str(last) if last.is_file() else None
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def base_parser(doc: str, sizes: dict, shards: int = 6) -> argparse.ArgumentParser:
+    """The options every one-lease script takes: --out, --size (a key of `sizes`), --device, --shards."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", required=True)
-    ap.add_argument("--size", choices=sorted(SIZES), default="full")
+    ap.add_argument("--size", choices=sorted(sizes), default="full")
     ap.add_argument("--device", default="cuda:0")
-    ap.add_argument("--shards", type=int, default=6)
+    ap.add_argument("--shards", type=int, default=shards)
+    return ap
+
+
+def main() -> None:
+    ap = base_parser(__doc__, SIZES)
     ap.add_argument("--total-s", type=float, default=1260.0, help="wall budget of the whole run")
     ap.add_argument("--skip", default="", help="comma-separated stages to skip (generate,t2,latency,bench,stress)")
     ap.add_argument("--budget", type=float, default=None, help="T1/T3 training seconds (size default)")
