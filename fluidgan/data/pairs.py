@@ -216,7 +216,10 @@ class PairSettings:
             raise ConfigError(f"data.background_meshes=true renders the scene meshes as the ray tracer shades "
                               f"them (the background of a fluid-only raytrace network): it needs "
                               f"target=raytrace, got {self.target!r}")
-        put("orbit_deg_per_frame", number(self.orbit_deg_per_frame, "data.orbit_deg_per_frame (degrees)"))
+        # a turn of 180 degrees or more per frame aliases to a smaller turn the other way: the pairs
+        # would not show the motion the setting names
+        put("orbit_deg_per_frame", number(self.orbit_deg_per_frame, "data.orbit_deg_per_frame (degrees)",
+                                          gt=-180.0, lt=180.0))
         if not self.camera_path and self.orbit_deg_per_frame != 0.0:
             raise ValueError(f"data.orbit_deg_per_frame={self.orbit_deg_per_frame} moves a camera path: "
                              "set data.camera_path=true (per-sample random cameras do not orbit)")

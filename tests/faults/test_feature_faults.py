@@ -95,6 +95,16 @@ def test_target_ior_and_exposure_must_be_positive(key, value):
         PairSettings.from_config({"kind": "raytrace", key: value}, 16)
 
 
+@pytest.mark.parametrize("deg", [1e6, 180.0, -180.0])
+def test_camera_path_orbit_of_half_a_turn_or_more_per_frame_is_refused(deg):
+    # today: 1e6 degrees a frame was accepted; it aliases to a turn of 280 degrees the other way
+    with pytest.raises(ConfigError, match=r"^data.orbit_deg_per_frame \(degrees\) must be "):
+        PairSettings.from_config("normals", 16, camera_path=True, orbit_deg_per_frame=deg)
+    assert PairSettings.from_config("normals", 16, camera_path=True,
+                                    orbit_deg_per_frame=math.copysign(179.0, deg)).orbit_deg_per_frame == \
+        math.copysign(179.0, deg)
+
+
 # --- loss weights ------------------------------------------------------------------------------------
 @pytest.mark.parametrize("kw, culprit", [
     (dict(in_channels=6, out_channels=4, target="raytrace", fluid_only=True, lambda_coverage=NAN),
