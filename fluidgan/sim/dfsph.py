@@ -9,6 +9,7 @@ from . import sph
 from .boundary import balanced_wall, fit_lattice_volumes
 from .kernels import kernel_w
 from .neighbours import NeighbourLists
+from .scene import FluidBox
 from .solver import Solver
 
 MIN_NEIGHBOURS = 20  # divergence solve skips particle-deficient particles (3-D, as SPlisHSPlasH does)
@@ -260,6 +261,32 @@ def scale_volumes(scale: wp.array(dtype=float), vol: wp.array(dtype=float)):
     vol[b] = vol[b] * scale[b]
 
 
+@wp.kernel
+def settle_constrain(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), x0: wp.array(dtype=wp.vec3),
+                     v0: wp.array(dtype=wp.vec3), movable: wp.array(dtype=wp.int32), lo: wp.array(dtype=wp.vec3),
+                     hi: wp.array(dtype=wp.vec3), damping: float):
+    """After a settle substep: movable particles keep damping * v and stay inside their block's x and z
+    extent [lo, hi] (a frictionless, inelastic gate: the velocity into it is dropped; free along y); the
+    others return to their initial state."""
+    i = wp.tid()
+    if movable[i] == 0:
+        x[i] = x0[i]
+        v[i] = v0[i]
+        return
+    p = x[i]
+    u = damping * v[i]
+    for k in range(3):
+        if k != 1:
+            if p[k] < lo[i][k]:
+                p[k] = lo[i][k]
+                u[k] = wp.max(u[k], 0.0)
+            if p[k] > hi[i][k]:
+                p[k] = hi[i][k]
+                u[k] = wp.min(u[k], 0.0)
+    x[i] = p
+    v[i] = u
+
+
 class DFSPHSolver(Solver):
     """DFSPH substeps (Bender & Koschier 2017, Algorithm 1 with SPlisHSPlasH's ordering): neighbour lists,
     densities and factors at x; divergence-free solve of v (tolerance divergence_tolerance / dt);
@@ -268,6 +295,65 @@ class DFSPHSolver(Solver):
 
     Extra arrays: kappa, kappa_v (N,) warm starts; p (N,) the constant-density solve's pressure (Pa).
     Per substep: iterations of both solves in `frame_iterations` (density, divergence)."""
+
+    def __init__(self, scene, device: str = "cpu", seed: int = 0, duration: float = 1.0):
+        super().__init__(scene, device, seed, duration)
+        self.settle_report: dict | None = None
+        if self.settings.dfsph_settle > 0:
+            self._settle_at_rest()
+
+    def _settle_at_rest(self) -> None:
+        """SolverSettings.dfsph_settle: damped substeps of the floor-supported blocks that start at rest (each
+        gated to its x/z extent), the rest held in place; then v = initial, time 0, run statistics reset.
+        settle_report: free-fall time (s), settle seconds, substeps, and the peak speed left / sqrt(gH)."""
+        s, dev, dx = self.settings, self.device, self.spacing
+        g = np.asarray(s.gravity, np.float64)
+        if not (g[1] < 0 and g[0] == 0 and g[2] == 0):
+            raise ValueError(f"SolverSettings.dfsph_settle needs gravity along -y (blocks rest on the floor), got {s.gravity}")
+        if self.moving:
+            raise ValueError("SolverSettings.dfsph_settle needs static meshes: the settle runs before t = 0, "
+                             "where animated meshes have no pose")
+        x0, v0 = self.x.numpy().astype(np.float64), self.v.numpy().copy()  # numpy() is a view on the CPU
+        movable = np.zeros(self.n, np.int32)
+        lo = np.zeros((self.n, 3), np.float32)
+        hi = np.zeros((self.n, 3), np.float32)
+        at_rest = ~np.any(v0 != 0, axis=1)
+        for f in self.scene.fluids:
+            if not isinstance(f, FluidBox) or np.any(np.asarray(f.velocity) != 0):
+                continue
+            blo, bhi = f.bounds()
+            if blo[1] > self.lo[1] + 0.5 * dx:  # not on the floor: it would fall during the settle
+                continue
+            inside = f.contains(x0) & at_rest & (movable == 0)
+            movable[inside], lo[inside], hi[inside] = 1, blo, bhi
+        if not movable.any():
+            raise ValueError("SolverSettings.dfsph_settle: no fluid block starts at rest on the domain floor "
+                             "(FluidBox with zero velocity and lo[1] at the floor); set dfsph_settle=0")
+        height = max(float(np.max(x0[movable == 1, 1]) - self.lo[1]) + 0.5 * dx, dx)
+        t_ff = float(np.sqrt(height / -g[1]))
+        t_end, rate = s.dfsph_settle * t_ff, s.dfsph_settle_damping / t_ff
+        arrs = dict(device=dev)
+        x0w, v0w = wp.clone(self.x), wp.clone(self.v)
+        mw = wp.array(movable, dtype=wp.int32, **arrs)
+        low, hiw = wp.array(lo, dtype=wp.vec3, **arrs), wp.array(hi, dtype=wp.vec3, **arrs)
+        steps = 0
+        while self.time < t_end:
+            t = self.time
+            self.substep_to(t_end)
+            wp.launch(settle_constrain, dim=self.n,
+                      inputs=[self.x, self.v, x0w, v0w, mw, low, hiw, float(np.exp(-rate * (self.time - t)))], device=dev)
+            steps += 1
+        self.check_final()
+        left = float(np.linalg.norm(self.v.numpy()[movable == 1], axis=1).max() / np.sqrt(-g[1] * height))
+        self.v.assign(v0)
+        self.time, self.substep = 0.0, 0
+        self.v_max = float(np.max(np.linalg.norm(v0, axis=1))) if self.n else 0.0
+        self.frame_dts, self.frame_iterations = [], []
+        self.frame_compression, self.peak_compression = [0.0, 0.0], [0.0, 0.0]
+        self.compression_exceeded = None
+        self._compute_density()
+        self.settle_report = dict(free_fall_s=t_ff, seconds=t_end, substeps=steps, speed_left=left,
+                                  particles=int(movable.sum()))
 
     def _stiffness(self, v_ref: float) -> None:
         s = self.settings

@@ -102,6 +102,15 @@ class SolverSettings:
         (0 disables); it removes the remaining imbalance of the discrete operators so a resting column
         starts in the solver's own equilibrium. Other fluid stays as placed; simulated time starts at 0.
     jitter: initial random displacement as a fraction of spacing (uses the seed; 0 = lattice).
+    dfsph_settle: DFSPH only: damped DFSPH substeps before t = 0 for this many free-fall times sqrt(H / g)
+        (H: the tallest settled block), 0 (default) disables. They settle the fluid blocks that start at
+        rest on the domain floor (each held inside its block's horizontal extent, a frictionless gate, so a
+        dam-break column stays a column), velocity damped at `dfsph_settle_damping` per free-fall time; other
+        fluid stays as placed, meshes must be static; afterwards velocities are zeroed and time starts at 0.
+        The lattice start is not DFSPH's rest state: an unsettled 0.25 m column rearranges (~2 dx) and peaks
+        at 18.8 % of sqrt(gH) with water's nu; after 50 free-fall times at 0.1 it peaks at 0.47-0.56 %
+        (experiments/sim_rest_cpu/README.md, where the cases it does not fix are listed too).
+    dfsph_settle_damping: velocity damping rate of the settle, per free-fall time (v *= exp(-rate dt / T)).
     """
 
     solver: str = "wcsph"
@@ -123,6 +132,8 @@ class SolverSettings:
     jitter: float = 0.0
     hydrostatic_init: bool = True
     settle: float = 3.0
+    dfsph_settle: float = 0.0
+    dfsph_settle_damping: float = 0.1
     density_tolerance: float = 1e-4
     divergence_tolerance: float = 1e-3
     min_iterations: int = 2
@@ -138,7 +149,8 @@ class SolverSettings:
     def __post_init__(self):
         for name in ("rest_density", "gamma", "speed_of_sound", "stiffness", "cfl", "viscosity", "xsph", "max_speed",
                      "max_compression", "min_dt", "boundary_sampling", "mesh_margin", "jitter", "settle", "density_tolerance",
-                     "divergence_tolerance", "max_dt", "warm_start", "kinematic_viscosity", "boundary_viscosity"):
+                     "divergence_tolerance", "max_dt", "warm_start", "kinematic_viscosity", "boundary_viscosity",
+                     "dfsph_settle", "dfsph_settle_damping"):
             val = getattr(self, name)
             if val is None and name in ("speed_of_sound", "max_speed", "max_compression", "min_dt", "kinematic_viscosity"):
                 continue
@@ -154,7 +166,8 @@ class SolverSettings:
             val = getattr(self, name)
             if val is not None and not (val > 0):
                 raise ValueError(f"SolverSettings.{name} must be > 0 or None, got {val!r}")
-        for name in ("viscosity", "xsph", "mesh_margin", "jitter", "settle", "boundary_viscosity", "warm_start"):
+        for name in ("viscosity", "xsph", "mesh_margin", "jitter", "settle", "boundary_viscosity", "warm_start",
+                     "dfsph_settle", "dfsph_settle_damping"):
             if not (getattr(self, name) >= 0):
                 raise ValueError(f"SolverSettings.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.kinematic_viscosity is not None and not self.kinematic_viscosity >= 0:
@@ -165,6 +178,9 @@ class SolverSettings:
                              f"{self.boundary_pressure!r}")
         if self.solver not in SOLVERS:
             raise ValueError(f"SolverSettings.solver must be one of {SOLVERS}, got {self.solver!r}")
+        if self.dfsph_settle > 0 and self.solver != "dfsph":
+            raise ValueError(f"SolverSettings.dfsph_settle={self.dfsph_settle} settles DFSPH's initial state: it needs "
+                             f"solver='dfsph' (WCSPH settles with `settle`), got solver={self.solver!r}")
         for name in ("min_iterations", "max_iterations", "max_iterations_divergence"):
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, int) or val < (0 if name == "min_iterations" else 1):
