@@ -31,7 +31,8 @@ TINY = {
                "suite.sizes.cpu.scenes=[{kind:cluster,particles:60}]", "suite.steps=[0.2]", "suite.depths=[1]",
                "suite.repeats=1", "suite.reference_pixels=20", "suite.speedup=null"],
     "scenes": ["suite.size=tiny"],
-    "sim": ["suite.sizes.cpu=[300]", "suite.stiffness=[10]", "suite.duration=0.1", "suite.parity.particles=300",
+    "sim": ["suite.sizes.cpu=[300]", "suite.stiffness=[10]", "suite.dfsph_tolerance=[1e-3]", "suite.duration=0.1",
+            "suite.parity.particles=300",
             "suite.parity.duration=0.1"],
     "stress": ["suite.size=tiny", "suite.scenes=[drops]"],
     "train": ["suite.config_budget_s=0.05", "suite.max_steps=2", "suite.models=[pix2pix]"],
@@ -46,6 +47,7 @@ OUTPUTS = {"data": {"results.csv": "FIELDS", "parity.csv": "PARITY_FIELDS"},
 BLANK_OK = {"data": {"num_workers", "verify", "bytes_per_sample", "note", "radiance_max_rel_diff", "samples",
                      "seconds", "target", "resolution"},
             "networks": {"peak_mem_mib", "error"}, "scenes": {"error"}, "realtime": {"error"},
+            "sim": {"stiffness", "speed_of_sound", "density_tolerance", "density_iterations", "divergence_iterations"},
             "render": None, "train": None}  # None: the suite's own tests check which cells apply
 
 _RUNS: dict[str, Path] = {}

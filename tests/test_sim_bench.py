@@ -1,5 +1,6 @@
 # The sim benchmark suite runs end to end at tiny sizes and writes its CSV, plot and README;
-# the stiffness trade-off it reports has the expected direction (more substeps, less compression).
+# the stiffness trade-off it reports has the expected direction (more substeps, less compression), and so
+# does the DFSPH tolerance's (more iterations, less compression, the same steps).
 import csv
 from pathlib import Path
 
@@ -26,9 +27,18 @@ def test_sim_bench_tiny(tmp_path):
     out = bench.run(suite)
     rows = list(csv.DictReader(open(out / "results.csv")))
     assert (out / "results.png").stat().st_size > 1000 and "Machine" in (out / "README.md").read_text()
-    assert len(rows) == 2
-    soft, stiff = sorted(rows, key=lambda r: float(r["stiffness"]))
+    assert len(rows) == 4  # WCSPH stiffness 5, 10; DFSPH density_tolerance 1e-3, 1e-4
+    soft, stiff = sorted((r for r in rows if r["solver"] == "wcsph"), key=lambda r: float(r["stiffness"]))
     ratio = int(stiff["substeps"]) / int(soft["substeps"])
     assert 1.6 < ratio < 2.2  # dt ~ 1 / c: doubling c about doubles the substeps
     assert float(stiff["density_error_max"]) < float(soft["density_error_max"])
     assert float(soft["particle_steps_per_s"]) > 0
+    # DFSPH (issue 10 s.4): the tolerance sets the solve's work and the compression it leaves; the step does
+    # not depend on it (cfl h / v, at most max_dt)
+    loose, tight = sorted((r for r in rows if r["solver"] == "dfsph"), key=lambda r: -float(r["density_tolerance"]))
+    assert loose["substeps"] == tight["substeps"] and loose["stiffness"] == tight["stiffness"] == ""
+    assert float(tight["density_iterations"]) > 2 * float(loose["density_iterations"])
+    assert float(tight["density_error_mean"]) < float(loose["density_error_mean"])
+    assert float(loose["density_error_mean"]) <= 2 * float(loose["density_tolerance"])
+    readme = (out / "README.md").read_text()
+    assert "| dfsph | tol 0.0001 |" in readme and "Which solver reaches a mean density error first" in readme

@@ -7,6 +7,7 @@ sizes:                        # target fluid particle counts of the dam-break bl
   cpu: [2000, 8000]
   cuda: [100000, 1000000]
 stiffness: [5.0, 10.0]        # speed-of-sound factor c = stiffness * sqrt(2 g H)
+dfsph_tolerance: [1.0e-3, 1.0e-4]  # DFSPH rows: density_tolerance (mean remaining compression); [] = WCSPH only
 duration: 0.4                 # simulated seconds per run (the front hits the far wall at ~0.3 s)
 fps: 20
 parity:                       # each measured device against the CPU: one dam break, same scene and settings

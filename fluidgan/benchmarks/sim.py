@@ -1,12 +1,15 @@
 # SPH benchmark: particle-steps per second and density error of a dam break for several particle
-# counts and stiffness settings on a device, and the same dam break's agreement with the CPU.
+# counts, both solvers (WCSPH per stiffness, DFSPH per density tolerance) on a device, and the same dam
+# break's agreement with the CPU.
 """python -m fluidgan.bench suite=sim [suite.sizes.cpu=[2000,8000]] [suite.stiffness=[5,10]]
+       [suite.dfsph_tolerance=[1e-3,1e-4]]
    python -m fluidgan.bench suite=sim suite.device=cuda:0      # 100k and 1M particles
 
-Writes <experiments_dir>/sim_<tag>/results.csv (one row per device x size x stiffness), parity.csv (per
+Writes <experiments_dir>/sim_<tag>/results.csv (one row per device x size x solver setting), parity.csv (per
 device: the `parity` dam break's mean density and centre of mass against a CPU run of the same scene;
-on the CPU itself a rerun, which agrees exactly), results.png and README.md naming machine, devices,
-sizes and the command.
+on the CPU itself a rerun, which agrees exactly), results.png (throughput, density error, and density
+error against wall time: the trade-off curve of both solvers) and README.md naming machine, devices, sizes,
+the command, and which solver reaches a given density error first.
 """
 from __future__ import annotations
 
@@ -24,9 +27,10 @@ from fluidgan.sim import FluidBox, Scene, SolverSettings
 from fluidgan.sim.simulate import _frames
 from fluidgan.sim.solver import Solver
 
-FIELDS = ["device", "particles", "boundary_particles", "stiffness", "speed_of_sound", "spacing", "duration",
-          "substeps", "dt_mean", "wall_s", "ms_per_substep", "particle_steps_per_s", "density_error_mean",
-          "density_error_max", "max_speed", "front_x"]
+FIELDS = ["device", "particles", "boundary_particles", "solver", "stiffness", "density_tolerance", "speed_of_sound",
+          "spacing", "duration", "substeps", "dt_mean", "wall_s", "ms_per_substep", "particle_steps_per_s",
+          "sim_s_per_wall_s", "density_error_mean", "density_error_max", "density_iterations",
+          "divergence_iterations", "max_speed", "front_x"]
 PARITY_FIELDS = ["device", "reference", "particles", "time", "mean_density", "reference_mean_density",
                  "mean_density_rel_diff", "com_rel_diff_x", "com_rel_diff_y", "com_rel_diff_z",
                  "com_rel_diff_domain", "substeps", "reference_substeps", "wall_s", "reference_wall_s",
@@ -34,17 +38,26 @@ PARITY_FIELDS = ["device", "reference", "particles", "time", "mean_density", "re
 DOMAIN = ((0, 0, 0), (0.6, 0.4, 0.15))
 
 
-def dam_break_scene(particles: int, stiffness: float):
-    """Dam break in a 0.6 x 0.4 x 0.15 m tank: a 0.2 x 0.3 x 0.15 m block at x = 0, sized to ~particles."""
+def case_settings(setting) -> dict:
+    """SolverSettings keywords of one case: a number is a WCSPH stiffness, {"dfsph": tol} a DFSPH run at
+    density_tolerance tol (its other settings the defaults)."""
+    if isinstance(setting, dict):
+        return dict(solver="dfsph", density_tolerance=float(setting["dfsph"]))
+    return dict(stiffness=float(setting))
+
+
+def dam_break_scene(particles: int, setting):
+    """Dam break in a 0.6 x 0.4 x 0.15 m tank: a 0.2 x 0.3 x 0.15 m block at x = 0, sized to ~particles;
+    setting: a WCSPH stiffness or {"dfsph": density_tolerance} (case_settings)."""
     volume = 0.2 * 0.3 * 0.15
     spacing = (volume / particles) ** (1.0 / 3.0)
     return Scene(domain=DOMAIN, fluids=[FluidBox((0, 0, 0), (0.2, 0.3, 0.15))], spacing=spacing,
-                 settings=SolverSettings(stiffness=stiffness), name="bench_dam_break")
+                 settings=SolverSettings(**case_settings(setting)), name="bench_dam_break")
 
 
-def simulate_dam_break(particles: int, stiffness: float, device: str, duration: float, fps: float):
+def simulate_dam_break(particles: int, setting, device: str, duration: float, fps: float):
     """(scene, solver, frames, wall s) of one dam break; time from the first step to the last frame."""
-    scene = dam_break_scene(particles, stiffness)
+    scene = dam_break_scene(particles, setting)
     solver = Solver(scene, device=device, duration=duration)
     wp.synchronize_device(device)
     num = int(np.floor(duration * fps + 1e-9))
@@ -53,17 +66,28 @@ def simulate_dam_break(particles: int, stiffness: float, device: str, duration: 
     return scene, solver, frames, time.perf_counter() - t0
 
 
-def run_case(particles: int, stiffness: float, device: str, duration: float, fps: float) -> dict:
-    """Simulate one dam break; one results row (setup excluded from the time)."""
-    scene, solver, frames, wall = simulate_dam_break(particles, stiffness, device, duration, fps)
+def run_case(particles: int, setting, device: str, duration: float, fps: float) -> dict:
+    """Simulate one dam break; one results row (setup excluded from the time). setting: a WCSPH stiffness
+    or {"dfsph": density_tolerance}; the other solver's columns stay blank."""
+    scene, solver, frames, wall = simulate_dam_break(particles, setting, device, duration, fps)
     last = frames[-1]
     steps = solver.substep
-    return dict(device=device, particles=solver.n, boundary_particles=solver.nb, stiffness=stiffness,
-                speed_of_sound=round(solver.sound, 4),
+    s = scene.settings
+    dfsph = s.solver == "dfsph"
+    sub = np.array([f.stats["substeps"] for f in frames[1:]], np.float64)
+
+    def per_substep(key):  # the frames' per-substep means, weighted by their substeps
+        return round(float(np.sum(sub * [f.stats[key] for f in frames[1:]]) / max(sub.sum(), 1.0)), 2)
+    return dict(device=device, particles=solver.n, boundary_particles=solver.nb, solver=s.solver,
+                stiffness=None if dfsph else s.stiffness, density_tolerance=s.density_tolerance if dfsph else None,
+                speed_of_sound=None if dfsph else round(solver.sound, 4),
                 spacing=round(scene.spacing, 6), duration=duration, substeps=steps,
-                dt_mean=duration / max(steps, 1), wall_s=round(wall, 3),
+                dt_mean=duration / max(steps, 1), wall_s=round(wall, 5),
                 ms_per_substep=round(1e3 * wall / max(steps, 1), 4),
                 particle_steps_per_s=round(solver.n * steps / wall, 1),
+                sim_s_per_wall_s=round(duration / wall, 5),
+                density_iterations=per_substep("density_iterations") if dfsph else None,
+                divergence_iterations=per_substep("divergence_iterations") if dfsph else None,
                 density_error_mean=float(np.mean([f.stats["density_error_mean"] for f in frames[1:]])),
                 density_error_max=float(np.max([f.stats["density_error_max"] for f in frames[1:]])),
                 max_speed=float(np.max([f.stats["max_speed"] for f in frames[1:]])),
@@ -98,19 +122,34 @@ def _write_csv(rows, path: Path, fields=FIELDS) -> None:
     write_csv(path, rows, fields)
 
 
+def case_label(r: dict) -> str:
+    """'wcsph k=10' / 'dfsph tol=0.0001' for a results row."""
+    if r["solver"] == "dfsph":
+        return f"dfsph tol={r['density_tolerance']:g}"
+    return f"wcsph k={r['stiffness']:g}"
+
+
 def _plot(rows, path: Path) -> None:
     plt = _mpl()
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4))
     for dev in sorted({r["device"] for r in rows}):
-        for k in sorted({r["stiffness"] for r in rows}):
-            sel = sorted((r for r in rows if r["device"] == dev and r["stiffness"] == k), key=lambda r: r["particles"])
+        for lab in sorted({case_label(r) for r in rows}):
+            sel = sorted((r for r in rows if r["device"] == dev and case_label(r) == lab), key=lambda r: r["particles"])
             n = [r["particles"] for r in sel]
-            ax[0].loglog(n, [r["particle_steps_per_s"] for r in sel], "o-", label=f"{dev}, stiffness {k:g}")
-            ax[1].semilogx(n, [100 * r["density_error_max"] for r in sel], "o-", label=f"{dev}, stiffness {k:g} (max)")
-            ax[1].semilogx(n, [100 * r["density_error_mean"] for r in sel], "x--",
-                           label=f"{dev}, stiffness {k:g} (mean)")
-    ax[0].set(xlabel="fluid particles", ylabel="particle-steps / s", title="WCSPH throughput (dam break)")
+            ax[0].loglog(n, [r["particle_steps_per_s"] for r in sel], "o-", label=f"{dev}, {lab}")
+            ax[1].semilogx(n, [100 * r["density_error_max"] for r in sel], "o-", label=f"{dev}, {lab} (max)")
+            ax[1].semilogx(n, [100 * r["density_error_mean"] for r in sel], "x--", label=f"{dev}, {lab} (mean)")
+        for n in sorted({r["particles"] for r in rows if r["device"] == dev}):
+            for solver, mark in (("wcsph", "o-"), ("dfsph", "s-")):
+                sel = sorted((r for r in rows if r["device"] == dev and r["particles"] == n and r["solver"] == solver),
+                             key=lambda r: r["wall_s"])
+                if sel:
+                    ax[2].loglog([r["wall_s"] for r in sel], [max(100 * r["density_error_mean"], 1e-4) for r in sel],
+                                 mark, label=f"{dev}, {n} particles, {solver}")
+    ax[0].set(xlabel="fluid particles", ylabel="particle-steps / s", title="throughput (dam break)")
     ax[1].set(xlabel="fluid particles", ylabel="density error (%)", title="compression max(rho/rho0-1, 0)")
+    ax[2].set(xlabel="wall time (s)", ylabel="mean density error (%)", title="trade-off: error against run time")
+    ax[2].xaxis.set_minor_formatter(plt.NullFormatter())  # log-axis minor labels overlap
     for a in ax:
         a.grid(True, which="both", alpha=0.3)
         a.legend(fontsize=7)
@@ -124,28 +163,47 @@ def _readme(rows, cfg, path: Path, parity=()) -> None:
              f"Machine: {platform.platform()}, {cpu_name()}, {os.cpu_count()} logical CPUs "
              f"(warp CPU kernels run on one core). Devices: {sorted({r['device'] for r in rows})}.", "",
              f"Scene: 0.2 x 0.3 x 0.15 m water block in a 0.6 x 0.4 x 0.15 m tank, {cfg.duration} s simulated, "
-             "default SolverSettings except stiffness (c = stiffness * sqrt(2 g H)).", "",
-             "| device | particles | stiffness | c (m/s) | substeps | dt (ms) | particle-steps/s "
-             "| density err mean | max |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "default SolverSettings except the WCSPH stiffness (c = stiffness * sqrt(2 g H)) and the DFSPH "
+             "density_tolerance. Density error: max(rho/rho0 - 1, 0) at the frames (20 per s), mean over "
+             "particles then frames; iterations: Jacobi iterations per substep.", "",
+             "| device | particles | solver | stiffness / tolerance | c (m/s) | substeps | dt (ms) | wall s "
+             "| sim-s / wall-s | particle-steps/s | density err mean | max | iterations (density, divergence) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['device']} | {r['particles']} | {r['stiffness']:g} | {r['speed_of_sound']:.1f} "
-                     f"| {r['substeps']} | {1e3 * r['dt_mean']:.3f} | {r['particle_steps_per_s']:.3g} "
-                     f"| {100 * r['density_error_mean']:.2f} % | "
-                     f"{100 * r['density_error_max']:.2f} % |")
-    lines += ["", "Stiffness trade-off (same device and size, lowest vs highest stiffness):", ""]
-    ks = sorted({r["stiffness"] for r in rows})
+        dfsph = r["solver"] == "dfsph"
+        setting = f"tol {r['density_tolerance']:g}" if dfsph else f"k {r['stiffness']:g}"
+        its = f"{r['density_iterations']:.1f}, {r['divergence_iterations']:.1f}" if dfsph else ""
+        sound = "" if dfsph else f"{r['speed_of_sound']:.1f}"
+        lines.append(f"| {r['device']} | {r['particles']} | {r['solver']} | {setting} | {sound} | {r['substeps']} "
+                     f"| {1e3 * r['dt_mean']:.3f} | {r['wall_s']:.2f} | {r['sim_s_per_wall_s']:.3g} "
+                     f"| {r['particle_steps_per_s']:.3g} | {100 * r['density_error_mean']:.3f} % "
+                     f"| {100 * r['density_error_max']:.2f} % | {its} |")
+    lines += ["", "Which solver reaches a mean density error first (fastest row at or below it, same device and "
+              "size):", ""]
     for dev in sorted({r["device"] for r in rows}):
         for n in sorted({r["particles"] for r in rows if r["device"] == dev}):
-            by_k = {r["stiffness"]: r for r in rows if r["device"] == dev and r["particles"] == n}
+            here = [r for r in rows if r["device"] == dev and r["particles"] == n]
+            for goal in (0.01, 0.001):
+                ok = [r for r in here if r["density_error_mean"] <= goal]
+                best = min(ok, key=lambda r: r["wall_s"]) if ok else None
+                lines.append(f"- {dev}, {n} particles, <= {100 * goal:g} %: " + (
+                    f"{case_label(best)} ({best['wall_s']:.2f} s, {100 * best['density_error_mean']:.3f} %)"
+                    if best else "no row"))
+    stiff = [r for r in rows if r["solver"] == "wcsph"]
+    lines += ["", "Stiffness trade-off (same device and size, lowest vs highest stiffness):", ""]
+    ks = sorted({r["stiffness"] for r in stiff})
+    for dev in sorted({r["device"] for r in stiff}):
+        for n in sorted({r["particles"] for r in stiff if r["device"] == dev}):
+            by_k = {r["stiffness"]: r for r in stiff if r["device"] == dev and r["particles"] == n}
             if len(ks) > 1 and ks[0] in by_k and ks[-1] in by_k:
                 lo_k, hi_k = by_k[ks[0]], by_k[ks[-1]]
                 lines.append(f"- {dev}, {n} particles: stiffness {ks[0]:g} -> {ks[-1]:g} multiplies the substeps by "
                              f"{hi_k['substeps'] / lo_k['substeps']:.2f} and the max density error by "
                              f"{hi_k['density_error_max'] / max(lo_k['density_error_max'], 1e-12):.2f} "
                              f"({100 * lo_k['density_error_max']:.2f} % -> {100 * hi_k['density_error_max']:.2f} %).")
-    lines += ["", "Conclusion: the step scales like 1/c (dt = cfl h / (c + v)), the compression like (v/c)^2;",
-              "pick the lowest stiffness whose density error the scene tolerates (about 1 % for water).", ""]
+    lines += ["", "WCSPH: the step scales like 1/c (dt = cfl h / (c + v)), the compression like (v/c)^2; pick the",
+              "lowest stiffness whose density error the scene tolerates. DFSPH: the step follows the flow speed",
+              "(cfl h / v, at most max_dt), the tolerance sets the compression and the iterations per substep.", ""]
     if parity:
         p = cfg.parity
         lines += [f"## Parity with the CPU (parity.csv): {p.particles} particles, {p.duration} s, stiffness "
@@ -171,12 +229,14 @@ def run(cfg) -> Path:
         if str(device).startswith("cuda") and not wp.is_cuda_available():
             raise RuntimeError(f"device {device} requested but CUDA is not available")
         sizes = cfg.sizes["cuda" if str(device).startswith("cuda") else "cpu"]
-        run_case(200, 10.0, device, 0.01, 100.0)  # compile the kernels for this device outside the timing
+        cases = [float(k) for k in cfg.stiffness] + [{"dfsph": float(t)} for t in cfg.get("dfsph_tolerance") or []]
+        for warm in {case_settings(c)["solver"] if isinstance(c, dict) else "wcsph": c for c in cases}.values():
+            run_case(200, warm, device, 0.01, 100.0)  # compile this solver's kernels for the device, untimed
         for n in sizes:
-            for k in cfg.stiffness:
-                row = run_case(int(n), float(k), str(device), float(cfg.duration), float(cfg.fps))
-                print({key: row[key] for key in ("device", "particles", "stiffness", "substeps",
-                                                 "particle_steps_per_s", "density_error_max")}, flush=True)
+            for case in cases:
+                row = run_case(int(n), case, str(device), float(cfg.duration), float(cfg.fps))
+                print({key: row[key] for key in ("device", "particles", "solver", "stiffness", "density_tolerance",
+                                                 "substeps", "wall_s", "density_error_mean")}, flush=True)
                 rows.append(row)
                 _write_csv(rows, out / "results.csv")
         if cfg.get("parity"):
