@@ -32,7 +32,8 @@ TINY = {
                "suite.repeats=1", "suite.reference_pixels=20", "suite.speedup=null"],
     "scenes": ["suite.size=tiny"],
     "sim": ["suite.sizes.cpu=[300]", "suite.stiffness=[10]", "suite.dfsph_tolerance=[1e-3]", "suite.duration=0.1",
-            "suite.parity.particles=300",
+            "suite.parity.particles=300", "suite.mesh_cost.spacing=0.05", "suite.mesh_cost.duration=0.05",
+            "+suite.mesh_cost.params={domain:[[0,0,0],[0.6,0.4,0.6]],paddle_size:[0.06,0.25,0.12]}",
             "suite.parity.duration=0.1"],
     "stress": ["suite.size=tiny", "suite.scenes=[drops]"],
     "train": ["suite.config_budget_s=0.05", "suite.max_steps=2", "suite.models=[pix2pix]"],
@@ -41,7 +42,7 @@ TINY = {
 # suite -> {csv file: the module attribute holding its columns}
 OUTPUTS = {"data": {"results.csv": "FIELDS", "parity.csv": "PARITY_FIELDS"},
            "impostor": {"results.csv": "FIELDS", "parity.csv": "PARITY_FIELDS"},
-           "sim": {"results.csv": "FIELDS", "parity.csv": "PARITY_FIELDS"},
+           "sim": {"results.csv": "FIELDS", "parity.csv": "PARITY_FIELDS", "mesh_cost.csv": "MESH_FIELDS"},
            "train": {"results.csv": "fluidgan.benchmarks.train_report:FIELDS"}}
 # columns that may be blank (not applicable to a row) in a tiny CPU run
 BLANK_OK = {"data": {"num_workers", "verify", "bytes_per_sample", "note", "radiance_max_rel_diff", "samples",
@@ -178,6 +179,19 @@ def test_sim_parity_on_the_cpu_is_a_bitwise_rerun(tmp_path_factory):
     for r in read(out / "results.csv"):
         assert float(r["ms_per_substep"]) == pytest.approx(1e3 * float(r["wall_s"]) / int(r["substeps"]), rel=1e-2)
         assert int(r["boundary_particles"]) > 0
+
+
+def test_sim_mesh_cost_variants_differ_only_in_the_paddle(tmp_path_factory):
+    rows = {r["variant"]: r for r in read(tiny_run("sim", tmp_path_factory) / "mesh_cost.csv")}
+    none, static, animated = rows["no_mesh"], rows["static_mesh"], rows["animated_mesh"]
+    assert (none["meshes"], static["meshes"], animated["meshes"]) == ("0", "1", "1")
+    assert (none["moving"], static["moving"], animated["moving"]) == ("False", "False", "True")
+    # the frozen paddle is the animated one at t = 0: the same samples, the same fluid removed around it
+    assert static["boundary_particles"] == animated["boundary_particles"] > none["boundary_particles"]
+    assert static["particles"] == animated["particles"] < none["particles"]
+    assert float(none["ms_per_substep_vs_no_mesh"]) == 1.0
+    for r in rows.values():
+        assert float(r["ms_per_substep"]) == pytest.approx(1e3 * float(r["wall_s"]) / int(r["substeps"]), rel=1e-2)
 
 
 def test_data_feed_and_parity(tmp_path_factory):

@@ -15,5 +15,8 @@ parity:                       # each measured device against the CPU: one dam br
   stiffness: 10.0
   duration: 1.0
   fps: 10
+mesh_cost:                    # ms per substep of the stirred tank's pool: animated paddle / static paddle / none
+  spacing: 0.04               # (null: skip this section)
+  duration: 0.2
 experiments_dir: experiments  # library callers; the bench app writes outputs/bench unless record=true
 command: python -m fluidgan.bench suite=sim record=true

@@ -20,10 +20,12 @@ from pathlib import Path
 
 import numpy as np
 import warp as wp
+from omegaconf import OmegaConf
 
 from fluidgan.benchmarks.common import cpu_name, out_dir
+from fluidgan.data.generator import build_scene
 from fluidgan.report import _mpl, save_figure, write_atomic, write_csv
-from fluidgan.sim import FluidBox, Scene, SolverSettings
+from fluidgan.sim import FluidBox, MeshBody, Scene, SolverSettings
 from fluidgan.sim.simulate import _frames
 from fluidgan.sim.solver import Solver
 
@@ -35,6 +37,8 @@ PARITY_FIELDS = ["device", "reference", "particles", "time", "mean_density", "re
                  "mean_density_rel_diff", "com_rel_diff_x", "com_rel_diff_y", "com_rel_diff_z",
                  "com_rel_diff_domain", "substeps", "reference_substeps", "wall_s", "reference_wall_s",
                  "within_1pct"]
+MESH_FIELDS = ["device", "variant", "particles", "boundary_particles", "meshes", "moving", "spacing", "duration",
+               "substeps", "wall_s", "ms_per_substep", "ms_per_substep_vs_no_mesh"]
 DOMAIN = ((0, 0, 0), (0.6, 0.4, 0.15))
 
 
@@ -118,6 +122,41 @@ def parity_row(device: str, particles: int, stiffness: float, duration: float, f
                 reference_wall_s=round(ref["wall"], 3), within_1pct=bool(rho_diff <= 0.01 and per_axis.max() <= 0.01))
 
 
+def mesh_cost_rows(device: str, spacing: float, duration: float, fps: float = 20.0, **params) -> list[dict]:
+    """What a scene's meshes cost per substep (issue 10 s.4 "skip what a scene does not need"): the stirred
+    tank's pool (datagen.stirred_tank, seed 0) with its animated paddle, the same paddle frozen at its t = 0
+    pose (static: boundary sampled once, no re-posing), and no paddle (no mesh queries at all). Substep
+    counts differ (the paddle's speed enters the WCSPH sound speed), so the comparison is ms per substep.
+    params: further stirred_tank parameters (domain, paddle_size, ...)."""
+    import trimesh  # lazy: only this section of the suite needs it (~0.5 s)
+
+    gen = build_scene("stirred_tank", spacing=spacing, num_frames=int(round(duration * fps)), fps=fps, **params)
+    animated = gen.build_scene(np.random.default_rng(0))
+    (paddle,) = animated.meshes
+    frozen = MeshBody(trimesh.Trimesh(paddle.vertices_at(0.0), paddle.faces, process=False), closed=paddle.closed,
+                      name="paddle")
+    variants = {"no_mesh": dict(meshes=[], overlap_tolerance=animated.overlap_tolerance),
+                "static_mesh": dict(meshes=[frozen], overlap_tolerance=animated.overlap_tolerance),
+                "animated_mesh": dict(meshes=animated.meshes, overlap_tolerance=animated.overlap_tolerance)}
+    rows = []
+    for name, kw in variants.items():
+        scene = Scene(domain=animated.domain, fluids=animated.fluids, spacing=animated.spacing,
+                      settings=animated.settings, name=f"mesh_cost_{name}", **kw)
+        solver = Solver(scene, device=device, duration=duration)
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        list(_frames(solver, int(round(duration * fps)), fps, 0))
+        wall = time.perf_counter() - t0
+        rows.append(dict(device=device, variant=name, particles=solver.n, boundary_particles=solver.nb,
+                         meshes=len(scene.meshes), moving=bool(solver.moving), spacing=spacing, duration=duration,
+                         substeps=solver.substep, wall_s=round(wall, 4),
+                         ms_per_substep=round(1e3 * wall / max(solver.substep, 1), 4)))
+    base = rows[0]["ms_per_substep"]
+    for r in rows:
+        r["ms_per_substep_vs_no_mesh"] = round(r["ms_per_substep"] / base, 3)
+    return rows
+
+
 def _write_csv(rows, path: Path, fields=FIELDS) -> None:
     write_csv(path, rows, fields)
 
@@ -157,7 +196,7 @@ def _plot(rows, path: Path) -> None:
     save_figure(fig, path, dpi=120)
 
 
-def _readme(rows, cfg, path: Path, parity=()) -> None:
+def _readme(rows, cfg, path: Path, parity=(), mesh_cost=()) -> None:
     lines = ["# SPH benchmark: throughput and density error (dam break)", "",
              f"Command: `{cfg.get('command', 'python -m fluidgan.bench suite=sim')}`", "",
              f"Machine: {platform.platform()}, {cpu_name()}, {os.cpu_count()} logical CPUs "
@@ -216,6 +255,17 @@ def _readme(rows, cfg, path: Path, parity=()) -> None:
                          f"{r['com_rel_diff_z']:.2g} | {r['substeps']} ({r['reference_substeps']}) "
                          f"| {r['wall_s']:.1f} ({r['reference_wall_s']:.1f}) | {r['within_1pct']} |")
         lines.append("")
+    if mesh_cost:
+        m = cfg.mesh_cost
+        lines += [f"## What meshes cost (mesh_cost.csv): the stirred tank's pool, spacing {m.spacing} m, "
+                  f"{m.duration} s, WCSPH defaults", "",
+                  "| device | variant | particles | boundary particles | substeps | ms / substep | vs no mesh |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in mesh_cost:
+            lines.append(f"| {r['device']} | {r['variant']} | {r['particles']} | {r['boundary_particles']} "
+                         f"| {r['substeps']} | {r['ms_per_substep']:.3f} | {r['ms_per_substep_vs_no_mesh']:.2f}x |")
+        lines += ["", "no_mesh: no mesh queries or samples at all; static_mesh: the paddle frozen at its t = 0 pose, "
+                  "its boundary sampled once; animated_mesh: re-posed, re-sampled and refitted every substep.", ""]
     write_atomic(path, "\n".join(lines))
 
 
@@ -224,7 +274,7 @@ def run(cfg) -> Path:
     wp.config.quiet = True
     wp.init()
     out = out_dir(cfg, "sim", cfg.device, "cpu")
-    rows, parity = [], []
+    rows, parity, mesh_cost = [], [], []
     for device in cfg.devices:
         if str(device).startswith("cuda") and not wp.is_cuda_available():
             raise RuntimeError(f"device {device} requested but CUDA is not available")
@@ -246,6 +296,12 @@ def run(cfg) -> Path:
                                      float(p.fps)))
             print(parity[-1], flush=True)
             _write_csv(parity, out / "parity.csv", PARITY_FIELDS)
+        if cfg.get("mesh_cost"):
+            m = cfg.mesh_cost
+            mesh_cost += mesh_cost_rows(str(device), float(m.spacing), float(m.duration),
+                                        **OmegaConf.to_container(m.get("params") or OmegaConf.create({})))
+            print(mesh_cost[-3:], flush=True)
+            _write_csv(mesh_cost, out / "mesh_cost.csv", MESH_FIELDS)
     _plot(rows, out / "results.png")
-    _readme(rows, cfg, out / "README.md", parity)
+    _readme(rows, cfg, out / "README.md", parity, mesh_cost)
     return out
