@@ -2,14 +2,9 @@
 # Issue 12 s.1-2 CPU experiments (s.3: solids.sh) at 64x64 (dam_break), two jobs at a time, one thread each.
 set -u
 cd "$(dirname "$0")/../.."   # the repository root; run inside its venv
-E=${OUT:-$PWD/outputs/beyond_paper_cpu}; C=$E/cache; mkdir -p $E/logs
-export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 PYTHONUNBUFFERED=1
-B=${BUDGET:-480}
+. experiments/beyond_paper_cpu/common.sh
 ENVS='[procedural:0,procedural:1,procedural:2,procedural:3,procedural:4,procedural:5,exr:6,exr:7]'
-G="python -m fluidgan.generate target=raytrace resolution=64 num_sequences=9 cameras_per_frame=2 '+camera.distance=[0.9,3.0]' cache_dir=$C progress=false"
-T="python -m fluidgan.train trainer=cpu data.device=cpu data.resolution=64 model.generator.num_downs=6 data.num_sequences=8 data.val_sequences=1 data.batch_size=8 data.cache_dir=$C data.generate_missing=false data.testsets=[] logger=csv callbacks.time_budget.seconds=$B"
-K="resolution=64 num_frames=30 device=cpu seed=0 cache_dir=$C latency_repeats=3 progress=false animation=false"
-job() { # name command...
+job() { # name command... (the jobs files are eval-ed line by line: no second eval here)
   local n=$1; shift; local t0=$(date +%s)
   "$@" > $E/logs/$n.log 2>&1; local rc=$?
   echo "$n rc=$rc $(( $(date +%s) - t0 ))s $(date +%H:%M:%S)" >> $E/times.txt
@@ -22,7 +17,6 @@ stage() { # runs the jobs of file $1 two at a time
   done < $1
   wait
 }
-R=$E/runs
 cat > $E/gen.jobs <<J
 job gen_default $G
 job gen_multi $G 'target.environment=$ENVS'

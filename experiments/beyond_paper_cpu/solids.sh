@@ -2,13 +2,8 @@
 # Issue 12 s.3 (+ s.1 on a mesh scene) CPU experiment at 64x64 on falling_body (after run.sh: one job at a time here)
 set -u
 cd "$(dirname "$0")/../.."   # the repository root; run inside its venv
-E=${OUT:-$PWD/outputs/beyond_paper_cpu}; C=$E/cache; R=$E/runs
-export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 PYTHONUNBUFFERED=1
-B=${BUDGET:-480}
-G="python -m fluidgan.generate scene=falling_body target=raytrace resolution=64 num_sequences=9 cameras_per_frame=2 '+camera.distance=[0.9,3.0]' cache_dir=$C progress=false"
-T="python -m fluidgan.train trainer=cpu data.device=cpu data.resolution=64 model.generator.num_downs=6 data.num_sequences=8 data.val_sequences=1 data.batch_size=8 data.cache_dir=$C data.generate_missing=false data.testsets=[] logger=csv callbacks.time_budget.seconds=$B"
-job() { local n=$1; shift; local t0=$(date +%s); eval "$@" > $E/logs/$n.log 2>&1; local rc=$?
-  echo "$n rc=$rc $(( $(date +%s) - t0 ))s $(date +%H:%M:%S)" >> $E/times.txt; }
+. experiments/beyond_paper_cpu/common.sh
+G="$G scene=falling_body"
 echo "solids start $(date +%H:%M:%S)" >> $E/times.txt
 job s_gen_plain "$G"                       # simulates (and writes the frame cache) once
 job s_gen_mesh "$G input.meshes=true" & job s_gen_bg "$G input.meshes=true background_meshes=true" & wait

@@ -280,7 +280,7 @@ def run(cfg) -> Path:
             raise RuntimeError(f"device {device} requested but CUDA is not available")
         sizes = cfg.sizes["cuda" if str(device).startswith("cuda") else "cpu"]
         cases = [float(k) for k in cfg.stiffness] + [{"dfsph": float(t)} for t in cfg.get("dfsph_tolerance") or []]
-        for warm in {case_settings(c)["solver"] if isinstance(c, dict) else "wcsph": c for c in cases}.values():
+        for warm in {case_settings(c).get("solver", "wcsph"): c for c in cases}.values():
             run_case(200, warm, device, 0.01, 100.0)  # compile this solver's kernels for the device, untimed
         for n in sizes:
             for case in cases:

@@ -346,11 +346,8 @@ class DFSPHSolver(Solver):
         self.check_final()
         left = float(np.linalg.norm(self.v.numpy()[movable == 1], axis=1).max() / np.sqrt(-g[1] * height))
         self.v.assign(v0)
-        self.time, self.substep = 0.0, 0
-        self.v_max = float(np.max(np.linalg.norm(v0, axis=1))) if self.n else 0.0
-        self.frame_dts, self.frame_iterations = [], []
-        self.frame_compression, self.peak_compression = [0.0, 0.0], [0.0, 0.0]
-        self.compression_exceeded = None
+        self._start_clock(v0)
+        self.frame_iterations = []
         self._compute_density()
         self.settle_report = dict(free_fall_s=t_ff, seconds=t_end, substeps=steps, speed_left=left,
                                   particles=int(movable.sum()))

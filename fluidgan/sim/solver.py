@@ -124,14 +124,7 @@ class Solver:
         if self.moving:
             self._pose_meshes(0.0, self.dt_nominal)
 
-        self.time, self.substep = 0.0, 0
-        self.v_max = float(np.max(np.linalg.norm(vel, axis=1))) if len(vel) else 0.0
-        self.frame_dts: list[float] = []
-        # compression (mean, max of max(rho/rho0 - 1, 0)) over the substeps since the last frame and
-        # over the run; the first substep that exceeded max_compression (time, mean) when warned
-        self.frame_compression = [0.0, 0.0]
-        self.peak_compression = [0.0, 0.0]
-        self.compression_exceeded: tuple[float, float] | None = None
+        self._start_clock(vel)
         for _ in range(HYDROSTATIC_PASSES if columns else 0):
             self._compute_density()
             pos = relax_columns(pos, columns, self.rho.numpy(), lo, s.rest_density, g[1], self.tait_b, s.gamma)
@@ -142,6 +135,17 @@ class Solver:
         self._compute_density()
 
     # ---- setup helpers -------------------------------------------------------------------------
+    def _start_clock(self, vel: np.ndarray) -> None:
+        """Time 0, substep 0 and empty run statistics for the initial velocities `vel` (N,3)."""
+        self.time, self.substep = 0.0, 0
+        self.v_max = float(np.max(np.linalg.norm(vel, axis=1))) if len(vel) else 0.0
+        self.frame_dts: list[float] = []
+        # compression (mean, max of max(rho/rho0 - 1, 0)) over the substeps since the last frame and
+        # over the run; the first substep that exceeded max_compression (time, mean) when warned
+        self.frame_compression = [0.0, 0.0]
+        self.peak_compression = [0.0, 0.0]
+        self.compression_exceeded: tuple[float, float] | None = None
+
     def _stiffness(self, v_ref: float) -> None:
         """Speed of sound c (m/s), Tait B (Pa) and the nominal step cfl h / c (s)."""
         s = self.settings
