@@ -17,6 +17,7 @@ seed: 0
 monitor: val/psnr         # metric for the best checkpoint, the sweep summary and Optuna
 monitor_mode: max
 ckpt_path: null           # resume: a checkpoint path, e.g. <run>/checkpoints/last.ckpt
+init_generator: null      # fine-tune: a new run whose A-to-B generator starts from a checkpoint or pretrained:<name>
 float32_matmul_precision: highest   # "high" lets fp32 matmuls use TF32 on GPUs
 
 verbose: false            # true: warp's initialisation banner and module-load lines (fluidgan.logs)

@@ -35,6 +35,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import nn
 
+from fluidgan.pretrained import resolve_generator  # imports this module only inside its loaders
 from fluidgan.render.encoding import TARGETS
 from fluidgan.report import write_atomic
 
@@ -346,3 +347,36 @@ def load_generator(path, map_location: str | torch.device = "cpu",
                            discard_probability=float(dp) if dp is not None else 0.5,
                            iso_level=float(iso) if iso is not None else 0.5,
                            impostor_hash=str(ihash) if ihash is not None else "pcg")
+
+
+def init_generator(model: nn.Module, spec) -> LoadedGenerator:
+    """Fine-tuning: copy the A-to-B generator of `spec` (a Lightning checkpoint path or
+    "pretrained:<name>") into `model`'s (a freshly built Pix2PixModule's ``generator`` or a
+    CycleGANModule's ``G_A``); critics, optimizers and the CycleGAN B-to-A generator keep their fresh
+    initialisation. Refuses, with a CheckpointError naming the source and the mismatch, a generator of
+    another target, other channel counts or another architecture (keys or shapes). Returns the source."""
+    loaded = resolve_generator(spec, map_location="cpu")
+    kind = model_kind(model.state_dict())
+    net = model.generator if kind == "pix2pix" else model.G_A
+    hp = getattr(model, "hparams", {})
+    if loaded.target != hp.get("target"):
+        raise CheckpointError(f"init_generator {spec}: its generator was trained for target {loaded.target!r}, "
+                              f"the config trains model.target={hp.get('target')!r}")
+    have = (int(loaded.hparams.get("in_channels", 3)), int(loaded.hparams.get("out_channels", 3)))
+    want = (int(hp.get("in_channels", 3)), int(hp.get("out_channels", 3)))
+    if have != want:
+        raise CheckpointError(f"init_generator {spec}: its generator maps {have[0]} -> {have[1]} channels, the "
+                              f"config's {want[0]} -> {want[1]} (model.in_channels / out_channels)")
+    src, ours = loaded.generator.state_dict(), net.state_dict()
+    absent, unexpected = sorted(set(ours) - set(src)), sorted(set(src) - set(ours))
+    shapes = [f"{k} {tuple(src[k].shape)} vs {tuple(v.shape)}" for k, v in ours.items()
+              if k in src and src[k].shape != v.shape]
+    if absent or unexpected or shapes:
+        arch = {k: v for k, v in loaded.generator_config.items() if not k.startswith("_")}
+        raise CheckpointError(f"init_generator {spec}: its generator ({loaded.generator_config.get('_target_')} "
+                              f"{arch}) does not fit model.generator: {len(absent)} missing keys {absent[:3]}, "
+                              f"{len(unexpected)} unexpected {unexpected[:3]}, shape mismatches (source vs "
+                              f"config) {shapes[:3]}")
+    with torch.no_grad():
+        net.load_state_dict(src, strict=True)
+    return loaded

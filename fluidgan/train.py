@@ -6,6 +6,7 @@
     python -m fluidgan.train +experiment=cyclegan_raytrace           # paper scale (512x512, batch 1, GPU)
     python -m fluidgan.train +experiment=pix2pix_normals trainer=ddp # two GPUs
     python -m fluidgan.train +experiment=quickstart ckpt_path=outputs/quickstart/runs/<run>/checkpoints/last.ckpt
+    python -m fluidgan.train +experiment=t3_pix2pix_raytrace init_generator=pretrained:t3_pix2pix_raytrace_128
     python -m fluidgan.train -m +experiment=quickstart model.lambda_l1=50,100   # sweep + summary table
     python -m fluidgan.train +experiment=quickstart hparams_search=optuna       # Optuna study
 
@@ -13,7 +14,9 @@ Experiments: pix2pix_normals, pix2pix_raytrace, cyclegan_normals, cyclegan_raytr
 variants (WGAN-GP critic) and quickstart. Each run writes under ``outputs/<task_name>/runs/<time>/``:
 checkpoints/ (last.ckpt and the best on ``monitor``), metrics.json and metrics.csv (validation
 metrics per epoch), images/ (input | output | target grids), tensorboard/ and .hydra/ (the config).
-A resume (``ckpt_path=``, same config) continues in the checkpoint's run folder. A multirun writes
+A resume (``ckpt_path=``, same config) continues in the checkpoint's run folder. A fine-tune
+(``init_generator=<ckpt>|pretrained:<name>``) is a new run whose A-to-B generator starts from that one's
+(same target, channels and architecture; critics and optimizers start fresh). A multirun writes
 one such folder per job and summary.md / summary.csv in the sweep folder.
 
 Limits: ``trainer.max_steps=N`` trains N *batches* (`fluidgan.callbacks.BatchLimit`; Lightning's
@@ -43,7 +46,7 @@ from fluidgan.validate import network_resolution
 OmegaConf.register_new_resolver("add", lambda *xs: sum(xs), replace=True)
 
 TOP_LEVEL_KEYS = {"data", "model", "loss", "trainer", "logger", "callbacks", "paths", "hydra",
-                  "seed", "monitor", "monitor_mode", "ckpt_path", "task_name", "experiment",
+                  "seed", "monitor", "monitor_mode", "ckpt_path", "init_generator", "task_name", "experiment",
                   "hparams_search", "optimized_metric", "float32_matmul_precision", "verbose"}
 LOSS_KEYS = {"mode", "n_critic", "gp_lambda", "betas", "lr"}
 
@@ -72,6 +75,12 @@ def validate_config(cfg: DictConfig) -> None:
     _expect(cfg.monitor_mode in ("min", "max"), f"monitor_mode must be 'min' or 'max', got {cfg.monitor_mode!r}")
     _expect(cfg.ckpt_path is None or Path(str(cfg.ckpt_path)).is_file(),
             f"ckpt_path must be null or an existing checkpoint file, got {cfg.ckpt_path!r}")
+    init = cfg.get("init_generator")
+    _expect(init is None or (isinstance(init, str) and (init.startswith("pretrained:") or Path(init).is_file())),
+            f"init_generator must be null, 'pretrained:<name>' or an existing checkpoint file, got {init!r}")
+    _expect(init is None or cfg.ckpt_path is None,
+            "init_generator starts a new run from another run's generator, ckpt_path resumes this run with all "
+            "its weights: give one of them")
     _expect(cfg.float32_matmul_precision in ("highest", "high", "medium"),
             f"float32_matmul_precision must be highest | high | medium, got {cfg.float32_matmul_precision!r}")
     extra = set(cfg.loss.keys()) - LOSS_KEYS
@@ -208,7 +217,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 
     # lazy: both import lightning or torch at their top
     from fluidgan.callbacks import AtomicCheckpointIO, BatchLimit, RunConfig
-    from fluidgan.checkpoints import check_resume
+    from fluidgan.checkpoints import check_resume, init_generator
 
     validate_config(cfg)
     torch.set_float32_matmul_precision(cfg.float32_matmul_precision)
@@ -216,6 +225,9 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     # the model fails first: bad model/loss settings are the cheapest to check
     model = hydra.utils.instantiate(cfg.model, _convert_="all")
     check_network_resolution(model, cfg.data.get("resolution"))
+    if cfg.get("init_generator") is not None:  # fine-tuning: the A-to-B generator starts from another run's
+        src = init_generator(model, cfg.init_generator)
+        print(f"[fluidgan.train] generator initialised from {src.path} ({src.model}, {src.target})")
     if cfg.ckpt_path is not None:
         run_dir = resume_run_dir(cfg.ckpt_path, check_resume(cfg.ckpt_path, model))
         if run_dir is not None and not _multirun() and str(run_dir) != str(cfg.paths.output_dir):
