@@ -300,7 +300,9 @@ def test_cuda_fast_frame_graph_equals_eager_and_cpu(target, network_impl, monkey
         p = torch.from_numpy(pos + np.float32(shift)).cuda()
         g = graphed.render(p, cam, seed=seed)
         assert g.device.type == "cuda"
-        assert (g - eager.render(p, cam, seed=seed)).abs().max().item() <= 1e-5
+        # fp32 both, but cuDNN may pick other convolution kernels inside a capture than eagerly: measured
+        # 1.4e-5 / 1.9e-5 (normals, fused / compiled; raytrace within 1e-5) on one H200, 2026-12-15
+        assert (g - eager.render(p, cam, seed=seed)).abs().max().item() <= 1e-4
         bound = 10 * RESNET_BOUND + SHADING_BOUND + 1e-4  # + cuDNN's fp32 kernels against the CPU's
         assert (g.cpu() - cpu.render(p.cpu(), cam, seed=seed)).abs().max().item() <= bound
     assert len(graphed._frames) == 1 and next(iter(graphed._frames.values())).graph is not None

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -54,9 +55,11 @@ def log_status(out: Path, text: str) -> None:
 
 
 def launch(out: Path, name: str, args: list[str], env=None) -> subprocess.Popen:
+    """`python -X faulthandler <args>` logging to <out>/logs/<name>.log: a process that outlives its
+    wait gets SIGABRT first (wait_all), which makes faulthandler write every thread's stack there."""
     logf = open(out / "logs" / f"{name}.log", "w")
-    return subprocess.Popen([sys.executable, *args], stdout=logf, stderr=subprocess.STDOUT, cwd=ROOT,
-                            env={**os.environ, **(env or {})})
+    return subprocess.Popen([sys.executable, "-X", "faulthandler", *args], stdout=logf,
+                            stderr=subprocess.STDOUT, cwd=ROOT, env={**os.environ, **(env or {})})
 
 
 def wait_all(out: Path, procs: dict[str, subprocess.Popen], timeout: float) -> dict[str, int]:
@@ -65,16 +68,26 @@ def wait_all(out: Path, procs: dict[str, subprocess.Popen], timeout: float) -> d
     for name, p in procs.items():
         try:
             rcs[name] = p.wait(timeout=max(1.0, deadline - time.time()))
-        except subprocess.TimeoutExpired:
-            p.kill()
+        except subprocess.TimeoutExpired:  # stacks into its log (launch: -X faulthandler), then kill
+            p.send_signal(signal.SIGABRT)
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
             rcs[name] = -9
         log_status(out, f"{name} rc={rcs[name]}")
     return rcs
 
 
-def data_args(s: dict, cache: Path) -> list[str]:
+def data_args(s: dict, cache: Path, filled: bool = True) -> list[str]:
+    """Data overrides of every training; `filled` (stage 1 generated the caches): the trainings only read
+    them (data.generate_missing=false: a missing sample is an error at once, not a render in a training's
+    prepare_data under the per-sequence locks of five processes, which on the first H200 lease held a
+    training 7 minutes at one lock)."""
     a = [f"data.resolution={s['res']}", f"data.num_sequences={s['seqs'] - s['val']}",
          f"data.val_sequences={s['val']}", f"data.cameras_per_frame={s['cams']}", f"data.cache_dir={cache}"]
+    if filled:
+        a.append("data.generate_missing=false")
     if s["frames"]:
         a.append(f"data.frames_per_sequence={s['frames']}")
     return a
@@ -140,7 +153,8 @@ def main() -> None:
         log_status(out, "generate done")
 
     # 2. T1 and T3 side by side ----------------------------------------------------------------------
-    common = [*trainer, *data_args(s, cache), f"callbacks.time_budget.seconds={s['budget']}", "logger=csv",
+    common = [*trainer, *data_args(s, cache, "generate" not in skip),
+              f"callbacks.time_budget.seconds={s['budget']}", "logger=csv",
               *s["batch_override"]]
     procs = {}
     for name, (exp, extra) in trainings.items():
@@ -153,7 +167,8 @@ def main() -> None:
     t2 = None
     if t1_ckpt and "t2" not in skip:
         t2 = launch(out, "train_t2_pix2pix_chained",
-                    ["-m", "fluidgan.train", "+experiment=t2_pix2pix_chained", *trainer, *data_args(s, cache),
+                    ["-m", "fluidgan.train", "+experiment=t2_pix2pix_chained", *trainer,
+                     *data_args(s, cache, "generate" not in skip),
                      f"data.input_transform.ckpt={t1_ckpt}", f"callbacks.time_budget.seconds={s['budget2']}",
                      "logger=csv", *s["batch_override"], f"hydra.run.dir={runs / 't2_pix2pix_chained'}"])
     rest = {k: v for k, v in procs.items() if k != "t1_pix2pix_normals"}

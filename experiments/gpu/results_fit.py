@@ -19,15 +19,21 @@ from fluidgan import metrics
 from fluidgan.checkpoints import load_generator
 from fluidgan.data.datamodule import FluidPairDataModule
 from fluidgan.data.datasets import collate_pairs
+from fluidgan.models import fluid
 
 
-def split_psnr(dm: FluidPairDataModule, ds, net, n: int, device) -> float:
+def split_psnr(dm: FluidPairDataModule, ds, net, n: int, device, fluid_only: bool = False) -> float:
+    """fluid_only: the network's fluid radiance + coverage composited over the input's background
+    channels first (as Pix2PixModule.translate does), so the score is of the final image."""
     vals = []
     for start in range(0, min(n, len(ds)), 8):
         batch = collate_pairs([ds[i] for i in range(start, min(start + 8, n, len(ds)))])
         batch = dm.transfer_batch_to_device(batch, device, 0)
         with torch.no_grad():
-            out = (net(batch["A"]).float().clamp(-1, 1) + 1) / 2
+            raw = net(batch["A"]).float()
+            if fluid_only:
+                raw = fluid.composite_output(raw, fluid.background_from_input(batch["A"].float()))
+            out = (raw.clamp(-1, 1) + 1) / 2
         vals += metrics.psnr(out, (batch["B"].float() + 1) / 2).tolist()
     return float(sum(vals) / max(len(vals), 1))
 
@@ -51,8 +57,9 @@ def main() -> None:
                      shuffle=False, progress=False)
             dm = FluidPairDataModule(**d)
             dm.setup("fit")
-            rows[name] = {"train_psnr": split_psnr(dm, dm.train_set, lg.generator, a.n, device),
-                          "heldout_val_psnr": split_psnr(dm, dm.val_set, lg.generator, a.n, device),
+            fo = bool(lg.hparams.get("fluid_only"))
+            rows[name] = {"train_psnr": split_psnr(dm, dm.train_set, lg.generator, a.n, device, fo),
+                          "heldout_val_psnr": split_psnr(dm, dm.val_set, lg.generator, a.n, device, fo),
                           "samples": min(a.n, len(dm.train_set)), "space": "network target"}
         except Exception as e:  # report and go on
             rows[name] = {"error": f"{type(e).__name__}: {e}"}
