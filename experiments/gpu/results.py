@@ -226,8 +226,8 @@ from pathlib import Path
 from fluidgan.pretrained import export_pretrained
 ckpts, root, res = json.loads(Path(sys.argv[1]).read_text()), Path(sys.argv[2]), int(sys.argv[3])
 for name, ckpt in ckpts.items():
-    if name.endswith(("_nobg", "_fluid")):  # ablation / issue-12 variant for the table, not a shipping candidate
-        continue
+    if name.endswith("_nobg"):  # the ablation, not a shipping candidate (the fluid-only T3 is: it loads by
+        continue                # name and renders in RealtimeRenderer, its run config says fluid_only)
     try:  # one root per weight: the shipped set is chosen afterwards within the total size limit
         p = export_pretrained(ckpt, name, out_root=root / name, resolution=res)
         print(name, p)
