@@ -14,11 +14,13 @@ from omegaconf import OmegaConf
 from test_data_fakes import FakeRenderers
 
 from fluidgan import metrics
+from fluidgan.chain import fluid_only
 from fluidgan.checkpoints import load_generator
 from fluidgan.compare import main_from_config
 from fluidgan.data.testsets import make_testset
 from fluidgan.inference import Shader
 from fluidgan.models import fluid
+from fluidgan.pretrained import available, export_pretrained, load_pretrained
 from fluidgan.realtime import RealtimeRenderer, from_network, to_network
 from fluidgan.render import Camera, raytrace
 from fluidgan.render.shading import environment_background
@@ -212,3 +214,28 @@ def test_realtime_renderer_composites_a_fluid_only_checkpoint(trained):
     alpha = (out[:, 3:] + 1) / 2
     ref = from_network(alpha * out[:, :3] + (1 - alpha) * bg.double())[0].permute(1, 2, 0)
     np.testing.assert_allclose(img.double().numpy(), ref.numpy(), rtol=0, atol=1e-5)
+
+
+def test_fluid_only_weights_ship_and_their_check_figure_is_the_composite(trained, tmp_path):
+    """A fluid-only checkpoint exports as shipped weights (the results run ships the best T3 this way):
+    loaded by name it is still fluid-only, and its manifest's check PSNR is that of the composite over the
+    background, recomputed here in float64 from the fp16 weights and the same test frame."""
+    _, result = trained
+    check = {"scene": SCENE, "testset": "zoom", "num_frames": 2, "frame": 1, "resolution": 32,
+             "renderers": {"_target_": "test_data_fakes.FakeRenderers"}}
+    export_pretrained(result["last_ckpt"], "fluid_t3", out_root=tmp_path, check=check)
+    loaded = load_pretrained("fluid_t3", root=tmp_path)
+    assert fluid_only(loaded) and loaded.target == "raytrace"
+    m = available(tmp_path)["fluid_t3"]
+    p = make_testset("zoom", SCENE, 2, 32, loaded.config["data"]["target"], 0,
+                     {"discard_probability": loaded.discard_probability}, FakeRenderers(), "cpu")[1]
+    cam = Camera.from_dict(p.meta["camera"])
+    chw = lambda a: torch.from_numpy(np.asarray(a, np.float32)).permute(2, 0, 1)[None]  # noqa: E731
+    bg = environment_background(cam, 1, 32, 32) * 2 - 1
+    with torch.no_grad():
+        out = loaded.generator(torch.cat([chw(p.input) * 2 - 1, bg], 1)).double()
+    alpha = (out[:, 3:] + 1) / 2
+    img = ((alpha * out[:, :3] + (1 - alpha) * bg.double()).clamp(-1, 1) + 1) / 2
+    mse = ((img[0].permute(1, 2, 0).numpy() - np.asarray(p.target, np.float64)) ** 2).mean()
+    assert m["check"]["space"] == "raytrace"
+    assert m["check"]["psnr"] == pytest.approx(10 * math.log10(1 / mse), abs=1e-3)
