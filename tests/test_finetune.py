@@ -6,7 +6,7 @@ import lightning as L
 import pytest
 import torch
 from hydra.utils import instantiate
-from lightning_helpers import compose_cfg
+from lightning_helpers import compose_cfg, cyclegan, pix2pix, trainer
 from test_train import tiny
 
 from fluidgan.checkpoints import CheckpointError, init_generator
@@ -104,3 +104,45 @@ def test_init_and_resume_together_are_refused(trained, tmp_path):
 def test_unknown_pretrained_name_lists_the_shipped_ones(tmp_path):
     with pytest.raises(UnknownWeightsError, match="t3_pix2pix_raytrace_128"):
         train(compose_cfg(tiny(None) + BASE + ["init_generator=pretrained:nope"], tmp_path / "u"))
+
+
+class _Snapshots(L.Callback):
+    """The A-to-B generator's and the critic's weights after every training batch."""
+
+    def __init__(self):
+        self.g, self.d = [], []
+
+    def on_train_batch_end(self, trainer, module, *args):
+        net = module.generator if hasattr(module, "generator") else module.G_A
+        critic = module.discriminator if hasattr(module, "discriminator") else module.D_A
+        self.g.append([p.detach().clone() for p in net.parameters()])
+        self.d.append([p.detach().clone() for p in critic.parameters()])
+
+
+@pytest.mark.parametrize("make", [pix2pix, cyclegan], ids=["pix2pix", "cyclegan"])
+def test_critic_warmup_keeps_the_generator_fixed_for_its_batches(make):
+    """critic_warmup_steps=3: the generator is bit-identical to its start after batches 0-2 and moves at
+    batch 3; the critic moves from batch 0; the G optimizer has stepped 2 times, the critic's 5."""
+    L.seed_everything(0)
+    module = make(critic_warmup_steps=3)
+    net = module.generator if hasattr(module, "generator") else module.G_A
+    start = [p.detach().clone() for p in net.parameters()]
+    critic0 = [p.detach().clone() for p in (module.discriminator if hasattr(module, "discriminator")
+                                            else module.D_A).parameters()]
+    g = torch.Generator().manual_seed(1)
+    data = [{"A": torch.rand(2, 3, 32, 32, generator=g) * 2 - 1, "B": torch.rand(2, 3, 32, 32, generator=g) * 2 - 1}
+            for _ in range(5)]
+    snaps = _Snapshots()
+    trainer(max_epochs=1, callbacks=[snaps]).fit(module, torch.utils.data.DataLoader(data, batch_size=None))
+    same = [all(torch.equal(a, b) for a, b in zip(s, start)) for s in snaps.g]
+    assert same == [True, True, True, False, False]
+    assert not all(torch.equal(a, b) for a, b in zip(snaps.d[0], critic0))
+    opt_g, opt_d = module.optimizers()
+    steps = [max((int(s["step"]) for s in o.optimizer.state.values()), default=0) for o in (opt_g, opt_d)]
+    assert steps == [2, 5]
+
+
+@pytest.mark.parametrize("bad", [-1, 1.5, True, "3"])
+def test_critic_warmup_steps_must_be_a_count(bad):
+    with pytest.raises((ValueError, TypeError), match="critic_warmup_steps"):
+        pix2pix(critic_warmup_steps=bad)

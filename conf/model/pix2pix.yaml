@@ -24,6 +24,8 @@ compile_discriminator: false   # refused with a gradient penalty (double backwar
 fused_adam: true          # one fused Adam kernel per step on CUDA (foreach elsewhere)
 finite_check_every: null  # NaN/inf guard read every N steps; null: 1 on CPU, trainer.log_every_n_steps on GPU
 loss_bound: 1.0e+6          # |loss term| above this stops the run (LossExploded); null: NaN/inf only
+critic_warmup_steps: 0    # first N batches train the critic only (fine-tuning with init_generator: a fresh
+                          # critic learns the fixed generator first)
 val_flip: true
 val_examples: 4
 target: normals           # normals | raytrace: what B holds (normals grids get a shaded column)

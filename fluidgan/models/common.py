@@ -248,7 +248,7 @@ class GANModule(L.LightningModule):
                       gradient_clip_val: float | None, channels_last: bool, val_flip: bool,
                       val_examples: int, fused_adam: bool = True,
                       finite_check_every: int | None = None,
-                      loss_bound: float | None = DEFAULT_LOSS_BOUND) -> None:
+                      loss_bound: float | None = DEFAULT_LOSS_BOUND, critic_warmup_steps: int = 0) -> None:
         if gan_mode not in GAN_MODES:
             raise ValueError(f"gan_mode must be one of {GAN_MODES}, got {gan_mode!r}")
         if lr <= 0 or len(betas) != 2 or not all(0.0 <= b < 1.0 for b in betas):
@@ -257,6 +257,9 @@ class GANModule(L.LightningModule):
             raise ValueError(f"n_epochs and n_epochs_decay must be >= 0, got {n_epochs}, {n_epochs_decay}")
         if gradient_clip_val is not None and not gradient_clip_val > 0:
             raise ValueError(f"gradient_clip_val must be > 0 or null, got {gradient_clip_val}")
+        if isinstance(critic_warmup_steps, bool) or not isinstance(critic_warmup_steps, int) or critic_warmup_steps < 0:
+            raise ValueError(f"critic_warmup_steps must be an int >= 0 (batches), got {critic_warmup_steps!r}")
+        self._critic_warmup = critic_warmup_steps
         self.automatic_optimization = False
         self.gan = GANLoss(gan_mode, n_critic=n_critic, gp_lambda=gp_lambda)
         self.use_gp = self.gan.uses_gradient_penalty  # wgan-gp (or an explicit gp_lambda > 0)
@@ -373,7 +376,10 @@ class GANModule(L.LightningModule):
         self.finite_guard.check()
 
     def generator_turn(self) -> bool:
-        """True on the batches where the generator steps (every n_critic-th batch)."""
+        """True on the batches where the generator steps: every n_critic-th batch, none of the first
+        ``critic_warmup_steps`` (a fresh critic learns against a fixed, e.g. fine-tuned, generator)."""
+        if self.iteration < self._critic_warmup:
+            return False
         return self.iteration % self.gan.n_critic == self.gan.n_critic - 1
 
     # ------------------------------------------------------------------ batches

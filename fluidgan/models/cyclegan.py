@@ -45,7 +45,7 @@ class CycleGANModule(GANModule):
                  compile_discriminator: bool = False, val_flip: bool = True,
                  val_examples: int = 4, target: str = "normals", seed: int = 0,
                  fused_adam: bool = True, finite_check_every: int | None = None,
-                 loss_bound: float | None = DEFAULT_LOSS_BOUND):
+                 loss_bound: float | None = DEFAULT_LOSS_BOUND, critic_warmup_steps: int = 0):
         check_init_args(CycleGANModule.__init__, {k: v for k, v in locals().items() if k != "self"})
         super().__init__()
         self.save_hyperparameters(ignore=["generator", "discriminator"])
@@ -54,7 +54,8 @@ class CycleGANModule(GANModule):
                            gp_lambda=gp_lambda, n_epochs=n_epochs, n_epochs_decay=n_epochs_decay,
                            gradient_clip_val=gradient_clip_val, channels_last=channels_last,
                            val_flip=val_flip, val_examples=val_examples, fused_adam=fused_adam,
-                           finite_check_every=finite_check_every, loss_bound=loss_bound)
+                           finite_check_every=finite_check_every, loss_bound=loss_bound,
+                           critic_warmup_steps=critic_warmup_steps)
         if min(lambda_A, lambda_B, lambda_identity) < 0:
             raise ValueError(f"lambdas must be >= 0, got A={lambda_A}, B={lambda_B}, identity={lambda_identity}")
         if lambda_identity > 0 and in_channels != out_channels:

@@ -93,7 +93,7 @@ class Pix2PixModule(GANModule):
                  val_examples: int = 4, target: str = "normals", fused_adam: bool = True,
                  finite_check_every: int | None = None,
                  loss_bound: float | None = DEFAULT_LOSS_BOUND, fluid_only: bool = False,
-                 lambda_coverage: float = 10.0):
+                 lambda_coverage: float = 10.0, critic_warmup_steps: int = 0):
         check_init_args(Pix2PixModule.__init__, {k: v for k, v in locals().items() if k != "self"})
         super().__init__()
         self.save_hyperparameters(ignore=["generator", "discriminator"])
@@ -102,7 +102,8 @@ class Pix2PixModule(GANModule):
                            gp_lambda=gp_lambda, n_epochs=n_epochs, n_epochs_decay=n_epochs_decay,
                            gradient_clip_val=gradient_clip_val, channels_last=channels_last,
                            val_flip=val_flip, val_examples=val_examples, fused_adam=fused_adam,
-                           finite_check_every=finite_check_every, loss_bound=loss_bound)
+                           finite_check_every=finite_check_every, loss_bound=loss_bound,
+                           critic_warmup_steps=critic_warmup_steps)
         for name, weight in (("lambda_l1", lambda_l1), ("lambda_temporal", lambda_temporal),
                              ("lambda_l1_next", lambda_l1_next), ("lambda_coverage", lambda_coverage)):
             number(weight, f"model.{name}")  # NaN / inf weights would train on garbage silently
