@@ -121,8 +121,9 @@ class _Snapshots(L.Callback):
 
 @pytest.mark.parametrize("make", [pix2pix, cyclegan], ids=["pix2pix", "cyclegan"])
 def test_critic_warmup_keeps_the_generator_fixed_for_its_batches(make):
-    """critic_warmup_steps=3: the generator is bit-identical to its start after batches 0-2 and moves at
-    batch 3; the critic moves from batch 0; the G optimizer has stepped 2 times, the critic's 5."""
+    """critic_warmup_steps=3: the generator's weights are bit-identical to their start after batches 0-2
+    and move at batch 3; the critic moves from batch 0; the G optimizer has stepped 2 times, the critic's 5.
+    (Batch-norm running statistics are buffers, not weights: they follow the batches throughout.)"""
     L.seed_everything(0)
     module = make(critic_warmup_steps=3)
     net = module.generator if hasattr(module, "generator") else module.G_A

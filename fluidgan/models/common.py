@@ -377,7 +377,9 @@ class GANModule(L.LightningModule):
 
     def generator_turn(self) -> bool:
         """True on the batches where the generator steps: every n_critic-th batch, none of the first
-        ``critic_warmup_steps`` (a fresh critic learns against a fixed, e.g. fine-tuned, generator)."""
+        ``critic_warmup_steps`` (a fresh critic learns against the generator's fixed weights, e.g. a
+        fine-tuned one; its batch-norm running statistics still follow the batches it sees, as in any
+        training forward)."""
         if self.iteration < self._critic_warmup:
             return False
         return self.iteration % self.gan.n_critic == self.gan.n_critic - 1
