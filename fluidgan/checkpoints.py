@@ -223,6 +223,18 @@ def model_kind(state_dict: Mapping[str, torch.Tensor], path=None) -> str:
                           f"starting with {sorted(GENERATOR_PREFIXES.values())}, got e.g. {keys[:5]}")
 
 
+def state_misfit(saved: Mapping[str, torch.Tensor], ours: Mapping[str, torch.Tensor]) -> str:
+    """"" when state dict `saved` loads into a module whose state dict is `ours` (same keys, same shapes),
+    else what differs: counts and the first few missing keys, unexpected keys and shape mismatches."""
+    absent, unexpected = sorted(set(ours) - set(saved)), sorted(set(saved) - set(ours))
+    shapes = [f"{k} {tuple(saved[k].shape)} vs {tuple(v.shape)}" for k, v in ours.items()
+              if k in saved and tuple(saved[k].shape) != tuple(v.shape)]
+    if not (absent or unexpected or shapes):
+        return ""
+    return (f"{len(absent)} missing keys {absent[:3]}, {len(unexpected)} unexpected {unexpected[:3]}, "
+            f"{len(shapes)} shape mismatches {shapes[:3]}")
+
+
 def check_resume(path, model: torch.nn.Module) -> dict:
     """Read the checkpoint at `path` (weights_only, `read_checkpoint`) and check that training
     `model` (a Pix2PixModule or CycleGANModule, freshly built from the run config) can resume from it:
@@ -247,16 +259,10 @@ def check_resume(path, model: torch.nn.Module) -> dict:
     if have_t != want_t:
         raise CheckpointError(f"{path} was trained for target {have_t!r}, but the config trains "
                               f"model.target={want_t!r}")
-    saved, ours = ckpt["state_dict"], model.state_dict()
-    unexpected = sorted(set(saved) - set(ours))
-    absent = sorted(set(ours) - set(saved))
-    shapes = [f"{k} {tuple(saved[k].shape)} vs {tuple(v.shape)}" for k, v in ours.items()
-              if k in saved and tuple(saved[k].shape) != tuple(v.shape)]
-    if unexpected or absent or shapes:
-        raise CheckpointError(f"{path} does not fit the configured {type(model).__name__}: "
-                              f"{len(absent)} missing keys {absent[:3]}, {len(unexpected)} unexpected "
-                              f"{unexpected[:3]}, {len(shapes)} shape mismatches (checkpoint vs "
-                              f"config) {shapes[:3]}; resume with the config it was trained with")
+    misfit = state_misfit(ckpt["state_dict"], model.state_dict())
+    if misfit:
+        raise CheckpointError(f"{path} does not fit the configured {type(model).__name__}: {misfit} (checkpoint "
+                              f"vs config); resume with the config it was trained with")
     n_opt = len(ckpt["optimizer_states"])
     if n_opt != 2:
         raise CheckpointError(f"{path} holds {n_opt} optimizer states, a fluidgan GAN has 2 (G, D)")
@@ -367,16 +373,11 @@ def init_generator(model: nn.Module, spec) -> LoadedGenerator:
     if have != want:
         raise CheckpointError(f"init_generator {spec}: its generator maps {have[0]} -> {have[1]} channels, the "
                               f"config's {want[0]} -> {want[1]} (model.in_channels / out_channels)")
-    src, ours = loaded.generator.state_dict(), net.state_dict()
-    absent, unexpected = sorted(set(ours) - set(src)), sorted(set(src) - set(ours))
-    shapes = [f"{k} {tuple(src[k].shape)} vs {tuple(v.shape)}" for k, v in ours.items()
-              if k in src and src[k].shape != v.shape]
-    if absent or unexpected or shapes:
+    src = loaded.generator.state_dict()
+    misfit = state_misfit(src, net.state_dict())
+    if misfit:
         arch = {k: v for k, v in loaded.generator_config.items() if not k.startswith("_")}
         raise CheckpointError(f"init_generator {spec}: its generator ({loaded.generator_config.get('_target_')} "
-                              f"{arch}) does not fit model.generator: {len(absent)} missing keys {absent[:3]}, "
-                              f"{len(unexpected)} unexpected {unexpected[:3]}, shape mismatches (source vs "
-                              f"config) {shapes[:3]}")
-    with torch.no_grad():
-        net.load_state_dict(src, strict=True)
+                              f"{arch}) does not fit model.generator: {misfit} (source vs config)")
+    net.load_state_dict(src, strict=True)
     return loaded

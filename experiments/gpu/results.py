@@ -79,7 +79,7 @@ def wait_all(out: Path, procs: dict[str, subprocess.Popen], timeout: float) -> d
     return rcs
 
 
-def data_args(s: dict, cache: Path, filled: bool = True) -> list[str]:
+def data_args(s: dict, cache: Path, filled: bool) -> list[str]:
     """Data overrides of every training; `filled` (stage 1 generated the caches): the trainings only read
     them (data.generate_missing=false: a missing sample is an error at once, not a render in a training's
     prepare_data under the per-sequence locks of five processes, which on the first H200 lease held a

@@ -38,6 +38,7 @@ from torch import nn
 from fluidgan import metrics
 from fluidgan.models.losses import MODES as GAN_MODES
 from fluidgan.models.losses import GANLoss, check_critic_norm
+from fluidgan.validate import integer
 
 DEFAULT_LOSS_BOUND = 1.0e6  # |loss term| above this stops training (model.loss_bound)
 INPUT_PREFIX = "input:"  # guard names of the batch images (max |pixel|), checked before the losses
@@ -257,9 +258,7 @@ class GANModule(L.LightningModule):
             raise ValueError(f"n_epochs and n_epochs_decay must be >= 0, got {n_epochs}, {n_epochs_decay}")
         if gradient_clip_val is not None and not gradient_clip_val > 0:
             raise ValueError(f"gradient_clip_val must be > 0 or null, got {gradient_clip_val}")
-        if isinstance(critic_warmup_steps, bool) or not isinstance(critic_warmup_steps, int) or critic_warmup_steps < 0:
-            raise ValueError(f"critic_warmup_steps must be an int >= 0 (batches), got {critic_warmup_steps!r}")
-        self._critic_warmup = critic_warmup_steps
+        self._critic_warmup = integer(critic_warmup_steps, "model.critic_warmup_steps", ge=0, error=ValueError)
         self.automatic_optimization = False
         self.gan = GANLoss(gan_mode, n_critic=n_critic, gp_lambda=gp_lambda)
         self.use_gp = self.gan.uses_gradient_penalty  # wgan-gp (or an explicit gp_lambda > 0)
